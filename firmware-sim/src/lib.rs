@@ -1,0 +1,1 @@
+//! Firmware simulator (work in progress, see issue 5).

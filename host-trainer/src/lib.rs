@@ -1,0 +1,1 @@
+//! DRPO trainer (work in progress, see issue 4).

@@ -1,0 +1,1 @@
+//! The four DRPO plants (work in progress, see issue 3).
