@@ -1,0 +1,2 @@
+//! Benchmarks of the nn layer (prints figures). Filled in below.
+fn main() {}

@@ -1,0 +1,1 @@
+//! Gaussian dynamics-model ensemble (see `shared/reference/drpo.md`, "Model"). Work in progress.

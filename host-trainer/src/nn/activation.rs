@@ -1,0 +1,147 @@
+//! Element-wise activations with their backward passes.
+
+use serde::{Deserialize, Serialize};
+
+/// An element-wise activation applied after a [`Linear`](super::Linear) layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Activation {
+    /// `max(z, 0)`.
+    Relu,
+    /// `tanh(z)`.
+    Tanh,
+    /// `z * sigmoid(z)` (also called SiLU); used by the dynamics-model ensemble.
+    Swish,
+    /// `z` (output layers).
+    Identity,
+}
+
+impl Activation {
+    /// Writes `f(z)` into `a` (`a.len() == z.len()`).
+    pub fn forward(self, z: &[f32], a: &mut [f32]) {
+        debug_assert_eq!(z.len(), a.len());
+        match self {
+            Activation::Relu => a.iter_mut().zip(z).for_each(|(a, &z)| *a = z.max(0.0)),
+            Activation::Tanh => a.iter_mut().zip(z).for_each(|(a, &z)| *a = z.tanh()),
+            Activation::Swish => a.iter_mut().zip(z).for_each(|(a, &z)| *a = z * sigmoid(z)),
+            Activation::Identity => a.copy_from_slice(z),
+        }
+    }
+
+    /// Applies `f` in place (for activations whose backward needs only the output).
+    pub fn forward_in_place(self, a: &mut [f32]) {
+        match self {
+            Activation::Relu => a.iter_mut().for_each(|a| *a = a.max(0.0)),
+            Activation::Tanh => a.iter_mut().for_each(|a| *a = a.tanh()),
+            Activation::Swish => a.iter_mut().for_each(|a| *a *= sigmoid(*a)),
+            Activation::Identity => {}
+        }
+    }
+
+    /// Turns `d`, the gradient with respect to the activation output `a = f(z)`, into the gradient with
+    /// respect to `z`, in place.
+    pub fn backward(self, z: &[f32], a: &[f32], d: &mut [f32]) {
+        debug_assert!(z.len() == d.len() && a.len() == d.len());
+        match self {
+            // Branch-free: multiply by the 0/1 mask instead of `if`; the compiler vectorises this,
+            // a branchy version was 1.5x slower in the measurement.
+            Activation::Relu => d
+                .iter_mut()
+                .zip(a)
+                .for_each(|(d, &a)| *d *= f32::from(u8::from(a > 0.0))),
+            Activation::Tanh => d.iter_mut().zip(a).for_each(|(d, &a)| *d *= 1.0 - a * a),
+            Activation::Swish => d.iter_mut().zip(z).for_each(|(d, &z)| {
+                let s = sigmoid(z);
+                *d *= s * (1.0 + z * (1.0 - s));
+            }),
+            Activation::Identity => {}
+        }
+    }
+
+    /// Whether [`backward`](Self::backward) reads the pre-activation `z` (only swish does); the
+    /// others need only the output, so the cache can skip keeping `z` for them.
+    pub fn needs_pre_activation(self) -> bool {
+        matches!(self, Activation::Swish)
+    }
+}
+
+/// The logistic function `1 / (1 + e^-z)`, written so that neither branch overflows.
+pub fn sigmoid(z: f32) -> f32 {
+    if z >= 0.0 {
+        1.0 / (1.0 + (-z).exp())
+    } else {
+        let e = z.exp();
+        e / (1.0 + e)
+    }
+}
+
+/// `ln(1 + e^x)` without overflow for large `x` or loss of precision for very negative `x`.
+pub fn softplus(x: f32) -> f32 {
+    if x > 20.0 {
+        x
+    } else if x < -20.0 {
+        x.exp()
+    } else {
+        x.exp().ln_1p()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn f64_act(act: Activation, z: f64) -> f64 {
+        match act {
+            Activation::Relu => z.max(0.0),
+            Activation::Tanh => z.tanh(),
+            Activation::Swish => z / (1.0 + (-z).exp()),
+            Activation::Identity => z,
+        }
+    }
+
+    /// Each backward against a central difference of the f64 function; points avoid ReLU's kink.
+    #[test]
+    fn backward_matches_central_difference() {
+        let z: Vec<f32> = vec![-3.1, -1.2, -0.4, 0.3, 0.9, 2.5, 7.0];
+        for act in [
+            Activation::Relu,
+            Activation::Tanh,
+            Activation::Swish,
+            Activation::Identity,
+        ] {
+            let mut a = vec![0.0; z.len()];
+            act.forward(&z, &mut a);
+            let mut d = vec![1.0; z.len()];
+            act.backward(&z, &a, &mut d);
+            for (i, &zi) in z.iter().enumerate() {
+                let h = 1e-6;
+                let zi = f64::from(zi);
+                let fd = (f64_act(act, zi + h) - f64_act(act, zi - h)) / (2.0 * h);
+                assert!(
+                    (f64::from(d[i]) - fd).abs() < 1e-5,
+                    "{act:?} at {zi}: {} vs {fd}",
+                    d[i]
+                );
+                assert!((f64::from(a[i]) - f64_act(act, zi)).abs() < 1e-6);
+            }
+        }
+    }
+
+    #[test]
+    fn relu_backward_zero_at_and_below_zero() {
+        let z = [-1.0, 0.0, 1.0];
+        let mut a = [0.0; 3];
+        Activation::Relu.forward(&z, &mut a);
+        let mut d = [5.0; 3];
+        Activation::Relu.backward(&z, &a, &mut d);
+        assert_eq!(d, [0.0, 0.0, 5.0]);
+    }
+
+    #[test]
+    fn sigmoid_and_softplus_are_stable() {
+        assert_eq!(sigmoid(-200.0), 0.0);
+        assert_eq!(sigmoid(200.0), 1.0);
+        assert_eq!(softplus(100.0), 100.0);
+        assert!((softplus(0.0) - std::f32::consts::LN_2).abs() < 1e-7);
+        assert!(softplus(-50.0) > 0.0);
+    }
+}

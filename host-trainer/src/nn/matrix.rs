@@ -1,0 +1,301 @@
+//! Row-major `f32` matrices (batch x features) and the one matrix product everything uses.
+
+use serde::{Deserialize, Serialize};
+
+/// A dense row-major `rows x cols` matrix of `f32`.
+///
+/// Batches are rows: a batch of 256 observations of dimension 4 is a `256 x 4` matrix. Resizing keeps
+/// the allocation, so caches that are reused every update do not allocate after the first one.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Matrix {
+    rows: usize,
+    cols: usize,
+    data: Vec<f32>,
+}
+
+impl Matrix {
+    /// A `rows x cols` matrix of zeros.
+    pub fn zeros(rows: usize, cols: usize) -> Self {
+        Matrix {
+            rows,
+            cols,
+            data: vec![0.0; rows * cols],
+        }
+    }
+
+    /// Wraps row-major data.
+    ///
+    /// # Panics
+    /// If `data.len() != rows * cols`.
+    pub fn from_vec(rows: usize, cols: usize, data: Vec<f32>) -> Self {
+        assert_eq!(
+            data.len(),
+            rows * cols,
+            "Matrix::from_vec: {} values do not make a {rows} x {cols} matrix",
+            data.len()
+        );
+        Matrix { rows, cols, data }
+    }
+
+    /// Builds a matrix from rows of equal length.
+    ///
+    /// # Panics
+    /// If the rows differ in length.
+    pub fn from_rows<R: AsRef<[f32]>>(rows: &[R]) -> Self {
+        let cols = rows.first().map_or(0, |r| r.as_ref().len());
+        let mut data = Vec::with_capacity(rows.len() * cols);
+        for (i, r) in rows.iter().enumerate() {
+            assert_eq!(
+                r.as_ref().len(),
+                cols,
+                "Matrix::from_rows: row {i} has the wrong length"
+            );
+            data.extend_from_slice(r.as_ref());
+        }
+        Matrix {
+            rows: rows.len(),
+            cols,
+            data,
+        }
+    }
+
+    /// Number of rows (batch size).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Number of columns (features).
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// `(rows, cols)`.
+    pub fn shape(&self) -> (usize, usize) {
+        (self.rows, self.cols)
+    }
+
+    /// The row-major values.
+    pub fn as_slice(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// The row-major values, mutable.
+    pub fn as_mut_slice(&mut self) -> &mut [f32] {
+        &mut self.data
+    }
+
+    /// Consumes the matrix, returning its row-major values.
+    pub fn into_vec(self) -> Vec<f32> {
+        self.data
+    }
+
+    /// Row `r`.
+    pub fn row(&self, r: usize) -> &[f32] {
+        &self.data[r * self.cols..(r + 1) * self.cols]
+    }
+
+    /// Row `r`, mutable.
+    pub fn row_mut(&mut self, r: usize) -> &mut [f32] {
+        &mut self.data[r * self.cols..(r + 1) * self.cols]
+    }
+
+    /// Element `(r, c)`.
+    pub fn get(&self, r: usize, c: usize) -> f32 {
+        self.data[r * self.cols + c]
+    }
+
+    /// Sets element `(r, c)`.
+    pub fn set(&mut self, r: usize, c: usize, v: f32) {
+        self.data[r * self.cols + c] = v;
+    }
+
+    /// Changes the shape, keeping the allocation; the contents are unspecified afterwards
+    /// (callers overwrite them).
+    pub fn resize(&mut self, rows: usize, cols: usize) {
+        self.rows = rows;
+        self.cols = cols;
+        self.data.resize(rows * cols, 0.0);
+    }
+
+    /// Becomes a copy of `other`, reusing the allocation.
+    pub fn copy_from(&mut self, other: &Matrix) {
+        self.rows = other.rows;
+        self.cols = other.cols;
+        self.data.clear();
+        self.data.extend_from_slice(&other.data);
+    }
+
+    /// Sets every element to `v`.
+    pub fn fill(&mut self, v: f32) {
+        self.data.iter_mut().for_each(|x| *x = v);
+    }
+
+    /// Writes `[a, b]` (columns side by side) into `self`; e.g. the critic input `[s, a]`.
+    ///
+    /// # Panics
+    /// If `a` and `b` have different row counts.
+    pub fn hcat_into(&mut self, a: &Matrix, b: &Matrix) {
+        assert_eq!(a.rows, b.rows, "hcat: row counts differ");
+        self.resize(a.rows, a.cols + b.cols);
+        for r in 0..a.rows {
+            let dst = &mut self.data[r * (a.cols + b.cols)..(r + 1) * (a.cols + b.cols)];
+            dst[..a.cols].copy_from_slice(a.row(r));
+            dst[a.cols..].copy_from_slice(b.row(r));
+        }
+    }
+
+    /// Copies columns `start..start + width` into `out` (e.g. the action part of a critic's input gradient).
+    pub fn columns_into(&self, start: usize, width: usize, out: &mut Matrix) {
+        assert!(start + width <= self.cols, "columns out of range");
+        out.resize(self.rows, width);
+        for r in 0..self.rows {
+            out.row_mut(r)
+                .copy_from_slice(&self.row(r)[start..start + width]);
+        }
+    }
+
+    /// Copies the given rows of `src` into `self` (gathering a mini-batch).
+    pub fn gather_rows(&mut self, src: &Matrix, rows: &[usize]) {
+        self.resize(rows.len(), src.cols);
+        for (i, &r) in rows.iter().enumerate() {
+            self.row_mut(i).copy_from_slice(src.row(r));
+        }
+    }
+}
+
+/// Whether a [`gemm`] operand is used as stored or transposed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Op {
+    /// As stored.
+    N,
+    /// Transposed.
+    T,
+}
+
+/// `C = alpha * op(A) * op(B) + beta * C` on raw row-major buffers, through `matrixmultiply::sgemm`.
+///
+/// `op(A)` is `m x k`, `op(B)` is `k x n`, `C` is `m x n`. Transposition is done by strides, never by
+/// copying. With `beta == 0` the old contents of `C` are ignored (even NaN), as in BLAS.
+///
+/// # Panics
+/// If a buffer is too short for the stated shape.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    op_a: Op,
+    b: &[f32],
+    op_b: Op,
+    beta: f32,
+    c: &mut [f32],
+) {
+    assert!(a.len() >= m * k, "gemm: A has {} < {m}x{k}", a.len());
+    assert!(b.len() >= k * n, "gemm: B has {} < {k}x{n}", b.len());
+    assert!(c.len() >= m * n, "gemm: C has {} < {m}x{n}", c.len());
+    if m == 0 || n == 0 {
+        return;
+    }
+    // Row-major strides of op(X): stored N is (rows: ld, cols: 1); stored T swaps them.
+    let (rsa, csa) = match op_a {
+        Op::N => (k as isize, 1),
+        Op::T => (1, m as isize),
+    };
+    let (rsb, csb) = match op_b {
+        Op::N => (n as isize, 1),
+        Op::T => (1, k as isize),
+    };
+    // SAFETY: the asserts above guarantee that every index the strides reach, (m-1)*rs + (k-1)*cs etc.,
+    // lies inside the slices; C is uniquely borrowed, A and B are only read.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.as_ptr(),
+            rsa,
+            csa,
+            b.as_ptr(),
+            rsb,
+            csb,
+            beta,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(m: usize, k: usize, n: usize, a: &[f32], ta: Op, b: &[f32], tb: Op) -> Vec<f32> {
+        let mut c = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                let mut s = 0.0f64;
+                for p in 0..k {
+                    let av = if ta == Op::N {
+                        a[i * k + p]
+                    } else {
+                        a[p * m + i]
+                    };
+                    let bv = if tb == Op::N {
+                        b[p * n + j]
+                    } else {
+                        b[j * k + p]
+                    };
+                    s += f64::from(av) * f64::from(bv);
+                }
+                c[i * n + j] = s as f32;
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn gemm_matches_naive_for_every_transpose() {
+        let (m, k, n) = (5, 7, 3);
+        let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.91).cos()).collect();
+        for ta in [Op::N, Op::T] {
+            for tb in [Op::N, Op::T] {
+                let want = naive(m, k, n, &a, ta, &b, tb);
+                let mut c = vec![f32::NAN; m * n];
+                gemm(m, k, n, 1.0, &a, ta, &b, tb, 0.0, &mut c);
+                for (x, y) in c.iter().zip(&want) {
+                    assert!((x - y).abs() < 1e-5, "{ta:?}{tb:?}: {x} vs {y}");
+                }
+                // beta = 1 accumulates.
+                gemm(m, k, n, 1.0, &a, ta, &b, tb, 1.0, &mut c);
+                for (x, y) in c.iter().zip(&want) {
+                    assert!((x - 2.0 * y).abs() < 1e-5);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn hcat_and_columns_round_trip() {
+        let a = Matrix::from_rows(&[[1.0, 2.0], [3.0, 4.0]]);
+        let b = Matrix::from_rows(&[[5.0], [6.0]]);
+        let mut c = Matrix::default();
+        c.hcat_into(&a, &b);
+        assert_eq!(c.as_slice(), &[1.0, 2.0, 5.0, 3.0, 4.0, 6.0]);
+        let mut back = Matrix::default();
+        c.columns_into(2, 1, &mut back);
+        assert_eq!(back, b);
+        c.columns_into(0, 2, &mut back);
+        assert_eq!(back, a);
+    }
+
+    #[test]
+    #[should_panic(expected = "do not make")]
+    fn from_vec_rejects_wrong_length() {
+        let _ = Matrix::from_vec(2, 2, vec![0.0; 3]);
+    }
+}
