@@ -2,3 +2,11 @@
 
 pub mod model;
 pub mod nn;
+pub mod buffer;
+pub mod checkpoint;
+pub mod config;
+pub mod metrics;
+pub mod plots;
+pub mod seeds;
+pub mod drc;
+pub mod multiplier;

@@ -1,0 +1,2 @@
+//! Whole-loop DRPO benchmark (being written).
+fn main() {}

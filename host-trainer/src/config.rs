@@ -1,0 +1,486 @@
+//! Every knob of a training run in one struct, one doc line each, default beside it.
+//!
+//! A run's configuration is resolved in layers (CleanRL's `Args`, made layered so presets stay
+//! short): [`TrainConfig::default`] ← preset `[defaults]` ← preset `[task.<id>]` ← (for a preset
+//! with `base = "..."`, the base preset first) ← `--set key=value` overrides ← derived fields in
+//! [`TrainConfig::resolve_derived`]. The resolved struct is written to `config.toml` before step 0.
+//!
+//! Values follow `shared/reference/drpo.md`; where the paper and the authors' code differ both are
+//! knobs (`train_threshold` 0 vs −0.1, `phi_inv_beta` 1 vs 2 for navigation, 5 vs 7 members) and
+//! `presets/paper.toml` says which one it uses.
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+
+/// The `paper` preset (the paper's hyperparameter tables, per task).
+pub const PAPER_PRESET: &str = include_str!("../presets/paper.toml");
+/// The `quick` preset (small networks and budgets for tests and demos), based on `paper`.
+pub const QUICK_PRESET: &str = include_str!("../presets/quick.toml");
+
+/// Which algorithm the loop runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// DRPO: SAC + DRC + shield policy + state-wise multiplier (the paper).
+    Drpo,
+    /// The same model-based pipeline with no safety terms (no certificate, no shield, no λ).
+    Mbpo,
+}
+
+impl std::str::FromStr for Algo {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "drpo" => Ok(Algo::Drpo),
+            "mbpo" => Ok(Algo::Mbpo),
+            _ => bail!("unknown algorithm {s:?}; known: drpo, mbpo"),
+        }
+    }
+}
+
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Algo::Drpo => "drpo",
+            Algo::Mbpo => "mbpo",
+        })
+    }
+}
+
+/// The full configuration of one training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    // ---- run ----
+    /// Task id as `tasks::TaskId` spells it (`cartpole-move`, `quadrotor`, ...).
+    pub task: String,
+    /// Algorithm: `drpo` or `mbpo` (no safety terms).
+    pub algo: Algo,
+    /// Master seed; every random stream is derived from it (see `seeds`).
+    pub seed: u64,
+    /// Worker threads of the nn pool (results depend on it only through summation order: none).
+    pub threads: usize,
+    /// Name of the preset this config was resolved from (informational).
+    pub preset: String,
+
+    // ---- budget ----
+    /// Training episodes (the authors' "epochs"): each is `steps_per_episode` real steps.
+    pub episodes: usize,
+    /// Real environment steps per training episode; the task resets inside it on termination.
+    pub steps_per_episode: usize,
+    /// Evaluation episodes after each training episode (shield-core line search on the f32 bundle).
+    pub eval_episodes: usize,
+    /// Steps cap of one evaluation episode (0: the task's `max_steps`).
+    pub eval_max_steps: usize,
+    /// Random-action warm-up steps at the start of training (counted in CTV).
+    pub warmup_steps: usize,
+
+    // ---- networks ----
+    /// Hidden width of actor, shield policy, twin Q, DRC and multiplier (paper 256).
+    pub hidden: usize,
+    /// Hidden width of the model ensemble trunk (paper 200).
+    pub model_hidden: usize,
+    /// Model ensemble members (code 7, paper 5).
+    pub model_members: usize,
+    /// Elite members used for rollouts (5).
+    pub model_elites: usize,
+
+    // ---- SAC ----
+    /// Discount γ for reward and reachability.
+    pub gamma: f32,
+    /// Polyak rate τ of the target networks.
+    pub tau: f32,
+    /// Initial temperature α.
+    pub init_alpha: f32,
+    /// Target entropy; derived as −dim(A) when unset.
+    pub target_entropy: Option<f32>,
+    /// Temperature learning rate (constant).
+    pub alpha_lr: f32,
+    /// Squashed-Gaussian policies: log σ lower bound.
+    pub policy_log_std_min: f32,
+    /// Squashed-Gaussian policies: log σ upper bound.
+    pub policy_log_std_max: f32,
+
+    // ---- schedule ----
+    /// Batch size of every update.
+    pub batch_size: usize,
+    /// Fraction of each batch from the real buffer (rest virtual).
+    pub real_ratio: f32,
+    /// Critic (twin Q + DRC) updates per real step.
+    pub critic_updates_per_step: usize,
+    /// Actor, shield actor and α update every this many critic updates.
+    pub actor_every: usize,
+    /// Multiplier update every this many critic updates.
+    pub multiplier_every: usize,
+    /// Real replay capacity (transitions).
+    pub real_capacity: usize,
+    /// Virtual (model) replay capacity (transitions).
+    pub virtual_capacity: usize,
+
+    // ---- model ----
+    /// Refit the model every this many real steps.
+    pub model_refit_period: usize,
+    /// Gradient steps per refit.
+    pub model_refit_steps: usize,
+    /// Real steps before the first model fit and the first agent update.
+    pub model_initial_steps: usize,
+    /// Model batch size.
+    pub model_batch_size: usize,
+    /// Model learning rate (Adam).
+    pub model_lr: f32,
+    /// Model weight decay.
+    pub model_weight_decay: f32,
+    /// Model rollout start states per real step.
+    pub rollout_starts: usize,
+    /// Model rollout horizon.
+    pub rollout_horizon: usize,
+
+    // ---- optimisers ----
+    /// Critic (Q and DRC) learning rate at start (cosine schedule).
+    pub critic_lr: f32,
+    /// Critic learning rate at the end.
+    pub critic_lr_end: f32,
+    /// Actor and shield-actor learning rate at start.
+    pub actor_lr: f32,
+    /// Actor and shield-actor learning rate at the end.
+    pub actor_lr_end: f32,
+    /// Multiplier learning rate at start.
+    pub multiplier_lr: f32,
+    /// Multiplier learning rate at the end.
+    pub multiplier_lr_end: f32,
+    /// Adam weight decay of agent networks.
+    pub weight_decay: f32,
+    /// Gradient-norm clip of agent networks.
+    pub grad_clip: f32,
+
+    // ---- DRC ----
+    /// Use the distributional reachability certificate (off: no DRC, no λ, no shield).
+    pub certificate: bool,
+    /// Use the shield switch during training and the line search in evaluation.
+    pub shield: bool,
+    /// Φ⁻¹(β): quantile multiplier of σ in `Z_β = μ + Φ⁻¹(β)·σ` (eq. 13).
+    pub phi_inv_beta: f32,
+    /// DRC log σ soft-clamp lower bound.
+    pub log_std_min: f32,
+    /// DRC log σ soft-clamp upper bound.
+    pub log_std_max: f32,
+    /// Clamp of ε in the target sample ζ' = μ' + clamp(ε)·σ'.
+    pub target_noise_clip: f32,
+    /// Clamp of `y − sg(μ)` in y_b (DSAC).
+    pub target_clip: f32,
+    /// Per-task multiplier of h.
+    pub constraint_scale: f32,
+    /// Added to (scaled) h where h > 0.
+    pub constraint_offset: f32,
+    /// Multiplier of the reward.
+    pub reward_scale: f32,
+    /// Added to every reward.
+    pub alive_bonus: f32,
+
+    // ---- switch / line search ----
+    /// Training switch threshold on max-row Z_β (paper 0, code −0.1).
+    pub train_threshold: f32,
+    /// Evaluation line-search threshold.
+    pub eval_threshold: f32,
+    /// Line-search candidates N (k = 1, (N−1)/N, …, 0).
+    pub line_search_n: usize,
+
+    // ---- multiplier ----
+    /// λ upper bound λ_max.
+    pub lambda_max: f32,
+    /// Lower clamp of Z_β in the ascent part of the multiplier loss.
+    pub multiplier_clamp_low: f32,
+    /// Upper clamp of Z_β in the ascent part.
+    pub multiplier_clamp_high: f32,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            task: "cartpole-move".into(),
+            algo: Algo::Drpo,
+            seed: 0,
+            threads: 2,
+            preset: "default".into(),
+            episodes: 50,
+            steps_per_episode: 1000,
+            eval_episodes: 10,
+            eval_max_steps: 0,
+            warmup_steps: 1000,
+            hidden: 256,
+            model_hidden: 200,
+            model_members: 7,
+            model_elites: 5,
+            gamma: 0.99,
+            tau: 0.005,
+            init_alpha: 1.0,
+            target_entropy: None,
+            alpha_lr: 3e-4,
+            policy_log_std_min: -6.0,
+            policy_log_std_max: 4.0,
+            batch_size: 256,
+            real_ratio: 0.1,
+            critic_updates_per_step: 10,
+            actor_every: 2,
+            multiplier_every: 5,
+            real_capacity: 1_000_000,
+            virtual_capacity: 100_000,
+            model_refit_period: 250,
+            model_refit_steps: 1000,
+            model_initial_steps: 2000,
+            model_batch_size: 256,
+            model_lr: 1e-3,
+            model_weight_decay: 1e-4,
+            rollout_starts: 100,
+            rollout_horizon: 10,
+            critic_lr: 3e-4,
+            critic_lr_end: 8e-5,
+            actor_lr: 1e-4,
+            actor_lr_end: 4e-5,
+            multiplier_lr: 3e-4,
+            multiplier_lr_end: 1e-5,
+            weight_decay: 1e-4,
+            grad_clip: 5.0,
+            certificate: true,
+            shield: true,
+            phi_inv_beta: 2.0,
+            log_std_min: -4.0,
+            log_std_max: 4.0,
+            target_noise_clip: 2.0,
+            target_clip: 5.0,
+            constraint_scale: 1.0,
+            constraint_offset: 0.0,
+            reward_scale: 1.0,
+            alive_bonus: 0.0,
+            train_threshold: -0.1,
+            eval_threshold: 0.0,
+            line_search_n: 10,
+            lambda_max: 50.0,
+            multiplier_clamp_low: -5.0,
+            multiplier_clamp_high: 100.0,
+        }
+    }
+}
+
+/// Parse one preset file: returns (`base` preset name if any, `[defaults]`, `[task.<task>]`).
+fn preset_layers(text: &str, name: &str, task: &str) -> Result<(Option<String>, Vec<toml::Table>)> {
+    let table: toml::Table =
+        toml::from_str(text).with_context(|| format!("preset {name}: not valid TOML"))?;
+    let mut base = None;
+    let mut layers = Vec::new();
+    for (key, value) in &table {
+        match (key.as_str(), value) {
+            ("base", toml::Value::String(b)) => base = Some(b.clone()),
+            ("defaults", toml::Value::Table(_)) | ("task", toml::Value::Table(_)) => {}
+            _ => bail!(
+                "preset {name}: unexpected top-level key {key:?} (allowed: base, defaults, task)"
+            ),
+        }
+    }
+    if let Some(toml::Value::Table(d)) = table.get("defaults") {
+        layers.push(d.clone());
+    }
+    if let Some(toml::Value::Table(tasks)) = table.get("task") {
+        if let Some(t) = tasks.get(task) {
+            match t {
+                toml::Value::Table(t) => layers.push(t.clone()),
+                _ => bail!("preset {name}: [task.{task}] must be a table"),
+            }
+        }
+    }
+    Ok((base, layers))
+}
+
+/// Look up a built-in preset by name, or read it from a path ending in `.toml`.
+pub fn preset_text(name: &str) -> Result<String> {
+    match name {
+        "paper" => Ok(PAPER_PRESET.to_string()),
+        "quick" => Ok(QUICK_PRESET.to_string()),
+        p if p.ends_with(".toml") => {
+            std::fs::read_to_string(p).with_context(|| format!("reading preset file {p}"))
+        }
+        _ => bail!("unknown preset {name:?}; known: paper, quick, or a path to a .toml file"),
+    }
+}
+
+/// Parse `key=value`; the value is read as a TOML value (`3e-4`, `true`, `"x"`), else a string.
+pub fn parse_override(kv: &str) -> Result<(String, toml::Value)> {
+    let Some((key, value)) = kv.split_once('=') else {
+        bail!("override {kv:?} is not key=value");
+    };
+    let key = key.trim().replace('-', "_");
+    let value = value.trim();
+    let parsed = toml::from_str::<toml::Table>(&format!("v = {value}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(value.to_string()));
+    Ok((key, parsed))
+}
+
+fn merge_into(config: &mut toml::Table, layer: &toml::Table, source: &str) -> Result<()> {
+    for (key, value) in layer {
+        if !config.contains_key(key) && key != "target_entropy" {
+            bail!("{source}: unknown config key {key:?}");
+        }
+        config.insert(key.clone(), value.clone());
+    }
+    Ok(())
+}
+
+impl TrainConfig {
+    /// Resolve preset + task + overrides into a checked config (derived fields still unset;
+    /// call [`TrainConfig::resolve_derived`] once the task's dimensions are known).
+    pub fn resolve(preset: &str, task: &str, overrides: &[String]) -> Result<TrainConfig> {
+        // Collect the preset chain, base first.
+        let mut chain = Vec::new();
+        let mut name = preset.to_string();
+        loop {
+            if chain.len() > 4 {
+                bail!("preset {preset}: base chain too deep");
+            }
+            let text = preset_text(&name)?;
+            let (base, layers) = preset_layers(&text, &name, task)?;
+            chain.push((name.clone(), layers));
+            match base {
+                Some(b) => name = b,
+                None => break,
+            }
+        }
+        let mut table = toml::Table::try_from(TrainConfig::default())?;
+        for (name, layers) in chain.iter().rev() {
+            for layer in layers {
+                merge_into(&mut table, layer, &format!("preset {name}"))?;
+            }
+        }
+        let mut set = toml::Table::new();
+        for kv in overrides {
+            let (k, v) = parse_override(kv)?;
+            set.insert(k, v);
+        }
+        merge_into(&mut table, &set, "--set")?;
+        table.insert("task".into(), toml::Value::String(task.to_string()));
+        table.insert("preset".into(), toml::Value::String(preset.to_string()));
+        let mut config: TrainConfig = table
+            .try_into()
+            .context("config: a value has the wrong type")?;
+        if config.algo == Algo::Mbpo {
+            config.certificate = false;
+            config.shield = false;
+        }
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Fill fields derived from the task (target entropy −dim A).
+    pub fn resolve_derived(&mut self, act_dim: usize) {
+        if self.target_entropy.is_none() {
+            self.target_entropy = Some(-(act_dim as f32));
+        }
+    }
+
+    /// Reject values that cannot run, with what to fix.
+    pub fn validate(&self) -> Result<()> {
+        let c = self;
+        let positive = [
+            ("episodes", c.episodes),
+            ("steps_per_episode", c.steps_per_episode),
+            ("hidden", c.hidden),
+            ("model_hidden", c.model_hidden),
+            ("model_members", c.model_members),
+            ("model_elites", c.model_elites),
+            ("batch_size", c.batch_size),
+            ("actor_every", c.actor_every),
+            ("multiplier_every", c.multiplier_every),
+            ("model_refit_period", c.model_refit_period),
+            ("model_batch_size", c.model_batch_size),
+            ("line_search_n", c.line_search_n),
+            ("threads", c.threads),
+        ];
+        for (k, v) in positive {
+            if v == 0 {
+                bail!("config: {k} must be at least 1");
+            }
+        }
+        if c.model_elites > c.model_members {
+            bail!(
+                "config: model_elites ({}) exceeds model_members ({})",
+                c.model_elites,
+                c.model_members
+            );
+        }
+        if !(0.0..=1.0).contains(&c.real_ratio) {
+            bail!("config: real_ratio must be in [0, 1], got {}", c.real_ratio);
+        }
+        if c.log_std_min >= c.log_std_max || c.policy_log_std_min >= c.policy_log_std_max {
+            bail!("config: log-std bounds must satisfy min < max");
+        }
+        if c.lambda_max <= 1.0 {
+            bail!("config: lambda_max must exceed 1 (λ regresses to λ_max − 1)");
+        }
+        if c.hidden > 256 {
+            bail!(
+                "config: hidden {} exceeds the bundle's MAX_WIDTH 256",
+                c.hidden
+            );
+        }
+        Ok(())
+    }
+
+    /// The config as TOML text (what `config.toml` holds).
+    pub fn to_toml(&self) -> Result<String> {
+        Ok(toml::to_string(self)?)
+    }
+
+    /// Read a `config.toml` written by [`TrainConfig::to_toml`].
+    pub fn from_toml(text: &str) -> Result<TrainConfig> {
+        Ok(toml::from_str(text)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_cartpole_takes_task_values() {
+        let c = TrainConfig::resolve("paper", "cartpole-move", &[]).unwrap();
+        assert_eq!(c.constraint_scale, 100.0);
+        assert_eq!(c.model_initial_steps, 2000);
+        assert_eq!(c.multiplier_clamp_low, -5.0);
+        let q = TrainConfig::resolve("paper", "quadrotor", &[]).unwrap();
+        assert_eq!(q.alive_bonus, 2.0);
+        assert_eq!(q.train_threshold, -0.2);
+        assert_eq!(q.steps_per_episode, 360);
+    }
+
+    #[test]
+    fn quick_inherits_paper_and_overrides_win() {
+        let c = TrainConfig::resolve(
+            "quick",
+            "cartpole-move",
+            &["hidden=32".into(), "critic-lr=1e-3".into()],
+        )
+        .unwrap();
+        assert_eq!(c.hidden, 32);
+        assert_eq!(c.critic_lr, 1e-3);
+        assert_eq!(c.constraint_scale, 100.0); // from paper's task table
+    }
+
+    #[test]
+    fn unknown_key_and_bad_type_are_errors() {
+        let e = TrainConfig::resolve("quick", "cartpole-move", &["hiden=3".into()]).unwrap_err();
+        assert!(format!("{e:#}").contains("unknown config key \"hiden\""));
+        let e = TrainConfig::resolve("quick", "cartpole-move", &["hidden=abc".into()]);
+        assert!(e.is_err());
+    }
+
+    #[test]
+    fn mbpo_turns_safety_off_and_toml_round_trips() {
+        let mut c = TrainConfig::resolve("quick", "cartpole-move", &["algo=mbpo".into()]).unwrap();
+        assert!(!c.certificate && !c.shield);
+        c.resolve_derived(1);
+        assert_eq!(c.target_entropy, Some(-1.0));
+        let back = TrainConfig::from_toml(&c.to_toml().unwrap()).unwrap();
+        assert_eq!(back, c);
+    }
+}

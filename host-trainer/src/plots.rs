@@ -1,0 +1,68 @@
+//! `curves.png`: evaluation ER, evaluation ECV and CTV against environment steps, three panels
+//! side by side as in the paper's Figure 4.
+
+use crate::metrics::EpisodeRow;
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
+use std::path::Path;
+
+type Getter = fn(&EpisodeRow) -> f64;
+
+/// Draw the three curves of `rows` into a PNG at `path` (`title` above the panels).
+pub fn write_curves(path: &Path, title: &str, rows: &[EpisodeRow]) -> Result<()> {
+    let root = BitMapBackend::new(path, (1500, 450)).into_drawing_area();
+    root.fill(&WHITE)
+        .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    let root = root
+        .titled(title, ("sans-serif", 22))
+        .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    let panels = root.split_evenly((1, 3));
+    let series: [(&str, Getter, RGBColor); 3] = [
+        ("ER (evaluation return)", |r| r.eval_er, BLUE),
+        ("ECV (evaluation violations)", |r| r.eval_ecv, RED),
+        ("CTV (cumulative training violations)", |r| r.ctv, BLACK),
+    ];
+    let x_max = rows.iter().map(|r| r.env_steps).max().unwrap_or(1).max(1) as f64;
+    for (area, (name, get, color)) in panels.iter().zip(series) {
+        let ys: Vec<f64> = rows.iter().map(get).collect();
+        let (mut lo, mut hi) = ys
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
+                (a.min(y), b.max(y))
+            });
+        if !lo.is_finite() || !hi.is_finite() {
+            (lo, hi) = (0.0, 1.0);
+        }
+        if hi - lo < 1e-9 {
+            hi = lo + 1.0;
+        }
+        let pad = 0.05 * (hi - lo);
+        let mut chart = ChartBuilder::on(area)
+            .caption(name, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
+            .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+        chart
+            .configure_mesh()
+            .x_desc("environment steps")
+            .draw()
+            .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+        chart
+            .draw_series(LineSeries::new(
+                rows.iter().map(|r| (r.env_steps as f64, get(r))),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+        chart
+            .draw_series(
+                rows.iter()
+                    .map(|r| Circle::new((r.env_steps as f64, get(r)), 3, color.filled())),
+            )
+            .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    }
+    root.present()
+        .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    Ok(())
+}
