@@ -27,6 +27,10 @@
 //! - [`mse_loss`]: fused MSE value + gradient.
 //! - [`flush_denormals`]: FTZ/DAZ on the calling thread (call it on the main thread once; workers of
 //!   the pool set it themselves).
+//! - [`Pool`]: persistent threads for independent networks side by side (`pool.join(a, b)`,
+//!   `pool.for_each_mut(&mut members, f)`, `pool.run(jobs)`); each job runs whole on one thread,
+//!   so results are identical to a sequential run.
+//! - [`standard_normal`]: one N(0, 1) draw from a passed RNG.
 //! - Everything that holds state is `serde`-serialisable (plain `Vec<f32>` per tensor), so a checkpoint
 //!   restores bit-exactly.
 //!
@@ -52,19 +56,23 @@
 mod activation;
 mod adam;
 mod denormals;
+mod gaussian;
 mod linear;
 mod loss;
 mod matrix;
 mod mlp;
 mod params;
+mod pool;
 mod schedule;
 
 pub use activation::{sigmoid, softplus, Activation};
 pub use adam::{Adam, AdamConfig};
 pub use denormals::{denormals_flushed, flush_denormals};
+pub use gaussian::standard_normal;
 pub use linear::{Linear, LinearGrads};
 pub use loss::mse_loss;
 pub use matrix::{gemm, Matrix, Op};
 pub use mlp::{Mlp, MlpCache, MlpGrads};
 pub use params::{clip_grad_norm, copy_params, polyak_update};
+pub use pool::{Pool, ScopedJob};
 pub use schedule::CosineSchedule;
