@@ -1,0 +1,22 @@
+//! Firmware logic of the DRPO shield controller: the same code runs in the host simulator
+//! (`firmware-sim`) and on the Cortex-M4 (`firmware-sim/cortex-m4`).
+//!
+//! - [`image`]: the 32-byte image header (magic, version, length, CRC) around a payload in flash.
+//! - [`boot`]: pick the newest valid of two slots, refuse a bad one with its reason, safe-stop if none.
+//!
+//! `no_std`, no alloc, no `unsafe`; every failure is a typed `Copy` error, never a panic.
+#![cfg_attr(not(test), no_std)]
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+#![cfg_attr(
+    not(test),
+    deny(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::panic,
+        clippy::indexing_slicing
+    )
+)]
+
+pub mod boot;
+pub mod image;
