@@ -10,3 +10,8 @@ pub mod plots;
 pub mod seeds;
 pub mod drc;
 pub mod multiplier;
+pub mod agents;
+pub mod export;
+pub mod rollout;
+pub mod experiment;
+pub mod cli;

@@ -1,0 +1,680 @@
+//! DRPO: Distributional Reachability Policy Optimization.
+//!
+//! Yu, Zou, Yang, Ma, Li, Duan, Chen, *Safe Model-Based Reinforcement Learning with an
+//! Uncertainty-Aware Reachability Certificate*; details the paper leaves out follow the authors'
+//! code as summarised in `shared/reference/drpo.md`. Reads top to bottom: networks → critic
+//! update (twin Q + DRC, eq. 12) → actor update (eq. 19) + shield policy (eq. 17) + α →
+//! multiplier λ(s) → the training switch. Plumbing (buffers, model rollouts, the loop,
+//! evaluation through shield-core) lives in `experiment`, `rollout`, `buffer`.
+//!
+//! With `certificate = false` the same agent is "MBPO-like": SAC on the same model-based
+//! pipeline with no DRC, no shield policy, no multiplier and no switch.
+//!
+//! Work sharing (maths unchanged): the twin critics and the DRC update side by side on the nn
+//! [`Pool`]; the DRC forward at `(s, a_h ~ π_h(s))` of the actor step serves the shield loss,
+//! the multiplier input `Z_h` and λ's feasibility mask. All noise is drawn on the calling thread
+//! in a fixed order before any parallel work, so results do not depend on the thread count.
+
+use crate::agents::sac::{critic_input, q_network, PolicySample, SquashedGaussian};
+use crate::buffer::Batch;
+use crate::config::TrainConfig;
+use crate::drc::{
+    drc_loss, reachability_target, scale_constraint, target_sample, z_beta_batch, Drc, DrcCache,
+};
+use crate::multiplier::{Multiplier, MultiplierCache, MultiplierLossConfig};
+use crate::nn::{
+    clip_grad_norm, mse_loss, standard_normal, Adam, AdamConfig, CosineSchedule, Matrix, Mlp,
+    MlpCache, Pool, ScopedJob,
+};
+use crate::seeds::Rng;
+use rand::Rng as _;
+use serde::{Deserialize, Serialize};
+
+/// Losses and diagnostics of one update (NaN-free zeros for parts that did not run).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    /// Mean of the two Q losses.
+    pub q_loss: f32,
+    /// DRC loss.
+    pub drc_loss: f32,
+    /// Actor loss (eq. 19), when the actor updated.
+    pub actor_loss: Option<f32>,
+    /// Shield loss (eq. 17), when it updated.
+    pub shield_loss: Option<f32>,
+    /// Multiplier loss, when λ updated.
+    pub multiplier_loss: Option<f32>,
+    /// Mean λ of the multiplier batch, when λ updated.
+    pub mean_lambda: Option<f32>,
+}
+
+/// Every network, optimiser and counter of a DRPO agent (serialisable for checkpoints).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DrpoAgent {
+    cfg: TrainConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    rows: usize,
+    /// Main SAC policy π.
+    pub actor: SquashedGaussian,
+    actor_opt: Adam,
+    /// Twin Q critics and their targets.
+    pub q: [Mlp; 2],
+    q_target: [Mlp; 2],
+    q_opt: [Adam; 2],
+    /// log α (temperature).
+    pub log_alpha: f32,
+    alpha_opt: Adam,
+    /// The DRC and its target.
+    pub drc: Drc,
+    drc_target: Drc,
+    drc_opt: Adam,
+    /// Shield policy π_h (a copy of π at init).
+    pub shield_policy: SquashedGaussian,
+    shield_opt: Adam,
+    /// The state-wise multiplier λ(s).
+    pub multiplier: Multiplier,
+    multiplier_opt: Adam,
+    /// Critic updates done.
+    pub updates: u64,
+    critic_schedule: CosineSchedule,
+    actor_schedule: CosineSchedule,
+    multiplier_schedule: CosineSchedule,
+}
+
+impl DrpoAgent {
+    /// A fresh agent for a task of the given sizes; `total_updates` sets the cosine schedules'
+    /// length (critic updates over the whole run).
+    pub fn new(
+        cfg: &TrainConfig,
+        obs_dim: usize,
+        act_low: &[f32],
+        act_high: &[f32],
+        rows: usize,
+        total_updates: u64,
+        rng: &mut Rng,
+    ) -> DrpoAgent {
+        let act_dim = act_low.len();
+        let h = cfg.hidden;
+        let log_std = (cfg.policy_log_std_min, cfg.policy_log_std_max);
+        let actor = SquashedGaussian::new(obs_dim, h, act_low, act_high, log_std, rng);
+        let q = [
+            q_network(obs_dim, act_dim, h, rng),
+            q_network(obs_dim, act_dim, h, rng),
+        ];
+        let drc = Drc::new(
+            obs_dim + act_dim,
+            h,
+            rows,
+            cfg.log_std_min,
+            cfg.log_std_max,
+            rng,
+        );
+        let multiplier = Multiplier::new(obs_dim, h, cfg.lambda_max, rng);
+        let critic = AdamConfig::new(cfg.critic_lr, cfg.weight_decay);
+        let actor_cfg = AdamConfig::new(cfg.actor_lr, cfg.weight_decay);
+        let actor_updates = total_updates / cfg.actor_every as u64;
+        DrpoAgent {
+            cfg: cfg.clone(),
+            obs_dim,
+            act_dim,
+            rows,
+            shield_policy: actor.clone(),
+            actor,
+            actor_opt: Adam::new(actor_cfg),
+            q_target: q.clone(),
+            q,
+            q_opt: [Adam::new(critic), Adam::new(critic)],
+            log_alpha: cfg.init_alpha.ln(),
+            alpha_opt: Adam::new(AdamConfig::new(cfg.alpha_lr, 0.0)),
+            drc_target: drc.clone(),
+            drc,
+            drc_opt: Adam::new(critic),
+            shield_opt: Adam::new(actor_cfg),
+            multiplier,
+            multiplier_opt: Adam::new(AdamConfig::new(cfg.multiplier_lr, cfg.weight_decay)),
+            updates: 0,
+            critic_schedule: CosineSchedule {
+                lr0: cfg.critic_lr,
+                lr_min: cfg.critic_lr_end,
+                steps: total_updates,
+            },
+            actor_schedule: CosineSchedule {
+                lr0: cfg.actor_lr,
+                lr_min: cfg.actor_lr_end,
+                steps: actor_updates,
+            },
+            multiplier_schedule: CosineSchedule {
+                lr0: cfg.multiplier_lr,
+                lr_min: cfg.multiplier_lr_end,
+                steps: total_updates / cfg.multiplier_every as u64,
+            },
+        }
+    }
+
+    /// Temperature α.
+    pub fn alpha(&self) -> f32 {
+        self.log_alpha.exp()
+    }
+
+    /// Whether the safety terms are on.
+    pub fn certificate(&self) -> bool {
+        self.cfg.certificate
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Constraint rows.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    // ------------------------------------------------------------ one update
+
+    /// One critic update on `batch`, plus actor/shield/α every `actor_every`-th and λ every
+    /// `multiplier_every`-th (reference/drpo.md, "Schedule").
+    pub fn update(&mut self, batch: &Batch, rng: &mut Rng, pool: &Pool) -> UpdateStats {
+        self.updates += 1;
+        let mut stats = self.update_critics(batch, rng, pool);
+        let mut shared = None;
+        if self.updates % self.cfg.actor_every as u64 == 0 {
+            let (a, s, certs) = self.update_actor_and_shield(batch, rng, pool);
+            stats.actor_loss = Some(a);
+            stats.shield_loss = s;
+            shared = certs;
+        }
+        if self.cfg.certificate && self.updates % self.cfg.multiplier_every as u64 == 0 {
+            let (l, mean) = self.update_multiplier(batch, shared, rng);
+            stats.multiplier_loss = Some(l);
+            stats.mean_lambda = Some(mean);
+        }
+        // Polyak targets after every critic update (τ = 0.005).
+        let tau = self.cfg.tau;
+        for k in 0..2 {
+            self.q_target[k].polyak_from(&self.q[k], tau);
+        }
+        if self.cfg.certificate {
+            self.drc_target.polyak_from(&self.drc, tau);
+        }
+        stats
+    }
+
+    /// Twin Q (SAC) and DRC (eq. 12) on one batch, side by side.
+    fn update_critics(&mut self, batch: &Batch, rng: &mut Rng, pool: &Pool) -> UpdateStats {
+        let n = batch.n;
+        let (o, a_dim, rows) = (self.obs_dim, self.act_dim, self.rows);
+        let cfg = &self.cfg;
+        let obs = Matrix::from_vec(n, o, batch.obs.clone());
+        let next_obs = Matrix::from_vec(n, o, batch.next_obs.clone());
+        let act = Matrix::from_vec(n, a_dim, batch.act.clone());
+        // Noise, drawn here in a fixed order: a' ~ π(s'), a'_h ~ π_h(s'), ε of ζ'.
+        let eps_pi: Vec<f32> = (0..n * a_dim).map(|_| standard_normal(rng)).collect();
+        let (eps_h, eps_z): (Vec<f32>, Vec<f32>) = if cfg.certificate {
+            (
+                (0..n * a_dim).map(|_| standard_normal(rng)).collect(),
+                (0..n * rows).map(|_| standard_normal(rng)).collect(),
+            )
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let alpha = self.alpha();
+        let x = critic_input(&obs, &act);
+
+        // --- SAC target: y_q = r' + γ(1−d)(min_k Q'_k(s', a') − α log π(a'|s'))
+        let mut next_pi = PolicySample::default();
+        self.actor.sample_with(&next_obs, &eps_pi, &mut next_pi);
+        let x_next = critic_input(&next_obs, &next_pi.action);
+        let (q_t0, q_t1) = {
+            let (t0, t1) = (&self.q_target[0], &self.q_target[1]);
+            pool.join(
+                || t0.forward(&x_next, &mut MlpCache::default()).clone(),
+                || t1.forward(&x_next, &mut MlpCache::default()).clone(),
+            )
+        };
+        let mut y_q = Matrix::zeros(n, 1);
+        for b in 0..n {
+            let r = cfg.reward_scale * batch.reward[b] + cfg.alive_bonus;
+            let soft = q_t0.get(b, 0).min(q_t1.get(b, 0)) - alpha * next_pi.log_prob[b];
+            y_q.set(b, 0, r + cfg.gamma * (1.0 - batch.terminal[b]) * soft);
+        }
+
+        // --- DRC target (eq. 7): a'_h ~ π_h(s'), ζ' from the TARGET DRC, h = h(s') scaled
+        let mut y_z = Matrix::zeros(n, rows);
+        if cfg.certificate {
+            let mut next_h = PolicySample::default();
+            self.shield_policy
+                .sample_with(&next_obs, &eps_h, &mut next_h);
+            let mut tc = DrcCache::default();
+            self.drc_target
+                .forward(&critic_input(&next_obs, &next_h.action), &mut tc);
+            for b in 0..n {
+                let terminal = batch.terminal[b] > 0.5;
+                for r in 0..rows {
+                    let h = scale_constraint(
+                        batch.h[b * rows + r],
+                        cfg.constraint_scale,
+                        cfg.constraint_offset,
+                    );
+                    let zeta = target_sample(
+                        tc.mu.get(b, r),
+                        tc.log_std.get(b, r).exp(),
+                        eps_z[b * rows + r],
+                        cfg.target_noise_clip,
+                    );
+                    y_z.set(b, r, reachability_target(h, zeta, cfg.gamma, terminal));
+                }
+            }
+        }
+
+        // --- gradient steps, side by side: Q1, Q2, DRC
+        let lr = self.critic_schedule.lr(self.q_opt[0].steps());
+        let clip = cfg.grad_clip;
+        let certificate = cfg.certificate;
+        let target_clip = cfg.target_clip;
+        let mut q_losses = [0.0f32; 2];
+        let mut drc_l = 0.0f32;
+        {
+            let [q0, q1] = &mut self.q;
+            let [o0, o1] = &mut self.q_opt;
+            let (l0, l1) = q_losses.split_at_mut(1);
+            let (x, y_q, y_z) = (&x, &y_q, &y_z);
+            let mut jobs: Vec<ScopedJob<'_>> = vec![
+                Box::new(move || l0[0] = q_step(q0, o0, x, y_q, lr, clip)),
+                Box::new(move || l1[0] = q_step(q1, o1, x, y_q, lr, clip)),
+            ];
+            if certificate {
+                let (drc, opt, out) = (&mut self.drc, &mut self.drc_opt, &mut drc_l);
+                jobs.push(Box::new(move || {
+                    // eq. 12 (DSAC-style): mean (μ−y)²/(2 sg(σ)²) + (sg(μ)−y_b)²/(2σ²) + log σ
+                    let mut c = DrcCache::default();
+                    drc.forward(x, &mut c);
+                    let (mut d_mu, mut d_ls) = (Matrix::default(), Matrix::default());
+                    *out = drc_loss(&c, y_z, target_clip, &mut d_mu, &mut d_ls);
+                    let mut g = drc.zero_grads();
+                    drc.backward(&mut c, &d_mu, &d_ls, Some(&mut g));
+                    clip_grad_norm(&mut g.tensors_mut(), clip);
+                    opt.set_lr(lr);
+                    opt.step(&mut drc.params_mut(), &g.tensors());
+                }));
+            }
+            pool.run(jobs);
+        }
+        UpdateStats {
+            q_loss: 0.5 * (q_losses[0] + q_losses[1]),
+            drc_loss: drc_l,
+            ..Default::default()
+        }
+    }
+
+    /// eq. 19 (main policy, λ fixed), eq. 17 (shield policy, no entropy) and the α loss.
+    /// Returns the actor loss, the shield loss and the certificates `(Z_h, Z_π)` of this batch
+    /// for the multiplier.
+    fn update_actor_and_shield(
+        &mut self,
+        batch: &Batch,
+        rng: &mut Rng,
+        pool: &Pool,
+    ) -> (f32, Option<f32>, Option<Certificates>) {
+        let n = batch.n;
+        let (o, a_dim) = (self.obs_dim, self.act_dim);
+        let obs = Matrix::from_vec(n, o, batch.obs.clone());
+        let eps_pi: Vec<f32> = (0..n * a_dim).map(|_| standard_normal(rng)).collect();
+        let eps_h: Vec<f32> = if self.cfg.certificate {
+            (0..n * a_dim).map(|_| standard_normal(rng)).collect()
+        } else {
+            Vec::new()
+        };
+        // one randomly chosen critic in the actor loss (the authors' code)
+        let k = rng.random_range(0..2usize);
+        let alpha = self.alpha();
+        let phi = self.cfg.phi_inv_beta;
+        let certificate = self.cfg.certificate;
+        let inv_n = 1.0 / n as f32;
+
+        // Phase 1, side by side: the actor's sample through Q_k and the DRC at (s, a);
+        // the shield's sample through the DRC at (s, a_h) (serves eq. 17, Z_h and λ's mask).
+        let mut pi = PolicySample::default();
+        let mut q_cache = MlpCache::default();
+        let mut pi_drc = DrcCache::default();
+        let mut sh = PolicySample::default();
+        let mut sh_drc = DrcCache::default();
+        let (q_values, d_a_q) = {
+            let (actor, qk, drc, shield) =
+                (&self.actor, &self.q[k], &self.drc, &self.shield_policy);
+            let (obs, eps_pi, eps_h) = (&obs, &eps_pi, &eps_h);
+            let (pi, q_cache, pi_drc, sh, sh_drc) =
+                (&mut pi, &mut q_cache, &mut pi_drc, &mut sh, &mut sh_drc);
+            let (left, ()) = pool.join(
+                move || {
+                    actor.sample_with(obs, eps_pi, pi);
+                    let x = critic_input(obs, &pi.action);
+                    let q = qk.forward(&x, q_cache).clone();
+                    // ∂(−mean Q)/∂a: Q frozen here (input gradient only)
+                    let d_q = Matrix::from_vec(n, 1, vec![-inv_n; n]);
+                    let mut d_a = Matrix::default();
+                    qk.backward_input(q_cache, &d_q)
+                        .columns_into(o, a_dim, &mut d_a);
+                    if certificate {
+                        drc.forward(&x, pi_drc);
+                    }
+                    (q, d_a)
+                },
+                move || {
+                    if certificate {
+                        shield.sample_with(obs, eps_h, sh);
+                        drc.forward(&critic_input(obs, &sh.action), sh_drc);
+                    }
+                },
+            );
+            left
+        };
+
+        let mut certs = None;
+        let mut lambda = vec![0.0f32; n];
+        let (mut d_mu_pi, mut d_ls_pi, mut d_mu_h, mut d_ls_h) = (
+            Matrix::default(),
+            Matrix::default(),
+            Matrix::default(),
+            Matrix::default(),
+        );
+        if certificate {
+            let z_h = z_beta_batch(&sh_drc, phi, None, &mut d_mu_h, &mut d_ls_h);
+            let mut mc = MultiplierCache::default();
+            self.multiplier.forward(&obs, &z_h, &mut mc);
+            lambda.copy_from_slice(&mc.lambda); // λ(s) fixed in this step (eq. 19)
+            let z_pi = z_beta_batch(&pi_drc, phi, Some(&lambda), &mut d_mu_pi, &mut d_ls_pi);
+            certs = Some(Certificates { z_h, z_pi });
+        }
+
+        // Losses (values) ------------------------------------------------------------
+        let mut actor_loss = 0.0f64;
+        for b in 0..n {
+            actor_loss += f64::from(alpha * pi.log_prob[b] - q_values.get(b, 0));
+        }
+        actor_loss /= n as f64;
+        let mut shield_loss = None;
+        if let Some(c) = &certs {
+            let penalty: f64 = (0..n)
+                .map(|b| f64::from(lambda[b] * c.z_pi[b]))
+                .sum::<f64>()
+                / n as f64;
+            actor_loss += penalty; // eq. 19: + mean λ(s)·Z_β(s, a; π_h)
+            shield_loss =
+                Some((c.z_h.iter().map(|&z| f64::from(z)).sum::<f64>() / n as f64) as f32);
+            // eq. 17
+        }
+
+        // Phase 2, side by side: actor backward (Q and λ·Z_β paths) and shield backward.
+        let lr = self.actor_schedule.lr(self.actor_opt.steps());
+        let clip = self.cfg.grad_clip;
+        {
+            let (actor, actor_opt, shield, shield_opt, drc) = (
+                &mut self.actor,
+                &mut self.actor_opt,
+                &mut self.shield_policy,
+                &mut self.shield_opt,
+                &self.drc,
+            );
+            let (pi, pi_drc, sh, sh_drc) = (&mut pi, &mut pi_drc, &mut sh, &mut sh_drc);
+            let (d_a_q, d_mu_pi, d_ls_pi, d_mu_h, d_ls_h) =
+                (&d_a_q, &d_mu_pi, &d_ls_pi, &d_mu_h, &d_ls_h);
+            pool.join(
+                move || {
+                    let mut d_a = d_a_q.clone();
+                    if certificate {
+                        let mut d_z = Matrix::default();
+                        drc.backward(pi_drc, d_mu_pi, d_ls_pi, None)
+                            .columns_into(o, a_dim, &mut d_z);
+                        for (x, &y) in d_a.as_mut_slice().iter_mut().zip(d_z.as_slice()) {
+                            *x += y;
+                        }
+                    }
+                    let mut g = actor.net.zero_grads();
+                    actor.backward(pi, &d_a, &vec![alpha * inv_n; n], &mut g);
+                    clip_grad_norm(&mut g.tensors_mut(), clip);
+                    actor_opt.set_lr(lr);
+                    actor_opt.step(&mut actor.net.params_mut(), &g.tensors());
+                },
+                move || {
+                    if certificate {
+                        let mut d_a = Matrix::default();
+                        drc.backward(sh_drc, d_mu_h, d_ls_h, None)
+                            .columns_into(o, a_dim, &mut d_a);
+                        let mut g = shield.net.zero_grads();
+                        shield.backward(sh, &d_a, &vec![0.0; n], &mut g); // no entropy term
+                        clip_grad_norm(&mut g.tensors_mut(), clip);
+                        shield_opt.set_lr(lr);
+                        shield_opt.step(&mut shield.net.params_mut(), &g.tensors());
+                    }
+                },
+            );
+        }
+
+        // α: J(α) = mean(−log α·(log π + H̄)); d/d log α = −mean(log π + H̄)
+        let target_entropy = self.cfg.target_entropy.unwrap_or(-(a_dim as f32));
+        let g_alpha = -(pi
+            .log_prob
+            .iter()
+            .map(|&l| f64::from(l + target_entropy))
+            .sum::<f64>()
+            / n as f64) as f32;
+        let mut la = [self.log_alpha];
+        self.alpha_opt.step(&mut [&mut la[..]], &[&[g_alpha][..]]);
+        self.log_alpha = la[0];
+        (actor_loss as f32, shield_loss, certs)
+    }
+
+    /// The multiplier's two-part loss (see `multiplier`); reuses this batch's certificates from
+    /// the actor step when it ran on the same update. Returns (loss, mean λ).
+    fn update_multiplier(
+        &mut self,
+        batch: &Batch,
+        shared: Option<Certificates>,
+        rng: &mut Rng,
+    ) -> (f32, f32) {
+        let n = batch.n;
+        let obs = Matrix::from_vec(n, self.obs_dim, batch.obs.clone());
+        let certs = match shared {
+            Some(c) => c,
+            None => self.certificates(&obs, rng),
+        };
+        let cfg = MultiplierLossConfig {
+            lambda_max: self.cfg.lambda_max,
+            clamp_low: self.cfg.multiplier_clamp_low,
+            clamp_high: self.cfg.multiplier_clamp_high,
+        };
+        let mut mc = MultiplierCache::default();
+        self.multiplier.forward(&obs, &certs.z_h, &mut mc);
+        let mut g = self.multiplier.net.zero_grads();
+        let loss = self
+            .multiplier
+            .loss_backward(&mut mc, &certs.z_h, &certs.z_pi, &cfg, &mut g);
+        clip_grad_norm(&mut g.tensors_mut(), self.cfg.grad_clip);
+        self.multiplier_opt
+            .set_lr(self.multiplier_schedule.lr(self.multiplier_opt.steps()));
+        self.multiplier_opt
+            .step(&mut self.multiplier.net.params_mut(), &g.tensors());
+        let mean = mc.lambda.iter().map(|&l| f64::from(l)).sum::<f64>() / n as f64;
+        (loss, mean as f32)
+    }
+
+    /// `Z_h = Z_β(s, a_h ~ π_h)` and `Z_π = Z_β(s, a ~ π)` for a batch.
+    fn certificates(&self, obs: &Matrix, rng: &mut Rng) -> Certificates {
+        let mut s = PolicySample::default();
+        let (mut c, mut d1, mut d2) = (DrcCache::default(), Matrix::default(), Matrix::default());
+        self.shield_policy.sample(obs, rng, &mut s);
+        self.drc.forward(&critic_input(obs, &s.action), &mut c);
+        let z_h = z_beta_batch(&c, self.cfg.phi_inv_beta, None, &mut d1, &mut d2);
+        self.actor.sample(obs, rng, &mut s);
+        self.drc.forward(&critic_input(obs, &s.action), &mut c);
+        let z_pi = z_beta_batch(&c, self.cfg.phi_inv_beta, None, &mut d1, &mut d2);
+        Certificates { z_h, z_pi }
+    }
+
+    // ------------------------------------------------------------ acting
+
+    /// Training action for one observation: `a ~ π(s)`; with the shield on, the switch replaces
+    /// it by the deterministic `π_h(s)` when `Z_β(s, a; π_h) > train_threshold`. Returns the
+    /// executed action and whether the switch intervened.
+    pub fn act(&self, obs: &[f32], rng: &mut Rng) -> (Vec<f32>, bool) {
+        let o = Matrix::from_vec(1, self.obs_dim, obs.to_vec());
+        let mut s = PolicySample::default();
+        self.actor.sample(&o, rng, &mut s);
+        if !(self.cfg.shield && self.cfg.certificate) {
+            return (s.action.into_vec(), false);
+        }
+        let z = self.z_beta(&o, &s.action);
+        let shield = self
+            .shield_policy
+            .deterministic(&o, &mut MlpCache::default());
+        let (out, mask) = switch(&s.action, &z, self.cfg.train_threshold, &shield);
+        (out.into_vec(), mask[0])
+    }
+
+    /// Actions `a ~ π(s)` for a batch (model rollouts use the stochastic main policy).
+    pub fn sample_actions(&self, obs: &Matrix, rng: &mut Rng) -> Matrix {
+        let mut s = PolicySample::default();
+        self.actor.sample(obs, rng, &mut s);
+        s.action
+    }
+
+    /// `Z_β(s, a)` per row of the batch (max over constraint rows).
+    pub fn z_beta(&self, obs: &Matrix, act: &Matrix) -> Vec<f32> {
+        let (mut c, mut d1, mut d2) = (DrcCache::default(), Matrix::default(), Matrix::default());
+        self.drc.forward(&critic_input(obs, act), &mut c);
+        z_beta_batch(&c, self.cfg.phi_inv_beta, None, &mut d1, &mut d2)
+    }
+}
+
+/// The certificates of one batch: `Z_h` (shield actions) and `Z_π` (main-policy actions).
+#[derive(Clone, Debug)]
+struct Certificates {
+    z_h: Vec<f32>,
+    z_pi: Vec<f32>,
+}
+
+/// One Q-critic MSE step; returns the loss.
+fn q_step(q: &mut Mlp, opt: &mut Adam, x: &Matrix, y: &Matrix, lr: f32, clip: f32) -> f32 {
+    let mut cache = MlpCache::default();
+    let mut d = Matrix::default();
+    let pred = q.forward(x, &mut cache);
+    let loss = mse_loss(pred, y, &mut d);
+    let mut g = q.zero_grads();
+    q.backward(&mut cache, &d, &mut g);
+    clip_grad_norm(&mut g.tensors_mut(), clip);
+    opt.set_lr(lr);
+    opt.step(&mut q.params_mut(), &g.tensors());
+    loss
+}
+
+/// The training switch: row `b` of `actions` is replaced by row `b` of `shield_actions` exactly
+/// when `z[b] > threshold`. Returns the executed actions and the replaced-row mask.
+pub fn switch(
+    actions: &Matrix,
+    z: &[f32],
+    threshold: f32,
+    shield_actions: &Matrix,
+) -> (Matrix, Vec<bool>) {
+    let mut out = actions.clone();
+    let mask: Vec<bool> = z.iter().map(|&z| z > threshold).collect();
+    for (b, &m) in mask.iter().enumerate() {
+        if m {
+            out.row_mut(b).copy_from_slice(shield_actions.row(b));
+        }
+    }
+    (out, mask)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::buffer::ReplayBuffer;
+    use crate::seeds::{Seeds, Stream};
+
+    #[test]
+    fn switch_replaces_exactly_the_rows_above_threshold() {
+        let a = Matrix::from_vec(4, 2, vec![1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 4.0, 4.0]);
+        let s = Matrix::from_vec(4, 2, vec![-1.0, -1.0, -2.0, -2.0, -3.0, -3.0, -4.0, -4.0]);
+        // threshold −0.1: 0.5 > −0.1 yes; −0.1 > −0.1 no (not strictly above); −0.05 yes; −3 no
+        let (out, mask) = switch(&a, &[0.5, -0.1, -0.05, -3.0], -0.1, &s);
+        assert_eq!(mask, vec![true, false, true, false]);
+        assert_eq!(
+            out.as_slice(),
+            &[-1.0, -1.0, 2.0, 2.0, -3.0, -3.0, 4.0, 4.0]
+        );
+    }
+
+    fn tiny(certificate: bool) -> (DrpoAgent, Batch) {
+        let mut cfg =
+            TrainConfig::resolve("quick", "cartpole-move", &["hidden=16".into()]).unwrap();
+        cfg.certificate = certificate;
+        cfg.shield = certificate;
+        cfg.resolve_derived(1);
+        let mut rng = Seeds::new(0).rng(Stream::Init);
+        let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 100, &mut rng);
+        let mut buf = ReplayBuffer::new(4, 1, 4, 64);
+        for i in 0..32 {
+            let x = i as f32 / 32.0;
+            buf.push(
+                &[x, -x, 0.1, 0.0],
+                &[x - 0.5],
+                x * x,
+                &[x - 0.9, -0.2, -x - 0.9, -0.2],
+                &[x + 0.01, -x, 0.1, 0.0],
+                i == 31,
+            );
+        }
+        let batch = buf.sample(16, &mut rng);
+        (agent, batch)
+    }
+
+    #[test]
+    fn updates_are_deterministic_across_thread_counts_and_change_every_network() {
+        let (mut a1, batch) = tiny(true);
+        let mut a2 = a1.clone();
+        let before = a1.clone();
+        let (p1, p2) = (Pool::new(1), Pool::new(2));
+        let (mut r1, mut r2) = (
+            Seeds::new(1).rng(Stream::Update),
+            Seeds::new(1).rng(Stream::Update),
+        );
+        for _ in 0..10 {
+            let s1 = a1.update(&batch, &mut r1, &p1);
+            let s2 = a2.update(&batch, &mut r2, &p2);
+            assert_eq!(s1, s2);
+            assert!(s1.q_loss.is_finite() && s1.drc_loss.is_finite());
+        }
+        assert_eq!(a1, a2);
+        assert_ne!(a1.actor, before.actor);
+        assert_ne!(a1.shield_policy, before.shield_policy);
+        assert_ne!(a1.drc, before.drc);
+        assert_ne!(a1.multiplier, before.multiplier);
+        assert_ne!(a1.q, before.q);
+        assert_ne!(a1.log_alpha, before.log_alpha);
+    }
+
+    #[test]
+    fn certificate_off_leaves_the_safety_networks_alone() {
+        let (mut a, batch) = tiny(false);
+        let before = a.clone();
+        let pool = Pool::new(1);
+        let mut rng = Seeds::new(1).rng(Stream::Update);
+        for _ in 0..10 {
+            a.update(&batch, &mut rng, &pool);
+        }
+        assert_eq!(a.drc, before.drc);
+        assert_eq!(a.shield_policy, before.shield_policy);
+        assert_eq!(a.multiplier, before.multiplier);
+        assert_ne!(a.actor, before.actor);
+        let (_, intervened) = a.act(&[0.0; 4], &mut rng);
+        assert!(!intervened);
+    }
+
+    #[test]
+    fn shield_policy_starts_as_a_copy_of_the_actor() {
+        let (a, _) = tiny(true);
+        assert_eq!(a.shield_policy, a.actor);
+    }
+}

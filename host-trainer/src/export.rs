@@ -1,0 +1,163 @@
+//! The f32 bundle of the current networks, written with `shield_core::write_bundle` in exactly the
+//! layout of `interfaces.md`: DRC trunk + μ head + log-σ head; shield and main policies keep only
+//! their pre-tanh means (the first `act_dim` rows of the last layer). The observation normaliser
+//! is the identity (the agent networks see raw observations). The int8 calibrated export is a
+//! later issue.
+//!
+//! What we evaluate is what we flash: `experiment::evaluate` runs the line search through
+//! `Bundle::parse` + `filter` on these bytes.
+
+use crate::agents::DrpoAgent;
+use crate::config::TrainConfig;
+use crate::drc::normal_cdf;
+use crate::nn::{Activation, Mlp};
+use anyhow::{anyhow, bail, Result};
+use shield_core::{BundleParts, Header, Layer, Network, Precision, Provenance, Rounding, Tensors};
+
+/// Little-endian bytes of one layer (weights, bias), possibly cut to the first `rows` outputs.
+struct LayerBytes {
+    n_in: u16,
+    n_out: u16,
+    relu: bool,
+    weights: Vec<u8>,
+    bias: Vec<u8>,
+}
+
+fn le(xs: &[f32]) -> Vec<u8> {
+    xs.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// The layers of `net`, the last cut to its first `keep` outputs (policies: means only).
+fn mlp_bytes(net: &Mlp, keep: Option<usize>, name: &str) -> Result<Vec<LayerBytes>> {
+    let n = net.layers.len();
+    let mut out = Vec::with_capacity(n);
+    for (l, (layer, act)) in net.layers.iter().zip(&net.activations).enumerate() {
+        let relu = match act {
+            Activation::Relu => true,
+            Activation::Identity => false,
+            other => bail!("export {name}: layer {l} has activation {other:?}; a bundle holds ReLU or identity only"),
+        };
+        let (n_out, n_in) = layer.w.shape();
+        let rows = if l + 1 == n {
+            keep.unwrap_or(n_out).min(n_out)
+        } else {
+            n_out
+        };
+        out.push(LayerBytes {
+            n_in: u16::try_from(n_in).map_err(|_| anyhow!("export {name}: layer {l} too wide"))?,
+            n_out: u16::try_from(rows).map_err(|_| anyhow!("export {name}: layer {l} too wide"))?,
+            relu,
+            weights: le(&layer.w.as_slice()[..rows * n_in]),
+            bias: le(&layer.b[..rows]),
+        });
+    }
+    Ok(out)
+}
+
+fn network(layers: &[LayerBytes]) -> Result<Network<'_>> {
+    let mut v = heapless::Vec::new();
+    for l in layers {
+        v.push(Layer {
+            n_in: l.n_in,
+            n_out: l.n_out,
+            relu: l.relu,
+            tensors: Tensors::F32 {
+                weights: &l.weights,
+                bias: &l.bias,
+            },
+        })
+        .map_err(|_| anyhow!("export: more than {} layers", shield_core::MAX_LAYERS))?;
+    }
+    Ok(Network {
+        input_scale: 1.0,
+        input_zero: 0,
+        layers: v,
+    })
+}
+
+fn hv<const N: usize>(xs: &[f32], what: &str) -> Result<heapless::Vec<f32, N>> {
+    heapless::Vec::from_slice(xs).map_err(|_| {
+        anyhow!(
+            "export: {what} has {} values, the bundle holds at most {N}",
+            xs.len()
+        )
+    })
+}
+
+/// Where the exported networks came from.
+#[derive(Clone, Debug)]
+pub struct ExportInfo<'a> {
+    /// Task name.
+    pub task: &'a str,
+    /// Action bounds.
+    pub act_low: &'a [f32],
+    /// Action bounds.
+    pub act_high: &'a [f32],
+    /// Real environment steps trained on.
+    pub env_steps: u64,
+    /// Source revision recorded in the bundle.
+    pub source_rev: &'a str,
+}
+
+/// An f32 bundle of `agent`'s DRC, shield policy and main policy.
+pub fn export_f32(agent: &DrpoAgent, cfg: &TrainConfig, info: &ExportInfo<'_>) -> Result<Vec<u8>> {
+    let a_dim = info.act_low.len();
+    let trunk = mlp_bytes(&agent.drc.trunk, None, "DRC trunk")?;
+    let mu = mlp_bytes(&agent.drc.mu_head, None, "DRC mean head")?;
+    let log_sigma = mlp_bytes(&agent.drc.log_std_head, None, "DRC log-sigma head")?;
+    let shield = mlp_bytes(&agent.shield_policy.net, Some(a_dim), "shield policy")?;
+    let main = mlp_bytes(&agent.actor.net, Some(a_dim), "main policy")?;
+    let obs_dim = agent.obs_dim();
+    let header = Header {
+        precision: Precision::F32,
+        rounding: Rounding::Double, // ignored for f32
+        task: heapless::String::try_from(info.task)
+            .map_err(|_| anyhow!("export: task name {:?} too long", info.task))?,
+        obs_dim: u8::try_from(obs_dim)?,
+        act_dim: u8::try_from(a_dim)?,
+        rows: u8::try_from(agent.rows())?,
+        act_low: hv(info.act_low, "act_low")?,
+        act_high: hv(info.act_high, "act_high")?,
+        obs_mean: hv(&vec![0.0; obs_dim], "obs_mean")?,
+        obs_std: hv(&vec![1.0; obs_dim], "obs_std")?,
+        log_std_min: cfg.log_std_min,
+        log_std_max: cfg.log_std_max,
+        phi_inv_beta: cfg.phi_inv_beta,
+        beta: normal_cdf(f64::from(cfg.phi_inv_beta)) as f32,
+        line_search_n: u8::try_from(cfg.line_search_n)?,
+        train_threshold: cfg.train_threshold,
+        eval_threshold: cfg.eval_threshold,
+        margin: 0.0,
+        provenance: Provenance {
+            seed: cfg.seed,
+            env_steps: info.env_steps,
+            source_rev: heapless::String::try_from(truncate(
+                info.source_rev,
+                shield_core::MAX_REVISION,
+            ))
+            .map_err(|_| anyhow!("export: revision too long"))?,
+        },
+    };
+    let parts = BundleParts {
+        header,
+        drc: shield_core::Drc {
+            trunk: network(&trunk)?,
+            mu: network(&mu)?,
+            log_sigma: network(&log_sigma)?,
+        },
+        shield: network(&shield)?,
+        main: Some(network(&main)?),
+    };
+    let mut out = vec![0u8; shield_core::encoded_len(&parts)];
+    let n = shield_core::write_bundle(&parts, &mut out).map_err(|e| anyhow!("export: {e}"))?;
+    out.truncate(n);
+    Ok(out)
+}
+
+fn truncate(s: &str, max: usize) -> &str {
+    let mut end = s.len().min(max);
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    &s[..end]
+}
