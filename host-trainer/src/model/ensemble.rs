@@ -182,7 +182,7 @@ impl Member {
             &mut w.d_raw,
             (&mut w.d_max, &mut w.d_min),
         );
-        self.net.backward(&mut w.cache, &w.d_raw, grads);
+        self.net.backward_params(&mut w.cache, &w.d_raw, grads);
         let mut g = grads.tensors();
         g.push(&w.d_max);
         g.push(&w.d_min);

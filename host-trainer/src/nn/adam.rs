@@ -71,6 +71,11 @@ impl Adam {
         self.step
     }
 
+    /// The first- and second-moment tensors (diagnostics, e.g. counting subnormals).
+    pub fn moments(&self) -> impl Iterator<Item = &[f32]> {
+        self.m.iter().chain(&self.v).map(Vec::as_slice)
+    }
+
     /// Sets the learning rate for the following steps.
     pub fn set_lr(&mut self, lr: f32) {
         self.config.lr = lr;

@@ -198,6 +198,12 @@ pub fn gemm(
     if m == 0 || n == 0 {
         return;
     }
+    if m == 1 || n == 1 || k <= 1 {
+        // Skinny products (a critic's 1-wide output layer, outer products) run at a few GFLOP/s in
+        // sgemm's packed 8x8 kernel; plain vectorisable loops are 2-10x faster for them.
+        skinny(m, k, n, alpha, a, op_a, b, op_b, beta, c);
+        return;
+    }
     // Row-major strides of op(X): stored N is (rows: ld, cols: 1); stored T swaps them.
     let (rsa, csa) = match op_a {
         Op::N => (k as isize, 1),
@@ -229,6 +235,96 @@ pub fn gemm(
     }
 }
 
+/// [`gemm`] for `m == 1`, `n == 1` or `k <= 1`, with a fixed summation order.
+#[allow(clippy::too_many_arguments)]
+fn skinny(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    op_a: Op,
+    b: &[f32],
+    op_b: Op,
+    beta: f32,
+    c: &mut [f32],
+) {
+    let c = &mut c[..m * n];
+    if beta == 0.0 {
+        c.fill(0.0);
+    } else if beta != 1.0 {
+        c.iter_mut().for_each(|v| *v *= beta);
+    }
+    if k == 0 {
+        return;
+    }
+    if k == 1 {
+        // Outer product: op(A) is the m-vector a, op(B) the n-vector b, whatever the transposition.
+        for (i, row) in c.chunks_exact_mut(n).enumerate() {
+            axpy(alpha * a[i], &b[..n], row);
+        }
+    } else if n == 1 {
+        // op(B) is the k-vector b either way.
+        let b = &b[..k];
+        match op_a {
+            Op::N => {
+                for (i, ci) in c.iter_mut().enumerate() {
+                    *ci += alpha * dot(&a[i * k..(i + 1) * k], b);
+                }
+            }
+            Op::T => {
+                for (p, &bp) in b.iter().enumerate() {
+                    axpy(alpha * bp, &a[p * m..(p + 1) * m], c);
+                }
+            }
+        }
+    } else {
+        // m == 1: op(A) is the k-vector a either way.
+        let a = &a[..k];
+        match op_b {
+            Op::N => {
+                for (p, &ap) in a.iter().enumerate() {
+                    axpy(alpha * ap, &b[p * n..(p + 1) * n], c);
+                }
+            }
+            Op::T => {
+                for (j, cj) in c.iter_mut().enumerate() {
+                    *cj += alpha * dot(&b[j * k..(j + 1) * k], a);
+                }
+            }
+        }
+    }
+}
+
+/// `y += alpha * x`.
+fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
+    y.iter_mut().zip(x).for_each(|(y, &x)| *y += alpha * x);
+}
+
+/// Dot product with eight running sums, so the compiler can keep them in one vector register.
+fn dot(x: &[f32], y: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (xc, yc) = (x.chunks_exact(8), y.chunks_exact(8));
+    let tail: f32 = xc
+        .remainder()
+        .iter()
+        .zip(yc.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (xs, ys) in xc.zip(yc) {
+        for l in 0..8 {
+            acc[l] += xs[l] * ys[l];
+        }
+    }
+    let pairs = [
+        acc[0] + acc[4],
+        acc[1] + acc[5],
+        acc[2] + acc[6],
+        acc[3] + acc[7],
+    ];
+    (pairs[0] + pairs[2]) + (pairs[1] + pairs[3]) + tail
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -258,8 +354,20 @@ mod tests {
     }
 
     #[test]
-    fn gemm_matches_naive_for_every_transpose() {
-        let (m, k, n) = (5, 7, 3);
+    fn gemm_matches_naive_for_every_transpose_and_shape() {
+        for (m, k, n) in [
+            (5, 7, 3),
+            (1, 19, 6),
+            (6, 19, 1),
+            (5, 1, 4),
+            (1, 1, 1),
+            (9, 0, 2),
+        ] {
+            check_gemm(m, k, n);
+        }
+    }
+
+    fn check_gemm(m: usize, k: usize, n: usize) {
         let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
         let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.91).cos()).collect();
         for ta in [Op::N, Op::T] {
@@ -268,12 +376,15 @@ mod tests {
                 let mut c = vec![f32::NAN; m * n];
                 gemm(m, k, n, 1.0, &a, ta, &b, tb, 0.0, &mut c);
                 for (x, y) in c.iter().zip(&want) {
-                    assert!((x - y).abs() < 1e-5, "{ta:?}{tb:?}: {x} vs {y}");
+                    assert!((x - y).abs() < 1e-5, "{m}x{k}x{n} {ta:?}{tb:?}: {x} vs {y}");
                 }
                 // beta = 1 accumulates.
                 gemm(m, k, n, 1.0, &a, ta, &b, tb, 1.0, &mut c);
                 for (x, y) in c.iter().zip(&want) {
-                    assert!((x - 2.0 * y).abs() < 1e-5);
+                    assert!(
+                        (x - 2.0 * y).abs() < 1e-5,
+                        "{m}x{k}x{n} {ta:?}{tb:?} beta 1"
+                    );
                 }
             }
         }

@@ -122,13 +122,19 @@ impl Mlp {
         d_out: &Matrix,
         grads: &mut MlpGrads,
     ) -> &'c Matrix {
-        self.backward_impl(cache, d_out, Some(grads))
+        self.backward_impl(cache, d_out, Some(grads), true)
+    }
+
+    /// Like [`backward`](Self::backward) but skips the input gradient of the first layer (a critic's
+    /// own update needs no `d loss / d [s, a]`; saves one product).
+    pub fn backward_params(&self, cache: &mut MlpCache, d_out: &Matrix, grads: &mut MlpGrads) {
+        self.backward_impl(cache, d_out, Some(grads), false);
     }
 
     /// Like [`backward`](Self::backward) but computes only the input gradient, skipping the parameter
     /// gradients (the actor loss through a critic that is not being trained in that step).
     pub fn backward_input<'c>(&self, cache: &'c mut MlpCache, d_out: &Matrix) -> &'c Matrix {
-        self.backward_impl(cache, d_out, None)
+        self.backward_impl(cache, d_out, None, true)
     }
 
     fn backward_impl<'c>(
@@ -136,6 +142,7 @@ impl Mlp {
         cache: &'c mut MlpCache,
         d_out: &Matrix,
         mut grads: Option<&mut MlpGrads>,
+        input_grad: bool,
     ) -> &'c Matrix {
         let n = self.layers.len();
         assert_eq!(cache.a.len(), n, "Mlp::backward before forward");
@@ -164,8 +171,10 @@ impl Mlp {
             if let Some(g) = grads.as_deref_mut() {
                 self.layers[l].backward_params(input, &cache.d, &mut g.layers[l]);
             }
-            self.layers[l].backward_input(&cache.d, &mut cache.d_next);
-            std::mem::swap(&mut cache.d, &mut cache.d_next);
+            if l > 0 || input_grad {
+                self.layers[l].backward_input(&cache.d, &mut cache.d_next);
+                std::mem::swap(&mut cache.d, &mut cache.d_next);
+            }
         }
         &cache.d
     }
@@ -299,6 +308,11 @@ mod tests {
                 "input",
             );
         }
+        // backward_params accumulates the same parameter gradients.
+        let mut g2 = mlp.zero_grads();
+        mlp.forward(&x, &mut cache);
+        mlp.backward_params(&mut cache, &c, &mut g2);
+        assert_eq!(g2, grads);
         // backward_input returns the same input gradient and leaves grads alone.
         let before = grads.clone();
         mlp.forward(&x, &mut cache);

@@ -14,6 +14,8 @@
 //!     [`MlpGrads`] and returns `d loss / d input` (e.g. the action part of a critic's input gradient
 //!     for the actor loss; use [`Matrix::columns_into`] to cut it out).
 //!   - `mlp.backward_input(&mut cache, &d_out) -> &Matrix`: input gradient only (frozen critic).
+//!   - `mlp.backward_params(&mut cache, &d_out, &mut grads)`: parameter gradients only (a critic's own
+//!     update; skips the first layer's input-gradient product).
 //!   - `grads.zero()` is `zero_grad`; `mlp.params()` / `mlp.params_mut()` / `grads.tensors()` /
 //!     `grads.tensors_mut()` give the tensors in one fixed order (`w0, b0, w1, b1, ...`).
 //!   - `mlp.copy_from(&other)` (shield policy initialised as a copy of the actor),
@@ -73,6 +75,6 @@ pub use linear::{Linear, LinearGrads};
 pub use loss::mse_loss;
 pub use matrix::{gemm, Matrix, Op};
 pub use mlp::{Mlp, MlpCache, MlpGrads};
-pub use params::{clip_grad_norm, copy_params, polyak_update};
+pub use params::{clip_grad_norm, copy_params, count_subnormal, polyak_update};
 pub use pool::{Pool, ScopedJob};
 pub use schedule::CosineSchedule;

@@ -48,6 +48,15 @@ pub fn clip_grad_norm(grads: &mut [&mut [f32]], max_norm: f32) -> f32 {
     norm as f32
 }
 
+/// Number of subnormal values (nonzero, below `f32::MIN_POSITIVE` in magnitude) in the tensors;
+/// used by the benchmark to show whether a run meets denormals at all.
+pub fn count_subnormal<'a>(tensors: impl IntoIterator<Item = &'a [f32]>) -> usize {
+    tensors
+        .into_iter()
+        .map(|t| t.iter().filter(|v| v.is_subnormal()).count())
+        .sum()
+}
+
 fn check_shapes(target: &[&mut [f32]], source: &[&[f32]], what: &str) {
     assert_eq!(
         target.len(),
@@ -79,6 +88,12 @@ mod tests {
         let mut c = [0.3f32, 0.4];
         assert_eq!(clip_grad_norm(&mut [&mut c], 1.0), 0.5);
         assert_eq!(c, [0.3, 0.4]);
+    }
+
+    #[test]
+    fn counts_only_subnormals() {
+        let t = [0.0f32, 1e-39, -1e-40, f32::MIN_POSITIVE, 1.0];
+        assert_eq!(count_subnormal([&t[..], &t[1..2]]), 3);
     }
 
     #[test]
