@@ -1,0 +1,425 @@
+//! `Bundle::parse`: framing, CRC, postcard decode, then every semantic check, once.
+//!
+//! After this succeeds the evaluators may index tensors without checks failing: all byte counts,
+//! shapes, ranges and the accumulator bound were proven here.
+
+use super::{
+    Bundle, BundleParts, Header, I8Output, Network, Precision, Tensors, CRC_LEN, FORMAT_VERSION,
+    MAGIC, MAX_ACT, MAX_LAYERS, MAX_OBS, MAX_ROWS, MAX_WIDTH, PREAMBLE_LEN,
+};
+use crate::crc::crc32;
+use crate::error::{BundleError as E, Field, NetId, Tensor};
+
+/// Total length (preamble + body + CRC) that the preamble of `bytes` declares.
+///
+/// Use it to cut a bundle out of a larger flash region before [`Bundle::parse`], which insists on
+/// the exact slice.
+///
+/// # Errors
+/// [`E::TooShort`], [`E::BadMagic`], [`E::UnsupportedVersion`].
+pub fn bundle_len(bytes: &[u8]) -> Result<usize, E> {
+    let (magic, version, body_len) = match (bytes.get(0..4), bytes.get(4..6), bytes.get(6..10)) {
+        (Some(m), Some(v), Some(l)) if bytes.len() >= PREAMBLE_LEN + CRC_LEN => (m, v, l),
+        _ => {
+            return Err(E::TooShort {
+                len: sat_u32(bytes.len()),
+            })
+        }
+    };
+    if magic != MAGIC {
+        return Err(E::BadMagic);
+    }
+    let version = u16::from_le_bytes([v_at(version, 0), v_at(version, 1)]);
+    if version != FORMAT_VERSION {
+        return Err(E::UnsupportedVersion { found: version });
+    }
+    let body_len = u32::from_le_bytes([
+        v_at(body_len, 0),
+        v_at(body_len, 1),
+        v_at(body_len, 2),
+        v_at(body_len, 3),
+    ]);
+    // usize is at least 32 bits on every target we build; saturate rather than wrap on 16-bit.
+    Ok((body_len as usize).saturating_add(PREAMBLE_LEN + CRC_LEN))
+}
+
+fn v_at(b: &[u8], i: usize) -> u8 {
+    b.get(i).copied().unwrap_or(0)
+}
+
+fn sat_u32(n: usize) -> u32 {
+    u32::try_from(n).unwrap_or(u32::MAX)
+}
+
+impl<'a> Bundle<'a> {
+    /// Parse and validate a bundle borrowed from `bytes` (typically flash). Weight tensors stay
+    /// in `bytes`; only the header and small layer descriptors are copied.
+    ///
+    /// # Errors
+    /// One [`crate::BundleError`] variant per failed check, in this order: framing (size, magic,
+    /// version, length, CRC), decode, header, then each network (trunk, μ head, log-σ head,
+    /// shield, main) layer by layer.
+    pub fn parse(bytes: &'a [u8]) -> Result<Bundle<'a>, E> {
+        let total = bundle_len(bytes)?;
+        if total > bytes.len() {
+            return Err(E::Truncated {
+                declared: sat_u32(total),
+                available: sat_u32(bytes.len()),
+            });
+        }
+        if total < bytes.len() {
+            return Err(E::TrailingBytes {
+                extra: sat_u32(bytes.len() - total),
+            });
+        }
+        let (content, crc_bytes) = bytes
+            .split_at_checked(total - CRC_LEN)
+            .ok_or(E::TooShort { len: 0 })?;
+        let stored = u32::from_le_bytes([
+            v_at(crc_bytes, 0),
+            v_at(crc_bytes, 1),
+            v_at(crc_bytes, 2),
+            v_at(crc_bytes, 3),
+        ]);
+        let computed = crc32(content);
+        if stored != computed {
+            return Err(E::CrcMismatch { stored, computed });
+        }
+        let body = content.get(PREAMBLE_LEN..).ok_or(E::TooShort { len: 0 })?;
+        let (parts, rest): (BundleParts<'a>, &[u8]) =
+            postcard::take_from_bytes(body).map_err(|e| E::Decode { kind: e.into() })?;
+        if !rest.is_empty() {
+            return Err(E::UnusedBody {
+                extra: sat_u32(rest.len()),
+            });
+        }
+        validate(&parts)?;
+        Ok(Bundle { parts, crc: stored })
+    }
+}
+
+/// Every semantic check on decoded parts (also used by the writer).
+pub(crate) fn validate(p: &BundleParts<'_>) -> Result<(), E> {
+    let h = &p.header;
+    validate_header(h)?;
+    let prec = h.precision;
+    let obs = usize::from(h.obs_dim);
+    let act = usize::from(h.act_dim);
+    let rows = usize::from(h.rows);
+    let trunk = &p.drc.trunk;
+    let io = validate_network(trunk, NetId::Trunk, prec, obs + act, None, false, None)?;
+    for (net, id) in [
+        (&p.drc.mu, NetId::MuHead),
+        (&p.drc.log_sigma, NetId::LogSigmaHead),
+    ] {
+        validate_network(net, id, prec, io.width, Some(rows), true, Some(io.zero))?;
+    }
+    validate_network(&p.shield, NetId::Shield, prec, obs, Some(act), true, None)?;
+    if let Some(main) = &p.main {
+        validate_network(main, NetId::Main, prec, obs, Some(act), true, None)?;
+    }
+    Ok(())
+}
+
+fn validate_header(h: &Header) -> Result<(), E> {
+    for (field, value, max) in [
+        (Field::ObsDim, h.obs_dim, MAX_OBS),
+        (Field::ActDim, h.act_dim, MAX_ACT),
+        (Field::Rows, h.rows, MAX_ROWS),
+    ] {
+        if value == 0 || usize::from(value) > max {
+            return Err(E::DimOutOfRange {
+                field,
+                value: u32::from(value),
+                max: max as u32,
+            });
+        }
+    }
+    let obs = usize::from(h.obs_dim);
+    let act = usize::from(h.act_dim);
+    for (field, v, n) in [
+        (Field::ActLow, &h.act_low[..], act),
+        (Field::ActHigh, &h.act_high[..], act),
+        (Field::ObsMean, &h.obs_mean[..], obs),
+        (Field::ObsStd, &h.obs_std[..], obs),
+    ] {
+        if v.len() != n {
+            return Err(E::VectorLength {
+                field,
+                expected: n as u32,
+                found: sat_u32(v.len()),
+            });
+        }
+        if let Some(index) = v.iter().position(|x| !x.is_finite()) {
+            return Err(E::NonFiniteHeader {
+                field,
+                index: sat_u32(index),
+            });
+        }
+    }
+    if let Some(index) = h
+        .act_low
+        .iter()
+        .zip(h.act_high.iter())
+        .position(|(l, u)| l >= u)
+    {
+        return Err(E::BoundsOrder {
+            index: sat_u32(index),
+        });
+    }
+    if let Some(index) = h.obs_std.iter().position(|s| *s <= 0.0) {
+        return Err(E::NonPositiveStd {
+            index: sat_u32(index),
+        });
+    }
+    for (field, x) in [
+        (Field::LogStd, h.log_std_min),
+        (Field::LogStd, h.log_std_max),
+        (Field::PhiInvBeta, h.phi_inv_beta),
+        (Field::Beta, h.beta),
+        (Field::TrainThreshold, h.train_threshold),
+        (Field::EvalThreshold, h.eval_threshold),
+        (Field::Margin, h.margin),
+    ] {
+        if !x.is_finite() {
+            return Err(E::NonFiniteHeader { field, index: 0 });
+        }
+    }
+    if h.log_std_min >= h.log_std_max {
+        return Err(E::LogStdOrder);
+    }
+    if !(h.beta > 0.0 && h.beta < 1.0) {
+        return Err(E::BetaOutOfRange);
+    }
+    if h.line_search_n == 0 || h.line_search_n > super::MAX_LINE_SEARCH_N {
+        return Err(E::LineSearchN);
+    }
+    if h.margin < 0.0 {
+        return Err(E::NegativeMargin);
+    }
+    Ok(())
+}
+
+/// Width and zero point of a network's output tensor (what the next network must take).
+struct NetOut {
+    width: usize,
+    zero: i8,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn validate_network(
+    net: &Network<'_>,
+    id: NetId,
+    prec: Precision,
+    n_in: usize,
+    n_out: Option<usize>,
+    dequant_last: bool,
+    feed_zero: Option<i8>,
+) -> Result<NetOut, E> {
+    let count = net.layers.len();
+    if count == 0 || count > MAX_LAYERS {
+        return Err(E::LayerCount {
+            net: id,
+            count: sat_u32(count),
+        });
+    }
+    if prec == Precision::Int8 {
+        if !(net.input_scale.is_finite() && net.input_scale > 0.0) {
+            return Err(E::BadInputScale { net: id });
+        }
+        if let Some(z) = feed_zero {
+            if z != net.input_zero {
+                return Err(E::ZeroPointMismatch { net: id, layer: 0 });
+            }
+        }
+    }
+    let mut width = n_in;
+    let mut zero = net.input_zero;
+    for (i, layer) in net.layers.iter().enumerate() {
+        let li = i as u8; // i < MAX_LAYERS <= 255 (const-asserted)
+        let (li_in, li_out) = (usize::from(layer.n_in), usize::from(layer.n_out));
+        for w in [li_in, li_out] {
+            if w == 0 || w > MAX_WIDTH {
+                return Err(E::WidthOutOfRange {
+                    net: id,
+                    layer: li,
+                    width: sat_u32(w),
+                });
+            }
+        }
+        if li_in != width {
+            let (expected, found) = (sat_u32(width), sat_u32(li_in));
+            return Err(if i == 0 {
+                E::InputWidth {
+                    net: id,
+                    expected,
+                    found,
+                }
+            } else {
+                E::ShapeChain {
+                    net: id,
+                    layer: li,
+                    expected,
+                    found,
+                }
+            });
+        }
+        let is_last = i + 1 == count;
+        let ctx = LayerCtx {
+            net: id,
+            layer: li,
+            n_in: li_in,
+            n_out: li_out,
+        };
+        match (&layer.tensors, prec) {
+            (Tensors::F32 { weights, bias }, Precision::F32) => {
+                ctx.bytes(Tensor::Weights, weights, 4 * li_in * li_out)?;
+                ctx.bytes(Tensor::Bias, bias, 4 * li_out)?;
+                ctx.finite(Tensor::Weights, weights)?;
+                ctx.finite(Tensor::Bias, bias)?;
+            }
+            (
+                Tensors::I8 {
+                    weights,
+                    bias,
+                    in_zero,
+                    output,
+                },
+                Precision::Int8,
+            ) => {
+                if *in_zero != zero {
+                    return Err(E::ZeroPointMismatch { net: id, layer: li });
+                }
+                ctx.bytes(Tensor::Weights, weights, li_in * li_out)?;
+                if let Some(index) = weights.iter().position(|&b| b as i8 == i8::MIN) {
+                    return Err(E::WeightOutOfRange {
+                        net: id,
+                        layer: li,
+                        index: sat_u32(index),
+                    });
+                }
+                ctx.bytes(Tensor::Bias, bias, 4 * li_out)?;
+                ctx.accumulator_bound(bias)?;
+                match output {
+                    I8Output::Requant {
+                        multiplier,
+                        shift,
+                        out_zero,
+                    } if !(is_last && dequant_last) => {
+                        ctx.bytes(Tensor::Multiplier, multiplier, 4 * li_out)?;
+                        ctx.bytes(Tensor::Shift, shift, li_out)?;
+                        for (c, q) in multiplier.chunks_exact(4).enumerate() {
+                            if le_i32(q) < 0 {
+                                return Err(E::NegativeMultiplier {
+                                    net: id,
+                                    layer: li,
+                                    channel: c as u16,
+                                });
+                            }
+                        }
+                        for (c, &s) in shift.iter().enumerate() {
+                            let s = s as i8;
+                            if !(-31..=30).contains(&s) {
+                                return Err(E::ShiftOutOfRange {
+                                    net: id,
+                                    layer: li,
+                                    channel: c as u16,
+                                    shift: s,
+                                });
+                            }
+                        }
+                        zero = *out_zero;
+                    }
+                    I8Output::Dequant { scale } if is_last && dequant_last => {
+                        ctx.bytes(Tensor::Scale, scale, 4 * li_out)?;
+                        ctx.finite(Tensor::Scale, scale)?;
+                    }
+                    _ => return Err(E::OutputStage { net: id, layer: li }),
+                }
+            }
+            _ => return Err(E::PrecisionMismatch { net: id, layer: li }),
+        }
+        width = li_out;
+    }
+    if let Some(expected) = n_out {
+        if width != expected {
+            return Err(E::OutputWidth {
+                net: id,
+                expected: sat_u32(expected),
+                found: sat_u32(width),
+            });
+        }
+    }
+    Ok(NetOut { width, zero })
+}
+
+struct LayerCtx {
+    net: NetId,
+    layer: u8,
+    n_in: usize,
+    n_out: usize,
+}
+
+impl LayerCtx {
+    fn bytes(&self, tensor: Tensor, t: &[u8], expected: usize) -> Result<(), E> {
+        if t.len() != expected {
+            return Err(E::ByteCount {
+                net: self.net,
+                layer: self.layer,
+                tensor,
+                expected: sat_u32(expected),
+                found: sat_u32(t.len()),
+            });
+        }
+        Ok(())
+    }
+
+    fn finite(&self, tensor: Tensor, t: &[u8]) -> Result<(), E> {
+        match t.chunks_exact(4).position(|c| !le_f32(c).is_finite()) {
+            Some(index) => Err(E::NonFiniteTensor {
+                net: self.net,
+                layer: self.layer,
+                tensor,
+                index: sat_u32(index),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// `n_in·127·255 + |bias| < 2³¹`: |w| <= 127 and |x - zero| <= 255, so no partial sum of the
+    /// i32 accumulator can overflow in any summation order.
+    fn accumulator_bound(&self, bias: &[u8]) -> Result<(), E> {
+        debug_assert!(self.n_out * 4 == bias.len());
+        let products = (self.n_in as i64) * 127 * 255;
+        for (c, b) in bias.chunks_exact(4).enumerate() {
+            if products + i64::from(le_i32(b)).abs() >= 1i64 << 31 {
+                return Err(E::AccumulatorBound {
+                    net: self.net,
+                    layer: self.layer,
+                    channel: c as u16,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Little-endian i32 from a 4-byte chunk (shorter chunks read as zero-padded; never panics).
+#[inline]
+pub(crate) fn le_i32(c: &[u8]) -> i32 {
+    i32::from_le_bytes(quad(c))
+}
+
+/// Little-endian f32 from a 4-byte chunk.
+#[inline]
+pub(crate) fn le_f32(c: &[u8]) -> f32 {
+    f32::from_le_bytes(quad(c))
+}
+
+#[inline]
+fn quad(c: &[u8]) -> [u8; 4] {
+    match c {
+        [a, b, c, d, ..] => [*a, *b, *c, *d],
+        _ => [0; 4],
+    }
+}

@@ -1,0 +1,242 @@
+//! int8 dense layers (TFLite-Micro / CMSIS-NN scheme): int8 weights per output channel, int8
+//! activations with a zero point, i32 bias and accumulator, integer requantization.
+//!
+//! [`reference::dense_i8`] is the specification. The fast kernel [`dense_i8_block`] evaluates a
+//! block of candidates: the weight row is widened once and dotted with each candidate's centred
+//! input; integer addition is associative, so vectorising over `j` is exact, and the result
+//! equals the reference bit for bit (the accumulator bound checked at parse rules out overflow).
+
+use crate::bundle::parse::{le_f32, le_i32};
+use crate::bundle::{I8Output, Layer, Tensors, MAX_WIDTH};
+use crate::requant::{requantize, Rounding};
+
+/// Borrowed view of an int8 layer.
+#[derive(Clone, Copy, Debug)]
+pub struct I8Layer<'a> {
+    /// Weights `[n_out][n_in]`, i8 in `[-127, 127]`.
+    pub w: &'a [u8],
+    /// Bias, i32 LE.
+    pub b: &'a [u8],
+    /// Zero point of the input tensor.
+    pub in_zero: i8,
+    /// Output stage.
+    pub out: &'a I8Output<'a>,
+    /// Input width.
+    pub n_in: usize,
+    /// Output width.
+    pub n_out: usize,
+    /// ReLU (clamp at the output zero point).
+    pub relu: bool,
+}
+
+impl<'a> I8Layer<'a> {
+    /// The int8 view of `layer` (`None` for f32 layers).
+    pub fn of(layer: &'a Layer<'a>) -> Option<I8Layer<'a>> {
+        match &layer.tensors {
+            Tensors::I8 {
+                weights,
+                bias,
+                in_zero,
+                output,
+            } => Some(I8Layer {
+                w: weights,
+                b: bias,
+                in_zero: *in_zero,
+                out: output,
+                n_in: usize::from(layer.n_in),
+                n_out: usize::from(layer.n_out),
+                relu: layer.relu,
+            }),
+            Tensors::F32 { .. } => None,
+        }
+    }
+
+    fn rows(&self) -> impl Iterator<Item = (&'a [u8], i32)> + use<'a> {
+        self.w
+            .chunks_exact(self.n_in.max(1))
+            .zip(self.b.chunks_exact(4).map(le_i32))
+    }
+
+    /// Per-channel output stage: requantized int8, or dequantized f32.
+    #[inline]
+    fn stage(&self, c: usize, acc: i32, mode: Rounding) -> Staged {
+        match self.out {
+            I8Output::Requant {
+                multiplier,
+                shift,
+                out_zero,
+            } => {
+                let q = multiplier.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0);
+                let s = shift.get(c).map(|&s| s as i8).unwrap_or(0);
+                Staged::Int8(requant_clamp(acc, q, s, *out_zero, self.relu, mode))
+            }
+            I8Output::Dequant { scale } => {
+                let sc = scale.get(4 * c..4 * c + 4).map(le_f32).unwrap_or(0.0);
+                let v = acc as f32 * sc;
+                Staged::Float(if self.relu { v.max(0.0) } else { v })
+            }
+        }
+    }
+}
+
+enum Staged {
+    Int8(i8),
+    Float(f32),
+}
+
+/// Requantize, add the output zero point, clamp to int8 (ReLU: clamp below at the zero point).
+#[inline]
+pub fn requant_clamp(acc: i32, q: i32, shift: i8, out_zero: i8, relu: bool, mode: Rounding) -> i8 {
+    let lo = if relu { i32::from(out_zero) } else { -128 };
+    let v = requantize(acc, q, shift, mode).saturating_add(i32::from(out_zero));
+    v.clamp(lo, 127) as i8
+}
+
+/// Quantize f32 inputs: `q = clamp(round(x / scale) + zero, -128, 127)` (round half away from
+/// zero, `libm::roundf`, so host and device agree).
+pub fn quantize_input(x: &[f32], scale: f32, zero: i8, q: &mut [i8]) {
+    for (xi, qi) in x.iter().zip(q.iter_mut()) {
+        *qi = quantize_one(*xi, scale, zero);
+    }
+}
+
+/// One element of [`quantize_input`].
+#[inline]
+pub fn quantize_one(x: f32, scale: f32, zero: i8) -> i8 {
+    let v = libm::roundf(x / scale) + f32::from(zero);
+    // `as` saturates (and maps NaN to 0), so no input can wrap.
+    v.clamp(-128.0, 127.0) as i8
+}
+
+/// Where an int8 layer's output goes.
+pub enum Out<'o> {
+    /// int8 activations (requantizing layers).
+    Int8(&'o mut [i8]),
+    /// f32 values (the dequantizing last layer of a head or policy).
+    Float(&'o mut [f32]),
+}
+
+/// The specification, as TFLM's `FullyConnected` reference kernel.
+pub mod reference {
+    use super::{I8Layer, Out, Staged};
+    use crate::requant::Rounding;
+
+    /// `acc[c] = b[c] + Σ_j w[c][j]·(x[j] − in_zero)`, then the layer's output stage.
+    pub fn dense_i8(l: &I8Layer<'_>, mode: Rounding, x: &[i8], mut y: Out<'_>) {
+        let zp = i32::from(l.in_zero);
+        for (c, (row, bias)) in l.rows().enumerate() {
+            let mut acc = bias;
+            for (&w, &xj) in row.iter().zip(x) {
+                acc += i32::from(w as i8) * (i32::from(xj) - zp);
+            }
+            match (l.stage(c, acc, mode), &mut y) {
+                (Staged::Int8(v), Out::Int8(y)) => y.get_mut(c).map(|o| *o = v),
+                (Staged::Float(v), Out::Float(y)) => y.get_mut(c).map(|o| *o = v),
+                _ => None, // stage/destination mismatch is rejected at parse
+            };
+        }
+    }
+
+    /// First-layer reuse: `b[c] + Σ_{j < x.len()} w[c][j]·(x[j] − in_zero)` for the leading inputs.
+    pub fn partial_i8(l: &I8Layer<'_>, x: &[i8], acc: &mut [i32]) {
+        let zp = i32::from(l.in_zero);
+        for ((row, bias), a) in l.rows().zip(acc.iter_mut()) {
+            let mut s = bias;
+            for (&w, &xj) in row.iter().zip(x) {
+                s += i32::from(w as i8) * (i32::from(xj) - zp);
+            }
+            *a = s;
+        }
+    }
+
+    /// Finish a layer from partial sums over inputs `0..j0` with the inputs `j0..` (`tail`).
+    pub fn finish_dense_i8(
+        l: &I8Layer<'_>,
+        mode: Rounding,
+        partial: &[i32],
+        j0: usize,
+        tail: &[i8],
+        mut y: Out<'_>,
+    ) {
+        let zp = i32::from(l.in_zero);
+        for (c, ((row, _), p)) in l.rows().zip(partial).enumerate() {
+            let mut acc = *p;
+            for (&w, &xj) in row.get(j0..).unwrap_or(&[]).iter().zip(tail) {
+                acc += i32::from(w as i8) * (i32::from(xj) - zp);
+            }
+            match (l.stage(c, acc, mode), &mut y) {
+                (Staged::Int8(v), Out::Int8(y)) => y.get_mut(c).map(|o| *o = v),
+                (Staged::Float(v), Out::Float(y)) => y.get_mut(c).map(|o| *o = v),
+                _ => None,
+            };
+        }
+    }
+}
+
+/// One candidate's activations for the fast kernel, centred: `x[j] − zero` as i16 (in `[-255, 255]`).
+pub type Centred = [i16; MAX_WIDTH];
+
+/// Largest f32 output of a final layer (`max(MAX_ROWS, MAX_ACT)`).
+pub const MAX_OUT: usize = 8;
+const _: () = assert!(crate::MAX_ROWS <= MAX_OUT && crate::MAX_ACT <= MAX_OUT);
+
+/// Where the fast kernel's outputs go, per candidate.
+pub enum BlockOut<'o> {
+    /// Centred int8 activations for the next layer (valid: next `in_zero` == this `out_zero`).
+    Centred(&'o mut [Centred]),
+    /// Dequantized f32 outputs.
+    Float(&'o mut [[f32; MAX_OUT]]),
+}
+
+/// Where each channel's accumulator starts.
+#[derive(Clone, Copy)]
+pub enum Start<'s> {
+    /// At the bias, inputs from `j = 0`.
+    Bias,
+    /// At partial sums over inputs `0..j0` (first-layer reuse).
+    Partial(&'s [i32], usize),
+}
+
+#[inline]
+fn dot(row: &[u8], x: &[i16]) -> i32 {
+    // |w| <= 127, |x| <= 255: each product fits i16·i16 -> i32, the sum is bounded at parse.
+    row.iter().zip(x).fold(0i32, |s, (&w, &xj)| {
+        s.wrapping_add(i32::from(w as i8 as i16) * i32::from(xj))
+    })
+}
+
+/// Fast kernel for `x.len()` candidates (centred inputs `j0..n_in`), same integers as the reference.
+pub fn dense_i8_block(
+    l: &I8Layer<'_>,
+    mode: Rounding,
+    start: Start<'_>,
+    x: &[Centred],
+    mut y: BlockOut<'_>,
+) {
+    let (partial, j0) = match start {
+        Start::Bias => (None, 0),
+        Start::Partial(p, j0) => (Some(p), j0),
+    };
+    let n_tail = l.n_in.saturating_sub(j0);
+    let out_zero = match l.out {
+        I8Output::Requant { out_zero, .. } => i16::from(*out_zero),
+        I8Output::Dequant { .. } => 0,
+    };
+    for (c, (row, bias)) in l.rows().enumerate() {
+        let row = row.get(j0..).unwrap_or(&[]);
+        let init = partial.and_then(|p| p.get(c).copied()).unwrap_or(bias);
+        for (b, xb) in x.iter().enumerate() {
+            let acc = init.wrapping_add(dot(row, xb.get(..n_tail).unwrap_or(xb)));
+            match (l.stage(c, acc, mode), &mut y) {
+                (Staged::Int8(v), BlockOut::Centred(y)) => y
+                    .get_mut(b)
+                    .and_then(|yb| yb.get_mut(c))
+                    .map(|o| *o = i16::from(v) - out_zero),
+                (Staged::Float(v), BlockOut::Float(y)) => {
+                    y.get_mut(b).and_then(|yb| yb.get_mut(c)).map(|o| *o = v)
+                }
+                _ => None,
+            };
+        }
+    }
+}
