@@ -22,7 +22,10 @@ impl Activation {
         match self {
             Activation::Relu => a.iter_mut().zip(z).for_each(|(a, &z)| *a = z.max(0.0)),
             Activation::Tanh => a.iter_mut().zip(z).for_each(|(a, &z)| *a = z.tanh()),
-            Activation::Swish => a.iter_mut().zip(z).for_each(|(a, &z)| *a = z * sigmoid(z)),
+            Activation::Swish => a
+                .iter_mut()
+                .zip(z)
+                .for_each(|(a, &z)| *a = z * sigmoid_fast(z)),
             Activation::Identity => a.copy_from_slice(z),
         }
     }
@@ -32,7 +35,7 @@ impl Activation {
         match self {
             Activation::Relu => a.iter_mut().for_each(|a| *a = a.max(0.0)),
             Activation::Tanh => a.iter_mut().for_each(|a| *a = a.tanh()),
-            Activation::Swish => a.iter_mut().for_each(|a| *a *= sigmoid(*a)),
+            Activation::Swish => a.iter_mut().for_each(|a| *a *= sigmoid_fast(*a)),
             Activation::Identity => {}
         }
     }
@@ -50,7 +53,7 @@ impl Activation {
                 .for_each(|(d, &a)| *d *= f32::from(u8::from(a > 0.0))),
             Activation::Tanh => d.iter_mut().zip(a).for_each(|(d, &a)| *d *= 1.0 - a * a),
             Activation::Swish => d.iter_mut().zip(z).for_each(|(d, &z)| {
-                let s = sigmoid(z);
+                let s = sigmoid_fast(z);
                 *d *= s * (1.0 + z * (1.0 - s));
             }),
             Activation::Identity => {}
@@ -72,6 +75,35 @@ pub fn sigmoid(z: f32) -> f32 {
         let e = z.exp();
         e / (1.0 + e)
     }
+}
+
+/// Branch-free logistic function for the swish layers: `1 / (1 + e^-z)` with `z` clamped to
+/// `±80` (so no subnormal or infinite intermediate) and [`exp_fast`]; relative error below 1e-6.
+/// Why: libm's `expf` is a scalar call, and swish needs one per unit per row in the forward and
+/// backward passes, which made the ensemble's train step exp-bound; this version vectorises.
+#[inline]
+pub fn sigmoid_fast(z: f32) -> f32 {
+    1.0 / (1.0 + exp_fast(-z.clamp(-80.0, 80.0)))
+}
+
+/// `e^x` for `x` in `[-87, 88]` (clamped outside) in plain arithmetic, so loops over it vectorise:
+/// Cephes' range reduction `x = n·ln 2 + r` (round-to-nearest by the 1.5·2²³ trick), a degree-6
+/// polynomial for `e^r`, and `2^n` built in the exponent bits. Relative error below 3e-7.
+#[inline]
+pub fn exp_fast(x: f32) -> f32 {
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * std::f32::consts::LOG2_E + ROUND) - ROUND;
+    // ln 2 split in two so that n * LN2_HI is exact.
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4_f32;
+    p = p * r + 1.398_2e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 5.000_000_1e-1;
+    let y = p * r * r + r + 1.0;
+    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
 
 /// `ln(1 + e^x)` without overflow for large `x` or loss of precision for very negative `x`.
@@ -134,6 +166,27 @@ mod tests {
         let mut d = [5.0; 3];
         Activation::Relu.backward(&z, &a, &mut d);
         assert_eq!(d, [0.0, 0.0, 5.0]);
+    }
+
+    #[test]
+    fn fast_exp_and_sigmoid_are_accurate() {
+        let mut worst = 0.0f64;
+        for i in -86_990..=87_990 {
+            let x = i as f32 * 1e-3;
+            let want = f64::from(x).exp();
+            let rel = ((f64::from(exp_fast(x)) - want) / want).abs();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 3e-7, "exp_fast worst relative error {worst}");
+        for i in -20_000..=20_000 {
+            let z = i as f32 * 1e-3;
+            let want = 1.0 / (1.0 + (-f64::from(z)).exp());
+            let rel = ((f64::from(sigmoid_fast(z)) - want) / want).abs();
+            assert!(rel < 1e-6, "sigmoid_fast({z}) rel error {rel}");
+        }
+        assert_eq!(sigmoid_fast(1e4), 1.0);
+        let tiny = sigmoid_fast(-1e4);
+        assert!(tiny > 0.0 && tiny.is_normal(), "no subnormal: {tiny}");
     }
 
     #[test]
