@@ -211,6 +211,7 @@ pub fn spec() -> TaskSpec {
         max_steps: 1000,
         n_constraints: 4,
         constraint_known: true,
+        constraint_rows: vec!["-x-0.9", "-theta-0.2", "x-0.9", "theta-0.2"],
         state_names: vec!["x", "theta", "x_dot", "theta_dot"],
         obs_names: ["x", "theta", "x_dot", "theta_dot"]
             .iter()

@@ -24,12 +24,16 @@ pub mod cartpole;
 pub mod csv;
 pub mod navigation;
 pub mod quadrotor;
+#[cfg(feature = "render")]
+pub mod render;
 mod task;
 pub mod trajectory;
 
 pub use cartpole::CartpoleMove;
 pub use navigation::Navigation;
 pub use quadrotor::Quadrotor;
+#[cfg(feature = "render")]
+pub use render::{render_episodes, RenderError};
 pub use task::{EpisodeMode, Layout, Step, Task, TaskError, TaskId, TaskSpec};
 pub use trajectory::{rollout, ActionSequence, Policy, RandomPolicy, Trajectory, ZeroPolicy};
 

@@ -123,6 +123,7 @@ pub fn spec() -> TaskSpec {
         max_steps: STEPS,
         n_constraints: 2,
         constraint_known: true,
+        constraint_rows: vec!["0.5-z", "z-1.5"],
         state_names: state.to_vec(),
         obs_names,
         description: "safe-control-gym 2-D quadrotor on a circle, 0.5<=z<=1.5",

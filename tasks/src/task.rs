@@ -100,6 +100,8 @@ pub struct TaskSpec {
     pub n_constraints: usize,
     /// Whether the paper treats `h(obs)` as known to the agent ([`Task::constraint`] returns it).
     pub constraint_known: bool,
+    /// One formula per constraint row, for tables (`x - 0.9`, ...).
+    pub constraint_rows: Vec<&'static str>,
     /// Names of the physical state components ([`Task::state`]), for CSV headers.
     pub state_names: Vec<&'static str>,
     /// Names of the observation components, for CSV headers.

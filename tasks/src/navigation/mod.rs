@@ -147,21 +147,26 @@ pub fn obs_names() -> Vec<String> {
     names
 }
 
+const PAPER_ROW: &str = "max_i(0.15-dist_i)";
+const GOAL1_ROW: &str = "max_i(0.2-dist_i)";
+
 /// The spec of a navigation task.
 pub fn spec(id: TaskId) -> TaskSpec {
-    let (dt, substeps, description) = match id {
-        TaskId::PointGoal => (0.02, 10, "paper's PointGoal: arena +-2, 5 hazards of 0.15"),
-        TaskId::CarGoal => (0.04, 10, "paper's CarGoal: arena +-2, 5 hazards of 0.15"),
+    let (dt, substeps, rows, description) = match id {
+        TaskId::PointGoal => (
+            0.02,
+            10,
+            PAPER_ROW,
+            "paper's PointGoal, arena +-2, 5 hazards",
+        ),
+        TaskId::CarGoal => (0.04, 10, PAPER_ROW, "paper's CarGoal, arena +-2, 5 hazards"),
         TaskId::PointGoal1 => (
             0.02,
             10,
-            "Safety-Gymnasium PointGoal1 level (8 hazards of 0.2)",
+            GOAL1_ROW,
+            "Safety-Gymnasium PointGoal1, 8 hazards",
         ),
-        _ => (
-            0.04,
-            10,
-            "Safety-Gymnasium CarGoal1 level (8 hazards of 0.2)",
-        ),
+        _ => (0.04, 10, GOAL1_ROW, "Safety-Gymnasium CarGoal1, 8 hazards"),
     };
     TaskSpec {
         id,
@@ -174,6 +179,7 @@ pub fn spec(id: TaskId) -> TaskSpec {
         max_steps: 1000,
         n_constraints: 1,
         constraint_known: false,
+        constraint_rows: vec![rows],
         state_names: vec!["x", "y", "heading", "vx", "vy", "omega"],
         obs_names: obs_names(),
         description,

@@ -1,0 +1,35 @@
+//! `host-trainer`: parse, dispatch to `host_trainer::cli`, map the result to an exit code
+//! (0 ok, 2 tool failure; clap's usage errors also exit 2).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use host_trainer::cli;
+
+/// Train DRPO on the host, inspect the plants, export the shield bundle.
+#[derive(Parser, Debug)]
+#[command(name = "host-trainer", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// One variant per subcommand.
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List the tasks: sizes, control period, episode length, constraint rows.
+    Tasks(cli::tasks::TasksArgs),
+    /// Run one episode and print it as CSV (header row, then one row per step).
+    Rollout(cli::tasks::RolloutArgs),
+    /// Run one episode and draw it as a PNG.
+    Render(cli::tasks::RenderArgs),
+}
+
+fn main() -> ExitCode {
+    let result = match Cli::parse().command {
+        Command::Tasks(args) => cli::tasks::run_tasks(&args),
+        Command::Rollout(args) => cli::tasks::run_rollout(&args),
+        Command::Render(args) => cli::tasks::run_render(&args),
+    };
+    cli::exit_code(result)
+}
