@@ -11,6 +11,8 @@
     clippy::needless_range_loop
 )]
 
+pub mod golden_gen;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shield_core::{
