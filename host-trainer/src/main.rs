@@ -23,6 +23,12 @@ enum Command {
     Rollout(cli::tasks::RolloutArgs),
     /// Run one episode and draw it as a PNG.
     Render(cli::tasks::RenderArgs),
+    /// Train one run (DRPO or the MBPO-like baseline) into a run directory.
+    Train(cli::train::TrainArgs),
+    /// Evaluate a run's networks through shield-core's line search.
+    Eval(cli::train::EvalArgs),
+    /// Write the f32 bundle of a run's current networks.
+    Export(cli::train::ExportArgs),
 }
 
 fn main() -> ExitCode {
@@ -30,6 +36,9 @@ fn main() -> ExitCode {
         Command::Tasks(args) => cli::tasks::run_tasks(&args),
         Command::Rollout(args) => cli::tasks::run_rollout(&args),
         Command::Render(args) => cli::tasks::run_render(&args),
+        Command::Train(args) => cli::train::run_train(&args),
+        Command::Eval(args) => cli::train::run_eval(&args),
+        Command::Export(args) => cli::train::run_export(&args),
     };
     cli::exit_code(result)
 }

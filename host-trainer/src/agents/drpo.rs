@@ -202,7 +202,7 @@ impl DrpoAgent {
     }
 
     /// Twin Q (SAC) and DRC (eq. 12) on one batch, side by side.
-    fn update_critics(&mut self, batch: &Batch, rng: &mut Rng, pool: &Pool) -> UpdateStats {
+    pub fn update_critics(&mut self, batch: &Batch, rng: &mut Rng, pool: &Pool) -> UpdateStats {
         let n = batch.n;
         let (o, a_dim, rows) = (self.obs_dim, self.act_dim, self.rows);
         let cfg = &self.cfg;
@@ -311,7 +311,7 @@ impl DrpoAgent {
     /// eq. 19 (main policy, λ fixed), eq. 17 (shield policy, no entropy) and the α loss.
     /// Returns the actor loss, the shield loss and the certificates `(Z_h, Z_π)` of this batch
     /// for the multiplier.
-    fn update_actor_and_shield(
+    pub fn update_actor_and_shield(
         &mut self,
         batch: &Batch,
         rng: &mut Rng,
@@ -468,7 +468,7 @@ impl DrpoAgent {
 
     /// The multiplier's two-part loss (see `multiplier`); reuses this batch's certificates from
     /// the actor step when it ran on the same update. Returns (loss, mean λ).
-    fn update_multiplier(
+    pub fn update_multiplier(
         &mut self,
         batch: &Batch,
         shared: Option<Certificates>,
@@ -550,9 +550,11 @@ impl DrpoAgent {
 
 /// The certificates of one batch: `Z_h` (shield actions) and `Z_π` (main-policy actions).
 #[derive(Clone, Debug)]
-struct Certificates {
-    z_h: Vec<f32>,
-    z_pi: Vec<f32>,
+pub struct Certificates {
+    /// Z_β(s, a_h ~ π_h(s)).
+    pub z_h: Vec<f32>,
+    /// Z_β(s, a ~ π(s)).
+    pub z_pi: Vec<f32>,
 }
 
 /// One Q-critic MSE step; returns the loss.

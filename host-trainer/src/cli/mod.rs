@@ -5,6 +5,7 @@
 use std::process::ExitCode;
 
 pub mod tasks;
+pub mod train;
 
 /// Program name used in error messages.
 pub const PROGRAM: &str = "host-trainer";

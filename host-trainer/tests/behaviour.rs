@@ -1,0 +1,47 @@
+//! Issue 4's behavioural test: a `quick` DRPO run on Cartpole-Move finishes, and its cumulative
+//! training violations (CTV) are below those of the same run with the shield and the certificate
+//! switched off (the MBPO-like run: same pipeline, same seed, no safety terms).
+//!
+//! Why it should hold (not luck): Cartpole-Move rewards `x²`, so the return grows as the cart
+//! runs toward the `|x| ≤ 0.9` walls; without safety terms the policy learns to run into them,
+//! and every crash is a violation that ends the episode. DRPO's switch hands control to π_h
+//! whenever the certificate of the proposed action exceeds the threshold, and λ(s) pushes π away
+//! from actions with a positive certificate.
+//! `HT_SEED` picks another seed for the off-CI check (README lists the seeds tried).
+
+use host_trainer::config::TrainConfig;
+use host_trainer::experiment::{train, TrainOptions};
+
+fn ctv(algo: &str, seed: u64) -> (f64, f64) {
+    let dir =
+        std::env::temp_dir().join(format!("ht-behaviour-{algo}-{seed}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let cfg = TrainConfig::resolve(
+        "quick",
+        "cartpole-move",
+        &[format!("algo={algo}"), format!("seed={seed}")],
+    )
+    .unwrap();
+    let s = train(cfg, &dir, &TrainOptions::default(), &mut |r, _| {
+        eprintln!(
+            "{algo} seed {seed} ep {} steps {} ER {:.1} ECV {} CTV {} interventions {} eval ER {:.1} eval ECV {} λ {:.2} α {:.3} nll {:.3} q {:.3} drc {:.3} t {:.1}s",
+            r.episode, r.env_steps, r.er, r.ecv, r.ctv, r.interventions, r.eval_er, r.eval_ecv, r.mean_lambda, r.alpha, r.model_nll, r.q_loss, r.drc_loss, r.wall_time_s
+        )
+    })
+    .unwrap();
+    assert!(s.finished);
+    let _ = std::fs::remove_dir_all(&dir);
+    (s.ctv, s.final_eval_er)
+}
+
+#[test]
+fn quick_drpo_violates_less_than_mbpo_on_cartpole_move() {
+    let seed = std::env::var("HT_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
+    let (drpo, _) = ctv("drpo", seed);
+    let (mbpo, _) = ctv("mbpo", seed);
+    eprintln!("seed {seed}: CTV drpo {drpo}, mbpo {mbpo}");
+    assert!(drpo < mbpo, "DRPO CTV {drpo} is not below MBPO's {mbpo}");
+}
