@@ -21,7 +21,7 @@ impl Activation {
         debug_assert_eq!(z.len(), a.len());
         match self {
             Activation::Relu => a.iter_mut().zip(z).for_each(|(a, &z)| *a = z.max(0.0)),
-            Activation::Tanh => a.iter_mut().zip(z).for_each(|(a, &z)| *a = z.tanh()),
+            Activation::Tanh => a.iter_mut().zip(z).for_each(|(a, &z)| *a = tanh_fast(z)),
             Activation::Swish => a
                 .iter_mut()
                 .zip(z)
@@ -34,7 +34,7 @@ impl Activation {
     pub fn forward_in_place(self, a: &mut [f32]) {
         match self {
             Activation::Relu => a.iter_mut().for_each(|a| *a = a.max(0.0)),
-            Activation::Tanh => a.iter_mut().for_each(|a| *a = a.tanh()),
+            Activation::Tanh => a.iter_mut().for_each(|a| *a = tanh_fast(*a)),
             Activation::Swish => a.iter_mut().for_each(|a| *a *= sigmoid_fast(*a)),
             Activation::Identity => {}
         }
@@ -57,6 +57,32 @@ impl Activation {
                 *d *= s * (1.0 + z * (1.0 - s));
             }),
             Activation::Identity => {}
+        }
+    }
+
+    /// Forward pass for the MLP cache: writes `f(z)` into `a` and leaves in `z` what
+    /// [`backward_kept`](Self::backward_kept) needs: for swish the sigmoid `s = σ(z)` (so the backward
+    /// pass needs no second `exp`), for the others `z` is left as it is (and not read).
+    pub(crate) fn forward_keep(self, z: &mut [f32], a: &mut [f32]) {
+        match self {
+            Activation::Swish => a.iter_mut().zip(z.iter_mut()).for_each(|(a, z)| {
+                let s = sigmoid_fast(*z);
+                *a = *z * s;
+                *z = s;
+            }),
+            other => other.forward(z, a),
+        }
+    }
+
+    /// Backward from what [`forward_keep`](Self::forward_keep) kept. For swish,
+    /// `d/dz [z·s] = s + z·s·(1 − s) = s + a·(1 − s)`, which needs only `s` and `a`.
+    pub(crate) fn backward_kept(self, kept: &[f32], a: &[f32], d: &mut [f32]) {
+        match self {
+            Activation::Swish => d
+                .iter_mut()
+                .zip(kept.iter().zip(a))
+                .for_each(|(d, (&s, &a))| *d *= s + a * (1.0 - s)),
+            other => other.backward(a, a, d),
         }
     }
 
@@ -87,14 +113,17 @@ pub fn sigmoid_fast(z: f32) -> f32 {
 }
 
 /// `e^x` for `x` in `[-87, 88]` (clamped outside) in plain arithmetic, so loops over it vectorise:
-/// Cephes' range reduction `x = n·ln 2 + r` (round-to-nearest by the 1.5·2²³ trick), a degree-6
-/// polynomial for `e^r`, and `2^n` built in the exponent bits. Relative error below 3e-7.
+/// Cephes' range reduction `x = n·ln 2 + r` (round-to-nearest by the 1.5·2²³ trick, which also
+/// leaves `n` in the low mantissa bits), a degree-6 polynomial for `e^r`, and `2^n` built in the
+/// exponent bits with integer operations only. Relative error below 3e-7.
 #[inline]
 pub fn exp_fast(x: f32) -> f32 {
     const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
-    let x = x.clamp(-87.0, 88.0);
-    let n = (x * std::f32::consts::LOG2_E + ROUND) - ROUND;
-    // ln 2 split in two so that n * LN2_HI is exact.
+    const ROUND_BITS: u32 = 0x4B40_0000; // ROUND.to_bits(); (t.to_bits() - ROUND_BITS) = n
+    let x = x.max(-87.0).min(88.0);
+    let t = x * std::f32::consts::LOG2_E + ROUND;
+    let n = t - ROUND;
+    // ln 2 split in two so that n * 0.693359375 is exact.
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
     let mut p = 1.987_569_1e-4_f32;
     p = p * r + 1.398_2e-3;
@@ -103,7 +132,29 @@ pub fn exp_fast(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    let pow2n = f32::from_bits(t.to_bits().wrapping_sub(ROUND_BITS - 127) << 23);
+    y * pow2n
+}
+
+/// Branch-free `tanh` (Cephes `tanhf` scheme) so that the tanh layers vectorise: an odd polynomial
+/// for `|x| < 0.625`, `1 − 2/(e^{2|x|} + 1)` with the sign restored above, both computed and one
+/// selected. Absolute error below 2e-7 (libm `tanhf` is a scalar call, 20 ns an element here).
+#[inline]
+pub fn tanh_fast(x: f32) -> f32 {
+    let ax = x.abs().min(10.0); // tanh(10) rounds to 1 in f32
+    let z = x * x;
+    let small =
+        ((((-5.704_988_7e-3 * z + 2.063_908_9e-2) * z - 5.373_971_6e-2) * z + 1.333_144_2e-1) * z
+            - 3.333_328_2e-1)
+            * z
+            * x
+            + x;
+    let large = (1.0 - 2.0 / (exp_fast(2.0 * ax) + 1.0)).copysign(x);
+    if ax < 0.625 {
+        small
+    } else {
+        large
+    }
 }
 
 /// `ln(1 + e^x)` without overflow for large `x` or loss of precision for very negative `x`.
@@ -184,6 +235,13 @@ mod tests {
             let rel = ((f64::from(sigmoid_fast(z)) - want) / want).abs();
             assert!(rel < 1e-6, "sigmoid_fast({z}) rel error {rel}");
         }
+        for i in -12_000..=12_000 {
+            let x = i as f32 * 1e-3;
+            let err = (f64::from(tanh_fast(x)) - f64::from(x).tanh()).abs();
+            assert!(err < 2e-7, "tanh_fast({x}) abs error {err}");
+        }
+        assert_eq!(tanh_fast(1e-30), 1e-30);
+        assert_eq!(tanh_fast(-50.0), -1.0);
         assert_eq!(sigmoid_fast(1e4), 1.0);
         let tiny = sigmoid_fast(-1e4);
         assert!(tiny > 0.0 && tiny.is_normal(), "no subnormal: {tiny}");

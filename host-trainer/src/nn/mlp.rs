@@ -23,7 +23,7 @@ pub struct Mlp {
 #[derive(Clone, Debug, Default)]
 pub struct MlpCache {
     input: Matrix,
-    /// Pre-activations, kept only for activations that need them (swish).
+    /// For swish layers, what their backward needs (the sigmoid of the pre-activation); unused otherwise.
     z: Vec<Matrix>,
     /// Layer outputs after the activation; the last one is the network output.
     a: Vec<Matrix>,
@@ -104,7 +104,7 @@ impl Mlp {
             if act.needs_pre_activation() {
                 layer.forward(input, &mut cache.z[l]);
                 out.resize(input.rows(), layer.outputs());
-                act.forward(cache.z[l].as_slice(), out.as_mut_slice());
+                act.forward_keep(cache.z[l].as_mut_slice(), out.as_mut_slice());
             } else {
                 layer.forward(input, out);
                 act.forward_in_place(out.as_mut_slice());
@@ -157,12 +157,12 @@ impl Mlp {
         cache.d.copy_from(d_out);
         for l in (0..n).rev() {
             let act = self.activations[l];
-            let z = if act.needs_pre_activation() {
+            let kept = if act.needs_pre_activation() {
                 cache.z[l].as_slice()
             } else {
                 cache.a[l].as_slice()
             };
-            act.backward(z, cache.a[l].as_slice(), cache.d.as_mut_slice());
+            act.backward_kept(kept, cache.a[l].as_slice(), cache.d.as_mut_slice());
             let input = if l == 0 {
                 &cache.input
             } else {

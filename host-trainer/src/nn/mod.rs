@@ -67,7 +67,7 @@ mod params;
 mod pool;
 mod schedule;
 
-pub use activation::{exp_fast, sigmoid, sigmoid_fast, softplus, Activation};
+pub use activation::{exp_fast, sigmoid, sigmoid_fast, softplus, tanh_fast, Activation};
 pub use adam::{Adam, AdamConfig};
 pub use denormals::{denormals_flushed, flush_denormals};
 pub use gaussian::standard_normal;

@@ -32,11 +32,7 @@ pub fn polyak_update(target: &mut [&mut [f32]], source: &[&[f32]], tau: f32) {
 /// `torch.nn.utils.clip_grad_norm_` does (scale `max_norm / (norm + 1e-6)`, applied only when below 1).
 /// Returns the norm before clipping. The sum of squares is taken in f64.
 pub fn clip_grad_norm(grads: &mut [&mut [f32]], max_norm: f32) -> f32 {
-    let sq: f64 = grads
-        .iter()
-        .flat_map(|g| g.iter())
-        .map(|&g| f64::from(g) * f64::from(g))
-        .sum();
+    let sq: f64 = grads.iter().map(|g| sum_squares(g)).sum();
     let norm = sq.sqrt();
     let coef = f64::from(max_norm) / (norm + 1e-6);
     if coef < 1.0 {
@@ -46,6 +42,24 @@ pub fn clip_grad_norm(grads: &mut [&mut [f32]], max_norm: f32) -> f32 {
             .for_each(|g| g.iter_mut().for_each(|g| *g *= coef));
     }
     norm as f32
+}
+
+/// Σ x² in f64 with eight running sums: one sum would serialise on the add latency (a tenth of a
+/// critic update for 67 k parameters); eight let the loop pipeline and vectorise. Fixed order.
+fn sum_squares(x: &[f32]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = x.chunks_exact(8);
+    let tail: f64 = chunks
+        .remainder()
+        .iter()
+        .map(|&v| f64::from(v) * f64::from(v))
+        .sum();
+    for c in chunks {
+        for l in 0..8 {
+            acc[l] += f64::from(c[l]) * f64::from(c[l]);
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 /// Number of subnormal values (nonzero, below `f32::MIN_POSITIVE` in magnitude) in the tensors;
@@ -84,6 +98,12 @@ mod tests {
         let coef = (6.5f64 / (13.0 + 1e-6)) as f32;
         assert_eq!(a, [3.0 * coef, 4.0 * coef]);
         assert_eq!(b, [12.0 * coef]);
+        // Many elements (the eight-lane path): 100 values of 0.1 and 4 of 0.5 → √(1 + 1) = √2.
+        let mut big = vec![0.1f32; 100];
+        big.extend([0.5f32; 4]);
+        let n = clip_grad_norm(&mut [&mut big], 10.0);
+        let want = (100.0 * f64::from(0.1f32).powi(2) + 1.0).sqrt() as f32;
+        assert_eq!(n, want);
         // Already small: untouched, norm still reported.
         let mut c = [0.3f32, 0.4];
         assert_eq!(clip_grad_norm(&mut [&mut c], 1.0), 0.5);
