@@ -117,10 +117,11 @@ pub fn sigmoid_fast(z: f32) -> f32 {
 /// leaves `n` in the low mantissa bits), a degree-6 polynomial for `e^r`, and `2^n` built in the
 /// exponent bits with integer operations only. Relative error below 3e-7.
 #[inline]
+#[allow(clippy::excessive_precision)] // Cephes' constants as published
 pub fn exp_fast(x: f32) -> f32 {
     const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
     const ROUND_BITS: u32 = 0x4B40_0000; // ROUND.to_bits(); (t.to_bits() - ROUND_BITS) = n
-    let x = x.max(-87.0).min(88.0);
+    let x = x.clamp(-87.0, 88.0);
     let t = x * std::f32::consts::LOG2_E + ROUND;
     let n = t - ROUND;
     // ln 2 split in two so that n * 0.693359375 is exact.
@@ -140,6 +141,7 @@ pub fn exp_fast(x: f32) -> f32 {
 /// for `|x| < 0.625`, `1 − 2/(e^{2|x|} + 1)` with the sign restored above, both computed and one
 /// selected. Absolute error below 2e-7 (libm `tanhf` is a scalar call, 20 ns an element here).
 #[inline]
+#[allow(clippy::excessive_precision)] // Cephes' constants as published
 pub fn tanh_fast(x: f32) -> f32 {
     let ax = x.abs().min(10.0); // tanh(10) rounds to 1 in f32
     let z = x * x;
