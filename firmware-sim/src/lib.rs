@@ -1,1 +1,25 @@
-//! Firmware simulator (work in progress, see issue 5).
+//! Firmware simulator: flash a shield bundle into a simulated controller, boot it, and run it in
+//! the loop against the tasks' plants (software-in-the-loop), with fault injection.
+//!
+//! - [`flash`]: the simulated flash device and its two image slots;
+//! - [`sil`]: the harness (clock, sensors, actuators, plant, faults) around the firmware;
+//! - [`faults`]: the `--faults` spec and fault models; [`controllers`]: the built-in controllers;
+//! - [`cost`]: MACs per step against the 168 MHz budget; [`telemetry`]: the per-step CSV;
+//! - [`report`], [`inspect`], [`picture`], [`cli`]: what the user sees.
+//!
+//! The firmware logic itself (image header, boot, control step, fail-safe) is the `no_std` crate
+//! `shield-firmware` (`firmware-sim/firmware`), shared with the Cortex-M4 build.
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+pub mod cli;
+pub mod controllers;
+pub mod cost;
+pub mod faults;
+pub mod flash;
+pub mod inspect;
+pub mod picture;
+pub mod report;
+pub mod sil;
+pub mod synthetic;
+pub mod telemetry;

@@ -25,12 +25,8 @@ pub const MAGIC: [u8; 4] = *b"DRIM";
 /// The only header version this firmware accepts.
 pub const VERSION: u16 = 1;
 
-const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
-
-/// CRC-32 (ISO-HDLC, the zlib / PNG polynomial) of `bytes`.
-pub fn crc32(bytes: &[u8]) -> u32 {
-    CRC32.checksum(bytes)
-}
+/// CRC-32 (ISO-HDLC, the zlib / PNG polynomial) of `bytes`: shield-core's, the same the bundle ends with.
+pub use shield_core::crc32;
 
 /// What an image carries.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

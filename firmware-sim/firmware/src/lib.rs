@@ -2,7 +2,10 @@
 //! (`firmware-sim`) and on the Cortex-M4 (`firmware-sim/cortex-m4`).
 //!
 //! - [`image`]: the 32-byte image header (magic, version, length, CRC) around a payload in flash.
-//! - [`boot`]: pick the newest valid of two slots, refuse a bad one with its reason, safe-stop if none.
+//! - [`boot`]: pick the newest valid of two slots, refuse a bad one with its reason, safe-stop if none;
+//! - [`control`]: the lock-step control step (sensor frame → main action → shield filter → command)
+//!   with fault detection and fail-safe actions;
+//! - [`bench`]: deterministic bench jobs (inputs → `z_beta` / `filter`) shared with the Cortex-M4 build.
 //!
 //! `no_std`, no alloc, no `unsafe`; every failure is a typed `Copy` error, never a panic.
 #![cfg_attr(not(test), no_std)]
@@ -18,5 +21,7 @@
     )
 )]
 
+pub mod bench;
 pub mod boot;
+pub mod control;
 pub mod image;

@@ -1,0 +1,175 @@
+//! Bench jobs: a deterministic stream of (observation, proposed action) pairs for a bundle, run
+//! through `z_beta` and `filter` with a caller-supplied instruction counter. The Cortex-M4 build
+//! runs it under QEMU and prints each [`Record`]; the host runs the same function and the cross
+//! test compares the decisions bit for bit.
+//!
+//! Job payload (16 bytes, little-endian): `count: u32`, `flags: u32` (bit 0: also run the main
+//! policy), `seed: u64`. Inputs: observations `mean + std·u`, `u` uniform in `[-2, 2)`; proposed
+//! actions uniform in `[act_low, act_high]`; drawn with xorshift64* from `seed`.
+
+use shield_core::{Bundle, Decision, FilterError, Mode, MAX_ACT, MAX_OBS};
+
+/// Length of a job payload.
+pub const JOB_LEN: usize = 16;
+
+/// A bench job.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Job {
+    /// Number of input pairs.
+    pub count: u32,
+    /// Also time the main policy π (when the bundle has one).
+    pub with_main: bool,
+    /// Seed of the input stream.
+    pub seed: u64,
+}
+
+impl Job {
+    /// The 16 payload bytes.
+    pub fn encode(&self) -> [u8; JOB_LEN] {
+        let mut out = [0u8; JOB_LEN];
+        let parts = [
+            self.count.to_le_bytes(),
+            u32::from(self.with_main).to_le_bytes(),
+        ];
+        for (dst, src) in out.chunks_exact_mut(4).zip(parts.iter()) {
+            dst.copy_from_slice(src);
+        }
+        if let Some(dst) = out.get_mut(8..16) {
+            dst.copy_from_slice(&self.seed.to_le_bytes());
+        }
+        out
+    }
+
+    /// Decode a payload; `None` unless it is exactly [`JOB_LEN`] bytes.
+    pub fn decode(bytes: &[u8]) -> Option<Job> {
+        let b: &[u8; JOB_LEN] = bytes.try_into().ok()?;
+        let [c0, c1, c2, c3, f0, f1, f2, f3, s @ ..] = *b;
+        Some(Job {
+            count: u32::from_le_bytes([c0, c1, c2, c3]),
+            with_main: u32::from_le_bytes([f0, f1, f2, f3]) & 1 != 0,
+            seed: u64::from_le_bytes(s),
+        })
+    }
+}
+
+/// xorshift64* (Vigna 2016): tiny, no_std, the same stream on every platform.
+#[derive(Clone, Copy, Debug)]
+pub struct XorShift64Star(u64);
+
+impl XorShift64Star {
+    /// A generator from `seed` (a zero seed is replaced, xorshift must not start at 0).
+    pub fn new(seed: u64) -> Self {
+        XorShift64Star(if seed == 0 {
+            0x9E37_79B9_7F4A_7C15
+        } else {
+            seed
+        })
+    }
+
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        let mut x = self.0;
+        x ^= x >> 12;
+        x ^= x << 25;
+        x ^= x >> 27;
+        self.0 = x;
+        x.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    /// Uniform in `[0, 1)` from the top 24 bits (exact in f32).
+    pub fn next_unit(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 * (1.0 / 16_777_216.0)
+    }
+}
+
+/// One bench input and what came out of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Record {
+    /// Index in the job.
+    pub index: u32,
+    /// `z_beta(obs, proposed)`.
+    pub z_beta: Result<f32, FilterError>,
+    /// `filter(obs, proposed, Eval)`.
+    pub decision: Result<Decision, FilterError>,
+    /// Instructions for `z_beta` (0 where there is no counter).
+    pub insns_z_beta: u64,
+    /// Instructions for `filter`.
+    pub insns_filter: u64,
+    /// Instructions for the main policy (0 when not timed).
+    pub insns_main: u64,
+}
+
+/// Run `job` on `bundle`; `counter()` returns a running instruction count; `sink` gets each record.
+pub fn run(
+    bundle: &Bundle<'_>,
+    job: &Job,
+    counter: &mut dyn FnMut() -> u64,
+    sink: &mut dyn FnMut(&Record),
+) {
+    let h = bundle.header();
+    let obs_dim = usize::from(h.obs_dim).min(MAX_OBS);
+    let act_dim = usize::from(h.act_dim).min(MAX_ACT);
+    let mut rng = XorShift64Star::new(job.seed);
+    let mut obs = [0.0f32; MAX_OBS];
+    let mut act = [0.0f32; MAX_ACT];
+    let mut main_out = [0.0f32; MAX_ACT];
+    for index in 0..job.count {
+        for (j, o) in obs.iter_mut().take(obs_dim).enumerate() {
+            let mean = h.obs_mean.get(j).copied().unwrap_or(0.0);
+            let std = h.obs_std.get(j).copied().unwrap_or(1.0);
+            *o = mean + std * (4.0 * rng.next_unit() - 2.0);
+        }
+        for (j, a) in act.iter_mut().take(act_dim).enumerate() {
+            let lo = h.act_low.get(j).copied().unwrap_or(-1.0);
+            let hi = h.act_high.get(j).copied().unwrap_or(1.0);
+            *a = lo + (hi - lo) * rng.next_unit();
+        }
+        let o = obs.get(..obs_dim).unwrap_or(&[]);
+        let a = act.get(..act_dim).unwrap_or(&[]);
+        let mut insns_main = 0;
+        if job.with_main && bundle.has_main_policy() {
+            let t = counter();
+            let _ = bundle.main_action(o, main_out.get_mut(..act_dim).unwrap_or(&mut []));
+            insns_main = counter().saturating_sub(t);
+        }
+        let t = counter();
+        let z_beta = bundle.z_beta(o, a);
+        let insns_z_beta = counter().saturating_sub(t);
+        let t = counter();
+        let decision = bundle.filter(o, a, Mode::Eval);
+        let insns_filter = counter().saturating_sub(t);
+        sink(&Record {
+            index,
+            z_beta,
+            decision,
+            insns_z_beta,
+            insns_filter,
+            insns_main,
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn job_round_trip() {
+        let job = Job {
+            count: 17,
+            with_main: true,
+            seed: 0x0123_4567_89AB_CDEF,
+        };
+        assert_eq!(Job::decode(&job.encode()), Some(job));
+        assert_eq!(Job::decode(&[0; 15]), None);
+    }
+
+    #[test]
+    fn xorshift_is_the_reference_stream() {
+        // First outputs of xorshift64* from seed 1 (Vigna's reference constants).
+        let mut r = XorShift64Star::new(1);
+        assert_eq!(r.next_u64(), 0x47E4_CE4B_896C_DD1D);
+        let u = r.next_unit();
+        assert!((0.0..1.0).contains(&u));
+    }
+}

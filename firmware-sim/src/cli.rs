@@ -1,0 +1,486 @@
+//! The `firmware-sim` command line: `flash`, `inspect`, `run`, and `demo` (the default with no
+//! arguments: flash the shipped Cartpole-Move bundle and run it with and without the shield).
+//!
+//! Exit codes (ripgrep's convention): 0 ok; 1 the tool ran but the check failed (a bad bundle or
+//! image in `inspect`, a refused bundle in `flash`, safe-stop at boot in `run`); 2 tool failure.
+
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context as _};
+use clap::{Args, Parser, Subcommand};
+use shield_core::Bundle;
+use shield_firmware::boot::Slot;
+use shield_firmware::image::PayloadKind;
+use tasks::TaskId;
+
+use crate::controllers::ControllerKind;
+use crate::faults::FaultSpec;
+use crate::flash::{plan_update, Flash, DEFAULT_SLOT_LEN, SECTOR_LEN};
+use crate::sil::{self, RunOutcome, RunReport, SilConfig};
+use crate::synthetic::{self, Certify, Synthetic};
+use crate::telemetry::Telemetry;
+use crate::{inspect, report};
+
+/// The shipped Cartpole-Move bundle, the default of `demo`.
+pub const SHIPPED_BUNDLE: &str = "weights/cartpole-move.bin";
+
+/// Flash a DRPO shield bundle into a simulated controller and run it in the loop.
+#[derive(Parser, Debug)]
+#[command(name = "firmware-sim", version, about)]
+pub struct Cli {
+    /// What to do (default: `demo`).
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// Subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Write a bundle into a flash image (into the slot that does not hold the newest good image).
+    Flash(FlashArgs),
+    /// Describe a bundle or a flash image; exit 1 if it is bad.
+    Inspect(InspectArgs),
+    /// Boot the image and run the shield in the loop against a task.
+    Run(RunArgs),
+    /// Flash the shipped Cartpole-Move bundle and compare with / without the shield (the default).
+    Demo(DemoArgs),
+    /// Write a synthetic bundle (random f32 weights) for trials and measurements.
+    Synth(SynthArgs),
+}
+
+/// `synth` arguments.
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Output bundle file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Task whose dimensions and bounds to use.
+    #[arg(long, default_value = "cartpole-move")]
+    pub task: TaskId,
+    /// Hidden width of every network (the paper: 256).
+    #[arg(long, default_value_t = 64)]
+    pub hidden: u16,
+    /// Line-search resolution N.
+    #[arg(long, default_value_t = 10)]
+    pub line_search_n: u8,
+    /// A shield that certifies everything as unsafe (the filter always returns a_h).
+    #[arg(long)]
+    pub all_unsafe: bool,
+    /// Seed of the weights.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// `flash` arguments.
+#[derive(Args, Debug)]
+pub struct FlashArgs {
+    /// Bundle file (`weights/X.bin`).
+    #[arg(long)]
+    pub bundle: PathBuf,
+    /// Flash image file (created erased if missing).
+    #[arg(long)]
+    pub image: PathBuf,
+    /// Force a slot (default: the one not holding the newest valid image).
+    #[arg(long, value_parser = parse_slot)]
+    pub slot: Option<Slot>,
+    /// Slot size in bytes for a new image (a multiple of 4096).
+    #[arg(long, default_value_t = DEFAULT_SLOT_LEN)]
+    pub slot_size: usize,
+}
+
+/// `inspect` arguments.
+#[derive(Args, Debug)]
+#[group(required = true, multiple = false)]
+pub struct InspectArgs {
+    /// A flash image.
+    #[arg(long)]
+    pub image: Option<PathBuf>,
+    /// A bundle file.
+    #[arg(long)]
+    pub bundle: Option<PathBuf>,
+}
+
+/// `run` arguments.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Flash image to boot.
+    #[arg(long)]
+    pub image: PathBuf,
+    /// Task (plant): cartpole-move, quadrotor, point-goal, car-goal, point-goal1, car-goal1.
+    #[arg(long, default_value = "cartpole-move")]
+    pub task: TaskId,
+    /// Episodes.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Main controller: policy (the bundle's π), aggressive, zero, random.
+    #[arg(long, default_value = "policy")]
+    pub controller: ControllerKind,
+    /// Bypass the shield filter (faults are still detected).
+    #[arg(long)]
+    pub no_shield: bool,
+    /// Faults to inject (see README: e.g. `nan@50..60,dropout@100..110,flip:bits=1`).
+    #[arg(long, default_value = "")]
+    pub faults: FaultSpec,
+    /// Write per-step telemetry CSV here.
+    #[arg(long)]
+    pub telemetry: Option<PathBuf>,
+    /// Seed of everything random.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Cap on steps per episode.
+    #[arg(long)]
+    pub max_steps: Option<usize>,
+    /// Print the report as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Picture of episode 0 with and without the shield.
+    #[arg(long, default_value = "episode.png")]
+    pub png: PathBuf,
+    /// Do not draw the picture.
+    #[arg(long)]
+    pub no_png: bool,
+}
+
+/// `demo` arguments.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Bundle to flash.
+    #[arg(long, default_value = SHIPPED_BUNDLE)]
+    pub bundle: PathBuf,
+    /// Episodes per run.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Main controller.
+    #[arg(long, default_value = "aggressive")]
+    pub controller: ControllerKind,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Picture of episode 0 with and without the shield.
+    #[arg(long, default_value = "episode.png")]
+    pub png: PathBuf,
+    /// Do not draw the picture.
+    #[arg(long)]
+    pub no_png: bool,
+}
+
+impl Default for DemoArgs {
+    fn default() -> Self {
+        DemoArgs {
+            bundle: PathBuf::from(SHIPPED_BUNDLE),
+            episodes: 10,
+            controller: ControllerKind::Aggressive,
+            seed: 0,
+            png: PathBuf::from("episode.png"),
+            no_png: false,
+        }
+    }
+}
+
+fn parse_slot(s: &str) -> Result<Slot, String> {
+    match s {
+        "a" | "A" => Ok(Slot::A),
+        "b" | "B" => Ok(Slot::B),
+        _ => Err(format!("slot '{s}': expected a or b")),
+    }
+}
+
+/// Run the parsed command line.
+///
+/// # Errors
+/// Tool failures (I/O, bad arguments); `main` prints them and exits 2.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command.unwrap_or(Command::Demo(DemoArgs::default())) {
+        Command::Flash(a) => flash(&a),
+        Command::Inspect(a) => inspect(&a),
+        Command::Run(a) => run_cmd(&a),
+        Command::Demo(a) => demo(&a),
+        Command::Synth(a) => synth(&a),
+    }
+}
+
+fn read(path: &Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))
+}
+
+/// Flash `bundle` bytes into `flash` (planned slot unless forced); returns a summary line.
+///
+/// # Errors
+/// A bundle that does not parse, or a flash failure.
+pub fn flash_bundle(
+    flash: &mut Flash,
+    bundle: &[u8],
+    forced: Option<Slot>,
+) -> anyhow::Result<String> {
+    let parsed = Bundle::parse(bundle).map_err(|e| anyhow::anyhow!("refusing to flash: {e}"))?;
+    let crc = parsed.crc();
+    let (report, _) = sil::boot_flash(flash);
+    let (slot, seq) = plan_update(&report, forced);
+    flash.write_image(slot, bundle, PayloadKind::Bundle, seq)?;
+    let (after, _) = sil::boot_flash(flash);
+    if after.chosen != Some(slot) {
+        bail!(
+            "slot {slot} does not boot after writing it: {}",
+            report::slot_line(&after, slot)
+        );
+    }
+    Ok(format!(
+        "wrote {} bytes (bundle CRC {crc:#010x}) to slot {slot}, sequence {seq}; verified; {}",
+        bundle.len(),
+        report::slot_line(&after, slot.other())
+    ))
+}
+
+fn flash(a: &FlashArgs) -> anyhow::Result<ExitCode> {
+    let bundle = read(&a.bundle)?;
+    if let Err(e) = Bundle::parse(&bundle) {
+        eprintln!(
+            "firmware-sim: {}: refusing to flash: {e}",
+            a.bundle.display()
+        );
+        return Ok(ExitCode::from(1));
+    }
+    let mut flash = if a.image.exists() {
+        Flash::load(&a.image)?
+    } else {
+        if a.slot_size == 0 || !a.slot_size.is_multiple_of(SECTOR_LEN) {
+            bail!(
+                "--slot-size {} is not a positive multiple of {SECTOR_LEN}",
+                a.slot_size
+            );
+        }
+        Flash::erased(a.slot_size)?
+    };
+    let line = flash_bundle(&mut flash, &bundle, a.slot)
+        .with_context(|| format!("{}", a.image.display()))?;
+    flash.save(&a.image)?;
+    println!("{}: {line}", a.image.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn inspect(a: &InspectArgs) -> anyhow::Result<ExitCode> {
+    let result = match (&a.image, &a.bundle) {
+        (Some(img), _) => {
+            let flash = Flash::load(img)?;
+            inspect::inspect_image(&flash).map(|s| format!("{}\n{s}", img.display()))
+        }
+        (None, Some(b)) => {
+            let bytes = read(b)?;
+            inspect::inspect_bundle(&bytes)
+                .map_err(|s| format!("{}\n{s}", b.display()))
+                .map(|s| format!("{}\n{s}", b.display()))
+        }
+        (None, None) => bail!("give --image or --bundle"),
+    };
+    match result {
+        Ok(s) => {
+            print!("{s}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(s) => {
+            print!("{s}");
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// Run the SIL and, if asked, the picture; `Ok(None)` means safe-stop (already reported).
+fn sil_run(
+    flash: &Flash,
+    cfg: &SilConfig,
+    telemetry: Option<&Path>,
+    quiet: bool,
+) -> anyhow::Result<Option<RunReport>> {
+    let spec = tasks::spec(cfg.task);
+    let mut tel = match telemetry {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .with_context(|| format!("{}: cannot create", p.display()))?;
+            let w: Box<dyn Write> = Box::new(BufWriter::new(f));
+            Some(Telemetry::new(w, spec.obs_dim, spec.act_dim)?)
+        }
+        None => None,
+    };
+    let label = if cfg.shield { "shield" } else { "no shield" };
+    let mut progress = |ep: usize, r: &sil::EpisodeResult| {
+        if !quiet {
+            eprintln!(
+                "  [{label}] episode {}/{}: {} steps, return {:.2}, violations {}, interventions {}",
+                ep + 1,
+                cfg.episodes,
+                r.steps,
+                r.ret,
+                r.violations,
+                r.interventions
+            );
+        }
+    };
+    let outcome = sil::run(flash, cfg, tel.as_mut(), &mut progress)?;
+    if let Some(t) = tel.as_mut() {
+        t.flush()?;
+    }
+    match outcome {
+        RunOutcome::Ran(r) => Ok(Some(*r)),
+        RunOutcome::SafeStop(boot) => {
+            eprintln!("firmware-sim: boot failed:\n{}", report::boot_lines(&boot));
+            Ok(None)
+        }
+    }
+}
+
+fn picture(task: TaskId, runs: &[(&str, &RunReport)], path: &Path) -> anyhow::Result<()> {
+    let episodes: Vec<(&str, &tasks::Trajectory)> = runs
+        .iter()
+        .filter_map(|(l, r)| r.episodes.first()?.trajectory.as_ref().map(|t| (*l, t)))
+        .collect();
+    crate::picture::render(task, &episodes, path)?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
+    let flash = Flash::load(&a.image)?;
+    let cfg = SilConfig {
+        task: a.task,
+        episodes: a.episodes,
+        controller: a.controller,
+        shield: !a.no_shield,
+        faults: a.faults.clone(),
+        seed: a.seed,
+        max_steps: a.max_steps,
+        record: !a.no_png,
+    };
+    let Some(main) = sil_run(&flash, &cfg, a.telemetry.as_deref(), a.json)? else {
+        return Ok(ExitCode::from(1));
+    };
+    // The picture shows episode 0 with and without the shield: run the other mode for one episode.
+    if cfg.record {
+        let other_cfg = SilConfig {
+            episodes: 1,
+            shield: !cfg.shield,
+            ..cfg.clone()
+        };
+        if let Some(other) = sil_run(&flash, &other_cfg, None, true)? {
+            let (with, without) = if cfg.shield {
+                (&main, &other)
+            } else {
+                (&other, &main)
+            };
+            picture(a.task, &[("shield", with), ("no shield", without)], &a.png)?;
+        }
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report::json(&main))?);
+    } else {
+        println!("boot:\n{}", report::boot_lines(&main.boot));
+        let label = if cfg.shield { "shield" } else { "no shield" };
+        println!("{}", report::table(&[(label, &main)]));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Locate the demo bundle: as given, or relative to the workspace (so `cargo run` works from anywhere).
+fn locate(path: &Path) -> Option<PathBuf> {
+    if path.exists() {
+        return Some(path.to_path_buf());
+    }
+    let in_repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path);
+    in_repo.exists().then_some(in_repo)
+}
+
+fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
+    let Some(path) = locate(&a.bundle) else {
+        bail!(
+            "{}: bundle not found. The demo flashes the shipped Cartpole-Move bundle ({SHIPPED_BUNDLE}); \
+             if it is not in this checkout yet, train and export one \
+             (host-trainer train --task cartpole-move --algo drpo --preset paper --out runs/cp; \
+             host-trainer export --run runs/cp --out {SHIPPED_BUNDLE}) or pass --bundle FILE",
+            a.bundle.display()
+        );
+    };
+    let bytes = read(&path)?;
+    let mut flash = Flash::erased(DEFAULT_SLOT_LEN)?;
+    let line =
+        flash_bundle(&mut flash, &bytes, None).with_context(|| format!("{}", path.display()))?;
+    let image = std::env::temp_dir().join(format!("firmware-sim-demo-{}.img", std::process::id()));
+    flash.save(&image)?;
+    eprintln!(
+        "flashed {} into {}: {line}",
+        path.display(),
+        image.display()
+    );
+    let flash = Flash::load(&image)?;
+    let _ = std::fs::remove_file(&image);
+    let task = {
+        let (_, b) = sil::boot_flash(&flash);
+        let b = b.context("the freshly flashed image does not boot")?;
+        b.header()
+            .task
+            .as_str()
+            .parse::<TaskId>()
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+    };
+    let mut reports = Vec::new();
+    for shield in [true, false] {
+        let cfg = SilConfig {
+            task,
+            episodes: a.episodes,
+            controller: a.controller,
+            shield,
+            faults: FaultSpec::default(),
+            seed: a.seed,
+            max_steps: None,
+            record: !a.no_png,
+        };
+        match sil_run(&flash, &cfg, None, false)? {
+            Some(r) => reports.push(r),
+            None => return Ok(ExitCode::from(1)),
+        }
+    }
+    let runs = [("shield", &reports[0]), ("no shield", &reports[1])];
+    if !a.no_png {
+        picture(task, &runs, &a.png)?;
+    }
+    println!(
+        "\n{task}, controller {}, {} episodes, bundle {}\n",
+        a.controller,
+        a.episodes,
+        path.display()
+    );
+    println!("{}", report::table(&runs));
+    Ok(ExitCode::SUCCESS)
+}
+
+fn synth(a: &SynthArgs) -> anyhow::Result<ExitCode> {
+    let s = Synthetic {
+        task: a.task,
+        hidden: a.hidden,
+        line_search_n: a.line_search_n,
+        certify: if a.all_unsafe {
+            Certify::AllUnsafe
+        } else {
+            Certify::Mixed
+        },
+        with_main: true,
+        seed: a.seed,
+    };
+    if a.hidden == 0 || usize::from(a.hidden) > shield_core::MAX_WIDTH {
+        bail!(
+            "--hidden {} is outside 1..={}",
+            a.hidden,
+            shield_core::MAX_WIDTH
+        );
+    }
+    let bytes = synthetic::bundle(&s);
+    std::fs::write(&a.out, &bytes).with_context(|| format!("{}: cannot write", a.out.display()))?;
+    println!(
+        "{}: {} bytes, synthetic {} bundle, hidden {}",
+        a.out.display(),
+        bytes.len(),
+        a.task,
+        a.hidden
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,177 @@
+//! Synthetic f32 bundles for tests and measurements, written with `shield_core::write_bundle`:
+//! random weights of a chosen hidden width in the contract's shapes (DRC trunk on
+//! `[obs, act]`, μ and log-σ heads, shield and main policies), and a shield that certifies
+//! everything as unsafe (so the filter always returns exactly `a_h`).
+
+use heapless::{String, Vec as HVec};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shield_core::{
+    encoded_len, write_bundle, BundleParts, Drc, Header, Layer, Network, Precision, Provenance,
+    Rounding, Tensors,
+};
+use tasks::TaskId;
+
+/// What the synthetic shield certifies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Certify {
+    /// Eval threshold 0: random networks pass some candidates and refuse others.
+    Mixed,
+    /// Eval and train thresholds far below any `z_beta`: nothing passes, the action is `a_h`.
+    AllUnsafe,
+}
+
+/// Shape and content of a synthetic bundle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Synthetic {
+    /// Task whose dimensions and bounds the bundle takes.
+    pub task: TaskId,
+    /// Hidden width of every network (the paper: 256).
+    pub hidden: u16,
+    /// Line-search resolution N.
+    pub line_search_n: u8,
+    /// Certificate behaviour.
+    pub certify: Certify,
+    /// Include a main policy π.
+    pub with_main: bool,
+    /// Seed of the weights.
+    pub seed: u64,
+}
+
+impl Synthetic {
+    /// A mixed-certificate bundle for `task`: hidden 64, N = 10, with a main policy.
+    pub fn new(task: TaskId) -> Self {
+        Synthetic {
+            task,
+            hidden: 64,
+            line_search_n: 10,
+            certify: Certify::Mixed,
+            with_main: true,
+            seed: 1,
+        }
+    }
+}
+
+/// One layer's tensors as bytes, with its shape.
+struct LayerBytes {
+    w: Vec<u8>,
+    b: Vec<u8>,
+    n_in: u16,
+    n_out: u16,
+    relu: bool,
+}
+
+struct Weights {
+    bytes: Vec<LayerBytes>,
+}
+
+fn layer_bytes(rng: &mut ChaCha8Rng, n_in: u16, n_out: u16) -> (Vec<u8>, Vec<u8>) {
+    let scale = 1.0 / f32::from(n_in).sqrt();
+    let w: Vec<u8> = (0..usize::from(n_in) * usize::from(n_out))
+        .flat_map(|_| (scale * rng.random_range(-1.0f32..1.0)).to_le_bytes())
+        .collect();
+    let b: Vec<u8> = (0..n_out)
+        .flat_map(|_| (0.1 * rng.random_range(-1.0f32..1.0)).to_le_bytes())
+        .collect();
+    (w, b)
+}
+
+impl Weights {
+    fn mlp(rng: &mut ChaCha8Rng, dims: &[u16]) -> Weights {
+        let bytes = dims
+            .windows(2)
+            .enumerate()
+            .map(|(i, d)| {
+                let (w, b) = layer_bytes(rng, d[0], d[1]);
+                LayerBytes {
+                    w,
+                    b,
+                    n_in: d[0],
+                    n_out: d[1],
+                    relu: i + 2 < dims.len(),
+                }
+            })
+            .collect();
+        Weights { bytes }
+    }
+
+    fn network(&self) -> Network<'_> {
+        let mut layers = HVec::new();
+        for l in &self.bytes {
+            let _ = layers.push(Layer {
+                n_in: l.n_in,
+                n_out: l.n_out,
+                relu: l.relu,
+                tensors: Tensors::F32 {
+                    weights: &l.w,
+                    bias: &l.b,
+                },
+            });
+        }
+        Network {
+            input_scale: 1.0,
+            input_zero: 0,
+            layers,
+        }
+    }
+}
+
+/// The bundle bytes.
+///
+/// # Panics
+/// If the writer refuses the parts (a bug here, not bad input: every field is set in range).
+pub fn bundle(s: &Synthetic) -> Vec<u8> {
+    let spec = tasks::spec(s.task);
+    let (obs, act) = (spec.obs_dim as u16, spec.act_dim as u16);
+    let rows = spec.n_constraints as u16;
+    let h = s.hidden;
+    let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
+    let trunk = Weights::mlp(&mut rng, &[obs + act, h, h]);
+    let mu = Weights::mlp(&mut rng, &[h, h, rows]);
+    let log_sigma = Weights::mlp(&mut rng, &[h, h, rows]);
+    let shield = Weights::mlp(&mut rng, &[obs, h, h, act]);
+    let main = Weights::mlp(&mut rng, &[obs, h, h, act]);
+    let threshold = match s.certify {
+        Certify::Mixed => 0.0,
+        Certify::AllUnsafe => -1.0e30,
+    };
+    let header = Header {
+        precision: Precision::F32,
+        rounding: Rounding::Double,
+        task: String::try_from(s.task.name()).unwrap_or_default(),
+        obs_dim: obs as u8,
+        act_dim: act as u8,
+        rows: rows as u8,
+        act_low: spec.act_low.iter().copied().collect(),
+        act_high: spec.act_high.iter().copied().collect(),
+        obs_mean: (0..obs).map(|_| 0.0).collect(),
+        obs_std: (0..obs).map(|_| 1.0).collect(),
+        log_std_min: -5.0,
+        log_std_max: 2.0,
+        phi_inv_beta: 1.644_853_6,
+        beta: 0.95,
+        line_search_n: s.line_search_n,
+        train_threshold: threshold,
+        eval_threshold: threshold,
+        margin: 0.0,
+        provenance: Provenance {
+            seed: s.seed,
+            env_steps: 0,
+            source_rev: String::try_from("synthetic").unwrap_or_default(),
+        },
+    };
+    let parts = BundleParts {
+        header,
+        drc: Drc {
+            trunk: trunk.network(),
+            mu: mu.network(),
+            log_sigma: log_sigma.network(),
+        },
+        shield: shield.network(),
+        main: s.with_main.then(|| main.network()),
+    };
+    let mut out = vec![0u8; encoded_len(&parts)];
+    let n = write_bundle(&parts, &mut out).expect("synthetic bundle parts are valid");
+    out.truncate(n);
+    out
+}
