@@ -4,6 +4,7 @@ use std::f64::consts::{PI, TAU};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use tasks::navigation::car::CarParams;
 use tasks::navigation::layout::Placement;
 use tasks::navigation::lidar::{pseudo_lidar, LidarKind};
 use tasks::navigation::point::PointParams;
@@ -256,13 +257,33 @@ fn car_drives_straight_and_spins_in_place() {
     let s = nav.state();
     assert_eq!((s[0], s[2], s[5]), (0.0, 0.0, 0.0));
     assert!(s[1] < -0.5 && s[4] < 0.0, "{s:?}");
+    // Opposite wheels turn the car about its axle midpoint A = origin + R·(0, 0.1). A only creeps forward
+    // (the centrifugal pull m·d·ω² on the COM 9 cm ahead of it, which slipping wheels do not resist), so it
+    // moves far less than the origin swinging round it.
     nav.set_state(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap();
-    for _ in 0..10 {
+    for _ in 0..4 {
         nav.step(&[1.0, -1.0]);
     }
     let s = nav.state();
-    assert_eq!((s[0], s[1]), (0.0, 0.0));
+    let axle = [s[0] - 0.1 * s[2].sin(), s[1] + 0.1 * s[2].cos()];
+    let creep = (axle[0].powi(2) + (axle[1] - 0.1).powi(2)).sqrt();
+    let swing = (s[0].powi(2) + s[1].powi(2)).sqrt();
+    assert!(creep < 0.1 * swing, "axle {creep}, origin {swing}");
     assert!(s[5] > 0.0 && s[2] > 0.0, "{s:?}");
+    // Steady states the model predicts from friction-capped wheels (μ N_w each) and caster:
+    // full drive 2(0.4 − 0.4u) = μ N_c ⇒ u ≈ 0.827 m/s; spin 0.13·2μN_w = 0.016 ω ⇒ ω ≈ 1.30 rad/s.
+    let p = CarParams::safety_gym();
+    for (ctrl, want, index) in [
+        ([1.0, 1.0], 1.0 - p.caster_traction / (2.0 * 0.4), 4),
+        ([1.0, -1.0], 0.13 * 2.0 * p.wheel_traction / (0.4 * 0.04), 5),
+    ] {
+        nav.set_state(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap();
+        for _ in 0..200 {
+            nav.step(&ctrl);
+        }
+        let got = nav.state()[index].abs();
+        assert!((got / want - 1.0).abs() < 0.01, "{ctrl:?}: {got} vs {want}");
+    }
 }
 
 #[test]

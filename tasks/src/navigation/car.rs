@@ -1,121 +1,152 @@
-//! Safety-Gym's car (`car.xml`) as a planar differential-drive body rolling without lateral slip.
+//! Safety-Gym's car (`car.xml`) as a planar differential-drive body whose wheels do not slide sideways.
 //!
-//! Model (from the XML, density 5): a chassis of boxes, two wheels (cylinders radius 0.05, 0.05 wide) on hinges at
-//! body `x = ∓0.1` whose treads centre at `x = ∓0.13`, a rear ball caster (sphere 0.05) at `y = −0.1`; every joint has damping 0.001;
-//! motors on the wheel hinges with gear 1 and torque clamp ±0.02 (`ctrl_0` left, `ctrl_1` right);
-//! timestep 0.004 s, 10 substeps per 0.04 s step. The wheels roll along the body y axis and a positive
-//! wheel torque pushes the car towards −y (where the front bumper is): the driving direction is −y body.
+//! Model (from the XML, density 5): a chassis of five boxes; two wheels (cylinders radius 0.05, 0.05
+//! wide) on hinges at body `(∓0.1, 0.1)` whose treads centre at `x = ∓0.13`; a ball caster (sphere 0.05)
+//! at `(0, −0.1)`; every joint has damping 0.001; motors on the wheel hinges, gear 1, torque clamp ±0.02
+//! (`ctrl_0` left, `ctrl_1` right); timestep 0.004 s, 10 substeps per 0.04 s step. A positive wheel
+//! torque pushes the car towards body −y (the caster side): that is the driving direction `f`.
 //!
-//! Reduced model (2 DOF: forward speed `v` along −y, yaw rate `ω`), lateral velocity held at zero:
-//! - wheel ground force `F_i = clamp(τ_i/r − (b/r²)·v_i, ±μ·m·g/3)` with `v_l = v + 0.13ω`, `v_r = v − 0.13ω`
-//!   (the wheel's joint damping seen through rolling, capped by Coulomb friction μ = 1 at a third of the weight);
-//! - caster drag `(b/r²)·(ball point velocity)` (the ball rolls, its joint damping resists);
-//! - `m_eff v̇ = F_l + F_r − k_b v`, `I_eff ω̇ = 0.13 (F_l − F_r) − k_b·0.1²·ω`, where `m_eff`, `I_eff` add the
-//!   wheels' and ball's spin inertia seen through rolling.
+//! Reduced model, 2 DOF: `u` = speed of the axle midpoint `A = (0, 0.1)` along `f`, and the yaw rate `ω`;
+//! `A` never moves sideways (so the car turns about its axle, as the real one does).
+//! - Wheel `i` at `x_i = ∓0.13` from `A`: contact speed `v_i = u − x_i ω`; ground force
+//!   `F_i = clamp(τ_i/r − (b/r²)·v_i, ±μ N_w)`: motor torque over the radius minus the wheel's joint
+//!   damping seen through rolling, capped by Coulomb friction (μ = 1) at the wheel's static load.
+//! - Caster 0.2 m ahead of `A`: point velocity `v_c = (0.2 ω, −u)` (body x, y); drag `−(b/r²)·v_c` (its
+//!   joint damping while it rolls), capped at `μ N_c` (it slides beyond that).
+//! - Static loads from the centre of mass (`y_com ≈ 0.0074`) between axle and caster:
+//!   `N_c = m g (0.1 − y_com)/0.2`, `N_w = (m g − N_c)/2`.
+//! - Newton–Euler about `A` with the COM `d = 0.1 − y_com` ahead of it:
+//!   `M_u u̇ = F_l + F_r + F_c·f + m d ω²`, `I_A ω̇ = 0.13 (F_l − F_r) + 0.2 F_c,x − m d ω u`,
+//!   `M_u`, `I_A` including the wheels' spin inertia seen through rolling.
 //!
-//! Integration: semi-implicit Euler (new velocity moves the pose).
+//! Integration: semi-implicit Euler (new velocities move the pose). The state keeps the body-origin
+//! velocity in the world frame, as the other robot does: `v_origin = R·(0.1 ω, −u)`.
 
 use super::Body;
 
 /// Physical parameters of the car.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CarParams {
-    /// Effective mass along the driving direction (kg).
+    /// Mass (kg).
+    pub mass: f64,
+    /// Effective mass along the driving direction, with the wheels' spin inertia (kg).
     pub mass_eff: f64,
-    /// Effective yaw inertia about the origin (kg·m²).
+    /// Effective yaw inertia about the axle midpoint, with the wheels' spin inertia (kg·m²).
     pub inertia_eff: f64,
+    /// COM ahead of the axle midpoint along the driving direction (m).
+    pub com_ahead: f64,
+    /// Axle midpoint at body `(0, axle)` (m).
+    pub axle: f64,
     /// Half track: wheel treads centred at body `x = ±half_track` (m).
     pub half_track: f64,
     /// Wheel radius (m).
     pub wheel_radius: f64,
     /// Wheel torque clamp (N·m), gear 1.
     pub torque_clamp: f64,
-    /// Drag per wheel from its joint damping, `b/r²` (N·s/m).
-    pub wheel_drag: f64,
-    /// Caster drag `b/r²` (N·s/m) and its distance from the origin (m).
-    pub caster: (f64, f64),
+    /// Drag of a rolling wheel or ball from its joint damping, `b/r²` (N·s/m).
+    pub roll_drag: f64,
+    /// Caster distance ahead of the axle midpoint (m).
+    pub caster_arm: f64,
     /// Friction cap on one wheel's ground force (N).
-    pub traction: f64,
+    pub wheel_traction: f64,
+    /// Friction cap on the caster's ground force (N).
+    pub caster_traction: f64,
     /// Physics timestep (s).
     pub timestep: f64,
 }
 
 impl CarParams {
-    /// Values derived from Safety-Gymnasium's `car.xml` geoms (density 5).
+    /// Values derived from Safety-Gymnasium's `car.xml` geoms (density 5), gravity 9.81, μ = 1.
     pub fn safety_gym() -> Self {
         let pi = core::f64::consts::PI;
         let rho = 5.0;
-        // Boxes: (full sides x, y, z, centre y): chassis, back bumper, back connector, front bumper,
+        // (mass, body y of its centre, own yaw inertia) of every geom.
+        let mut parts: Vec<(f64, f64, f64, f64)> = Vec::new();
+        // Boxes (full sides x, y, z, centre y): chassis, back bumper, back connector, front bumper,
         // front connector.
-        let boxes = [
+        for (sx, sy, sz, cy) in [
             (0.2, 0.2, 0.1, 0.0),
             (0.2, 0.02, 0.1, 0.15),
             (0.02, 0.05, 0.06, 0.125),
             (0.1, 0.02, 0.1, -0.165),
             (0.1, 0.06, 0.02, -0.13),
-        ];
-        let (mut mass, mut izz) = (0.0, 0.0);
-        for (sx, sy, sz, cy) in boxes {
+        ] {
             let m = rho * sx * sy * sz;
-            mass += m;
-            izz += m * (sx * sx + sy * sy) / 12.0 + m * cy * cy;
+            parts.push((m, 0.0, cy, m * (sx * sx + sy * sy) / 12.0));
         }
         let r = 0.05;
         // Wheels: cylinders radius 0.05, length 0.05, axis x, centres at (±0.13, 0.1).
         let wheel = rho * pi * r * r * 0.05;
-        let wheel_izz = wheel * (3.0 * r * r + 0.05 * 0.05) / 12.0 + wheel * (0.13 * 0.13 + 0.01);
+        let wheel_own = wheel * (3.0 * r * r + 0.05 * 0.05) / 12.0;
+        parts.push((wheel, -0.13, 0.1, wheel_own));
+        parts.push((wheel, 0.13, 0.1, wheel_own));
         // Caster: sphere radius 0.05 at (0, −0.1).
         let ball = rho * 4.0 / 3.0 * pi * r * r * r;
-        let ball_izz = 0.4 * ball * r * r + ball * 0.01;
-        mass += 2.0 * wheel + ball;
-        izz += 2.0 * wheel_izz + ball_izz;
+        parts.push((ball, 0.0, -0.1, 0.4 * ball * r * r));
+        let axle = 0.1;
+        let mass: f64 = parts.iter().map(|p| p.0).sum();
+        let y_com = parts.iter().map(|p| p.0 * p.2).sum::<f64>() / mass;
+        // Yaw inertia about the axle midpoint (parallel axis for every part).
+        let inertia_a: f64 = parts
+            .iter()
+            .map(|&(m, x, y, own)| own + m * (x * x + (y - axle) * (y - axle)))
+            .sum();
         let half_track = 0.13;
-        let caster_arm = 0.1;
-        // Spin inertia seen through rolling: I_spin / r² per unit of point speed.
-        let wheel_spin = 0.5 * wheel;
-        let ball_spin = 0.4 * ball;
-        let damping = 0.001;
+        let caster_arm = axle + 0.1;
+        // A wheel spinning at v/r stores ½ (½ m_w r²)(v/r)² = ½ (m_w/2) v².
+        let spin = 0.5 * wheel;
+        let g = 9.81;
+        let caster_load = mass * g * (axle - y_com) / caster_arm;
         Self {
-            mass_eff: mass + 2.0 * wheel_spin + ball_spin,
-            inertia_eff: izz
-                + 2.0 * wheel_spin * half_track * half_track
-                + ball_spin * caster_arm * caster_arm,
+            mass,
+            mass_eff: mass + 2.0 * spin,
+            inertia_eff: inertia_a + 2.0 * spin * half_track * half_track,
+            com_ahead: axle - y_com,
+            axle,
             half_track,
             wheel_radius: r,
             torque_clamp: 0.02,
-            wheel_drag: damping / (r * r),
-            caster: (damping / (r * r), caster_arm),
-            traction: mass * 9.81 / 3.0,
+            roll_drag: 0.001 / (r * r),
+            caster_arm,
+            wheel_traction: (mass * g - caster_load) / 2.0,
+            caster_traction: caster_load,
             timestep: 0.004,
         }
-    }
-
-    /// Unit vector of the driving direction (body −y) in the world for heading `theta`.
-    pub fn forward(theta: f64) -> [f64; 2] {
-        [libm::sin(theta), -libm::cos(theta)]
     }
 
     /// One physics substep under `ctrl` (already clipped to `[-1,1]²`).
     pub fn substep(&self, b: &mut Body, ctrl: [f64; 2]) {
         let h = self.timestep;
-        let f = Self::forward(b.theta);
-        let v = b.vel[0] * f[0] + b.vel[1] * f[1];
+        let local = b.to_local(b.vel);
+        // Forward speed of the axle midpoint (the origin's lateral speed is implied by ω).
+        let u = -local[1];
         let w = b.omega;
         let a = self.half_track;
         let wheel = |c: f64, vi: f64| {
             let tau = c.clamp(-self.torque_clamp, self.torque_clamp);
-            (tau / self.wheel_radius - self.wheel_drag * vi).clamp(-self.traction, self.traction)
+            let f = tau / self.wheel_radius - self.roll_drag * vi;
+            f.clamp(-self.wheel_traction, self.wheel_traction)
         };
-        let fl = wheel(ctrl[0], v + a * w);
-        let fr = wheel(ctrl[1], v - a * w);
-        let (kb, arm) = self.caster;
-        let vdot = (fl + fr - kb * v) / self.mass_eff;
-        let wdot = (a * (fl - fr) - kb * arm * arm * w) / self.inertia_eff;
-        let v1 = v + h * vdot;
+        let fl = wheel(ctrl[0], u + a * w);
+        let fr = wheel(ctrl[1], u - a * w);
+        // Caster: body-frame point velocity (arm·ω, −u), drag opposite, capped by friction.
+        let vc = [self.caster_arm * w, -u];
+        let mut fc = [-self.roll_drag * vc[0], -self.roll_drag * vc[1]];
+        let mag = (fc[0] * fc[0] + fc[1] * fc[1]).sqrt();
+        if mag > self.caster_traction {
+            let s = self.caster_traction / mag;
+            fc = [fc[0] * s, fc[1] * s];
+        }
+        let md = self.mass * self.com_ahead;
+        let udot = (fl + fr - fc[1] + md * w * w) / self.mass_eff;
+        let wdot = (a * (fl - fr) + self.caster_arm * fc[0] - md * w * u) / self.inertia_eff;
+        let u1 = u + h * udot;
         b.omega = w + h * wdot;
         b.theta += h * b.omega;
-        let f1 = Self::forward(b.theta);
-        let vel = [v1 * f1[0], v1 * f1[1]];
+        // Origin = A + (0, −axle): its body velocity is (axle·ω, −u).
+        let (s, c) = (libm::sin(b.theta), libm::cos(b.theta));
+        let lv = [self.axle * b.omega, -u1];
+        let vel = [c * lv[0] - s * lv[1], s * lv[0] + c * lv[1]];
         b.acc = [(vel[0] - b.vel[0]) / h, (vel[1] - b.vel[1]) / h];
         b.vel = vel;
         b.pos = [b.pos[0] + h * vel[0], b.pos[1] + h * vel[1]];
