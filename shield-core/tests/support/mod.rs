@@ -172,6 +172,17 @@ pub struct OwnedLayer {
     pub n_out: u16,
     pub relu: bool,
     pub t: OwnedTensors,
+    /// int8 only: the real scales behind the integers (for the quantization-error bound).
+    pub meta: Option<QMeta>,
+}
+
+/// Real-valued quantization parameters of one int8 layer.
+#[derive(Clone, Debug)]
+pub struct QMeta {
+    pub input: QParams,
+    pub w_scales: Vec<f32>,
+    /// Output tensor params (requantizing layers only).
+    pub output: Option<QParams>,
 }
 
 #[derive(Clone, Debug)]
@@ -387,6 +398,7 @@ impl Synth {
                         w: le(&l.w),
                         b: le(&l.b),
                     },
+                    meta: None,
                 })
                 .collect(),
         }
@@ -529,6 +541,11 @@ fn quantize_net(
                     in_zero: cur.zero,
                     out,
                 },
+                meta: Some(QMeta {
+                    input: cur,
+                    w_scales,
+                    output: Some(oq),
+                }),
             });
             cur = oq;
             continue;
@@ -543,6 +560,11 @@ fn quantize_net(
                 in_zero: cur.zero,
                 out,
             },
+            meta: Some(QMeta {
+                input: cur,
+                w_scales,
+                output: None,
+            }),
         });
     }
     let outs = all.iter().map(|o| o[n - 1].clone()).collect();

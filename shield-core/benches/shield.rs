@@ -1,0 +1,125 @@
+//! Time per call at the paper's size (obs 27, act 2, hidden 256, 4 constraint rows), int8 and f32,
+//! one core. Prints figures, asserts nothing: `cargo bench -p shield-core --bench shield`.
+
+#[path = "../tests/support/mod.rs"]
+mod support;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use shield_core::{Bundle, LineSearch, Mode};
+use std::hint::black_box;
+use std::time::Instant;
+use support::{Owned, Spec, Synth};
+
+/// Median over 7 rounds of the mean time per call (µs), each round ~`budget_ms` long.
+fn time_us(budget_ms: f64, mut f: impl FnMut()) -> f64 {
+    let t = Instant::now();
+    f();
+    let once = t.elapsed().as_secs_f64().max(1e-9);
+    let iters = ((budget_ms / 1e3 / once) as usize).clamp(3, 1_000_000);
+    let mut rounds: Vec<f64> = (0..7)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..iters {
+                f();
+            }
+            t.elapsed().as_secs_f64() * 1e6 / iters as f64
+        })
+        .collect();
+    rounds.sort_by(f64::total_cmp);
+    rounds[3]
+}
+
+fn bundle_bytes(o: &Owned, threshold: f32) -> Vec<u8> {
+    let mut o = o.clone();
+    // Far below any certificate: the switch always intervenes, the line search scans every
+    // candidate (the worst case).
+    o.header.train_threshold = threshold;
+    o.header.eval_threshold = threshold;
+    o.to_bytes()
+}
+
+fn bench(name: &str, o: &Owned, s: &Synth) {
+    let bytes = bundle_bytes(o, -1e30);
+    let b = Bundle::parse(&bytes).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let obs = s.random_obs(&mut rng);
+    let act = s.random_act(&mut rng);
+    let n = u32::from(b.header().line_search_n) + 1;
+    let d = b.filter(&obs, &act, Mode::Eval).unwrap();
+    assert_eq!(
+        u32::from(d.candidates),
+        n,
+        "worst case must scan all candidates"
+    );
+
+    let z = |how| {
+        time_us(150.0, || {
+            black_box(
+                b.z_beta_with(black_box(&obs), black_box(&act), how)
+                    .unwrap(),
+            );
+        })
+    };
+    let z_ref = z(LineSearch::Scratch);
+    let z_fast = z(LineSearch::Blocked);
+    let train = time_us(150.0, || {
+        black_box(
+            b.filter(black_box(&obs), black_box(&act), Mode::Train)
+                .unwrap(),
+        );
+    });
+    let eval = |how| {
+        time_us(300.0, || {
+            black_box(
+                b.filter_with(black_box(&obs), black_box(&act), Mode::Eval, how)
+                    .unwrap(),
+            );
+        })
+    };
+    let (e_scratch, e_reuse, e_blocked) = (
+        eval(LineSearch::Scratch),
+        eval(LineSearch::Reuse),
+        eval(LineSearch::Blocked),
+    );
+    let macs_z = b.macs_per_z_beta();
+    let macs_train = macs_z + b.macs_per_policy();
+    let macs_eval_scratch = b.macs_per_policy() + n * macs_z;
+    let macs_eval = b.macs_per_eval_worst();
+    println!("== {name} (bundle {} bytes) ==", bytes.len());
+    println!("| call | MACs | time/call (µs) | MMAC/s |");
+    println!("| --- | ---: | ---: | ---: |");
+    let row = |what: &str, macs: u32, us: f64| {
+        println!(
+            "| {what} | {macs} | {us:.2} | {:.0} |",
+            f64::from(macs) / us
+        );
+    };
+    row("z_beta, reference kernels", macs_z, z_ref);
+    row("z_beta, fast kernels", macs_z, z_fast);
+    row("Train filter (switches: z_beta + pi_h)", macs_train, train);
+    row(
+        "Eval worst case, scratch (reference)",
+        macs_eval_scratch,
+        e_scratch,
+    );
+    row("Eval worst case, first-layer reuse", macs_eval, e_reuse);
+    row("Eval worst case, reuse + blocked", macs_eval, e_blocked);
+    println!(
+        "speed-up over scratch: reuse {:.2}x, reuse + blocked {:.2}x (MAC ratio of reuse {:.3})",
+        e_scratch / e_reuse,
+        e_scratch / e_blocked,
+        f64::from(macs_eval_scratch) / f64::from(macs_eval)
+    );
+}
+
+fn main() {
+    let s = Synth::new(&Spec::paper(1));
+    println!(
+        "size_of::<Bundle>() = {} bytes on this target (host {}-bit)",
+        std::mem::size_of::<Bundle>(),
+        usize::BITS
+    );
+    bench("int8 (double rounding)", &s.int8_owned(128), &s);
+    bench("f32", &s.f32_owned(), &s);
+}
