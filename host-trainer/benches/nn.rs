@@ -190,6 +190,22 @@ fn main() {
     let y1 = random(BATCH, 1, &mut rng);
     let y2 = random(BATCH, 1, &mut rng);
 
+    // 0. The raw product at the hidden layer's shape, for scale.
+    let (ga, gb) = (
+        random(BATCH, HIDDEN, &mut rng),
+        random(HIDDEN, HIDDEN, &mut rng),
+    );
+    let mut gc = Matrix::zeros(BATCH, HIDDEN);
+    let flop = 2.0 * (BATCH * HIDDEN * HIDDEN) as f64 / 1e9;
+    let r_nn = rate(secs, || {
+        let (a, b, c) = (ga.as_slice(), gb.as_slice(), gc.as_mut_slice());
+        gemm(BATCH, HIDDEN, HIDDEN, 1.0, a, Op::N, b, Op::T, 0.0, c);
+    });
+    println!(
+        "product {BATCH}x{HIDDEN} . {HIDDEN}x{HIDDEN} (nn::gemm = matrixmultiply::sgemm): {:.1} GFLOP/s",
+        r_nn * flop
+    );
+
     // 1. One SAC critic update.
     let mut c1 = Critic::new(&mut rng);
     let mut c2 = Critic::new(&mut rng);

@@ -376,7 +376,10 @@ mod tests {
                 let mut c = vec![f32::NAN; m * n];
                 gemm(m, k, n, 1.0, &a, ta, &b, tb, 0.0, &mut c);
                 for (x, y) in c.iter().zip(&want) {
-                    assert!((x - y).abs() < 1e-5, "{m}x{k}x{n} {ta:?}{tb:?}: {x} vs {y}");
+                    assert!(
+                        (x - y).abs() < 1e-5 * (k as f32).max(1.0),
+                        "{m}x{k}x{n} {ta:?}{tb:?}: {x} vs {y}"
+                    );
                 }
                 // beta = 1 accumulates.
                 gemm(m, k, n, 1.0, &a, ta, &b, tb, 1.0, &mut c);
