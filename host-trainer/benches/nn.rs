@@ -24,18 +24,44 @@ fn random(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> Matrix {
     )
 }
 
-/// Calls `f` until `secs` have passed (after a short warm-up); returns calls per second.
-fn rate(secs: f64, mut f: impl FnMut()) -> f64 {
+/// Calls `f` until `secs` have passed (after a short warm-up); returns calls per second of wall time.
+fn rate(secs: f64, f: impl FnMut()) -> f64 {
+    rate_cpu(secs, f).0
+}
+
+/// Like [`rate`], also returning calls per second of this thread's CPU time: the machine is shared
+/// (2 cores, several engineers compiling), and CPU time is what a call costs when it is not
+/// descheduled. CPU time comes from /proc/thread-self/stat (clock ticks; 10 ms resolution).
+fn rate_cpu(secs: f64, mut f: impl FnMut()) -> (f64, f64) {
     for _ in 0..10 {
         f();
     }
-    let start = Instant::now();
+    let (start, cpu0) = (Instant::now(), thread_cpu_secs());
     let mut n = 0u64;
     while start.elapsed().as_secs_f64() < secs {
         f();
         n += 1;
     }
-    n as f64 / start.elapsed().as_secs_f64()
+    let wall = start.elapsed().as_secs_f64();
+    let cpu = thread_cpu_secs().map(|c| c - cpu0.unwrap_or(c));
+    let per_cpu = cpu.filter(|&c| c > 0.0).map_or(f64::NAN, |c| n as f64 / c);
+    (n as f64 / wall, per_cpu)
+}
+
+/// User + system CPU seconds of the calling thread (Linux), `None` elsewhere.
+fn thread_cpu_secs() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "?".into())
 }
 
 /// A SAC critic with its optimiser and buffers: 2 x 256 ReLU on `[s, a]`.
@@ -181,8 +207,9 @@ fn main() {
     let long_secs = if quick { 4.0 } else { 40.0 };
     let flushed = flush_denormals();
     println!(
-        "nn benchmark ({}), FTZ/DAZ on main thread: {flushed}",
-        if quick { "quick" } else { "full" }
+        "nn benchmark ({}), FTZ/DAZ on main thread: {flushed}, load average {}",
+        if quick { "quick" } else { "full" },
+        load_average()
     );
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let x = random(BATCH, OBS + ACT, &mut rng);
@@ -197,33 +224,34 @@ fn main() {
     );
     let mut gc = Matrix::zeros(BATCH, HIDDEN);
     let flop = 2.0 * (BATCH * HIDDEN * HIDDEN) as f64 / 1e9;
-    let r_nn = rate(secs, || {
+    let (r_nn, r_nn_cpu) = rate_cpu(secs, || {
         let (a, b, c) = (ga.as_slice(), gb.as_slice(), gc.as_mut_slice());
         gemm(BATCH, HIDDEN, HIDDEN, 1.0, a, Op::N, b, Op::T, 0.0, c);
     });
     println!(
-        "product {BATCH}x{HIDDEN} . {HIDDEN}x{HIDDEN} (nn::gemm = matrixmultiply::sgemm): {:.1} GFLOP/s",
-        r_nn * flop
+        "product {BATCH}x{HIDDEN} . {HIDDEN}x{HIDDEN} (nn::gemm = matrixmultiply::sgemm): {:.1} GFLOP/s wall, {:.1} GFLOP/s CPU",
+        r_nn * flop,
+        r_nn_cpu * flop
     );
 
     // 1. One SAC critic update.
     let mut c1 = Critic::new(&mut rng);
     let mut c2 = Critic::new(&mut rng);
-    let r = rate(secs, || {
+    let (r, rc) = rate_cpu(secs, || {
         c1.update(&x, &y1);
     });
     println!(
-        "critic update (2x{HIDDEN} ReLU, batch {BATCH}, fwd+MSE+bwd+clip+Adam), 1 thread: {r:.0} /s  ({:.1} GFLOP/s)",
-        r * gflops_per_critic_update()
+        "critic update (2x{HIDDEN} ReLU, batch {BATCH}, fwd+MSE+bwd+clip+Adam), 1 thread: {r:.0} /s wall, {rc:.0} /s CPU ({:.1} GFLOP/s CPU)",
+        rc * gflops_per_critic_update()
     );
 
     // 2. Actor update through a critic.
     let mut actor = Actor::new(&mut rng);
     let mut arng = ChaCha8Rng::seed_from_u64(1);
     let critic_net = c1.net.clone();
-    let r = rate(secs, || actor.update(&obs, &critic_net, &mut arng, 0.2));
+    let (r, rc) = rate_cpu(secs, || actor.update(&obs, &critic_net, &mut arng, 0.2));
     println!(
-        "actor update through a critic (squashed Gaussian, input grad only), 1 thread: {r:.0} /s"
+        "actor update through a critic (squashed Gaussian, input grad only), 1 thread: {r:.0} /s wall, {rc:.0} /s CPU"
     );
 
     // 3. Twin critics: sequential vs persistent pool vs std::thread::scope per update.
@@ -282,14 +310,14 @@ fn main() {
     let mut model = Ensemble::new(EnsembleConfig::default(), OBS + ACT, OBS + 1, &mut rng);
     let mut mrng = ChaCha8Rng::seed_from_u64(2);
     let seq = Pool::new(1);
-    let r1 = rate(secs, || {
+    let (r1, r1c) = rate_cpu(secs, || {
         model.train_step(&inputs, &targets, &rows, &mut mrng, &seq);
     });
     let r2 = rate(secs, || {
         model.train_step(&inputs, &targets, &rows, &mut mrng, &pool);
     });
     println!(
-        "ensemble train step (7 members, 2x200 swish, batch 256 each): 1 thread {r1:.1} /s, Pool(2) {r2:.1} /s ({:.2}x); a 1000-step refit takes {:.1} s",
+        "ensemble train step (7 members, 2x200 swish, batch 256 each): 1 thread {r1:.1} /s wall ({r1c:.1} /s CPU), Pool(2) {r2:.1} /s wall ({:.2}x); a 1000-step refit takes {:.1} s",
         r2 / r1,
         1000.0 / r2
     );
@@ -299,6 +327,7 @@ fn main() {
     println!("ensemble predict, 100 rows (one random elite per row): {r:.0} /s");
 
     // 6. Long run: critic updates per second over time, FTZ/DAZ off vs on, each on a fresh thread.
+    println!("load average {}", load_average());
     for ftz in [false, true] {
         std::thread::spawn(move || {
             if ftz {
@@ -309,6 +338,7 @@ fn main() {
         .join()
         .unwrap();
     }
+    println!("load average at the end {}", load_average());
 }
 
 /// Critic updates on fresh random data every update, the critic that made PyTorch meet denormals;
@@ -320,6 +350,7 @@ fn long_run(ftz: bool, secs: f64) {
     let mut y = Matrix::default();
     let start = Instant::now();
     let mut window = Instant::now();
+    let mut window_cpu = thread_cpu_secs().unwrap_or(0.0);
     let (mut n, mut total) = (0u64, 0u64);
     let mut rates = Vec::new();
     while start.elapsed().as_secs_f64() < secs {
@@ -329,16 +360,21 @@ fn long_run(ftz: bool, secs: f64) {
         n += 1;
         total += 1;
         if window.elapsed().as_secs_f64() >= secs / 8.0 {
-            rates.push(n as f64 / window.elapsed().as_secs_f64());
+            let cpu = thread_cpu_secs().unwrap_or(0.0) - window_cpu;
+            rates.push((n as f64 / window.elapsed().as_secs_f64(), n as f64 / cpu));
+            window_cpu += cpu;
             n = 0;
             window = Instant::now();
         }
     }
     let sub = count_subnormal(c.net.params()) + count_subnormal(c.adam.moments());
     let act = count_subnormal(c.grads.tensors());
-    let list: Vec<String> = rates.iter().map(|r| format!("{r:.0}")).collect();
+    let list: Vec<String> = rates
+        .iter()
+        .map(|(w, c)| format!("{w:.0}/{c:.0}"))
+        .collect();
     println!(
-        "long run, FTZ/DAZ {}: {total} critic updates in {secs:.0} s; updates/s per window: [{}]; subnormal params+moments at end: {sub}, subnormal grads: {act}",
+        "long run, FTZ/DAZ {}: {total} critic updates in {secs:.0} s; updates/s per window (wall/CPU): [{}]; subnormal params+moments at end: {sub}, subnormal grads: {act}",
         if ftz { "on " } else { "off" },
         list.join(", ")
     );
