@@ -101,7 +101,13 @@ pub fn render_episodes(
 }
 
 fn title(id: TaskId, episodes: &[(&str, &Trajectory)]) -> String {
-    let seeds: Vec<String> = episodes.iter().map(|(_, t)| t.seed.to_string()).collect();
+    let mut seeds: Vec<String> = Vec::new();
+    for (_, t) in episodes {
+        let s = t.seed.to_string();
+        if !seeds.contains(&s) {
+            seeds.push(s);
+        }
+    }
     let marks = if id == TaskId::CartpoleMove {
         ""
     } else {
