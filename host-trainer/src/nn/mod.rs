@@ -1,13 +1,16 @@
 //! A small neural-network layer library over `matrixmultiply::sgemm`, written for the DRPO trainer.
 //!
 //! Chosen by measurement (see `host-trainer/README-nn.md`): for the 2 x 256 MLPs of SAC at batch 256 a
-//! hand-written layer stack over `matrixmultiply` beats PyTorch, burn and candle on these 2 cores.
+//! hand-written layer stack over `matrixmultiply` beats PyTorch, burn and candle on these 2 cores, and
+//! a critic update runs at about 85 % of this CPU's `sgemm` rate.
 //!
 //! # Conventions
 //! - [`Matrix`]: row-major `f32`, **batch x features** (one sample per row).
 //! - [`Linear`]: `y = x Wᵀ + b`, `W` stored `[out][in]` row-major (the bundle layout), PyTorch-default
 //!   initialisation from a passed RNG ([`Linear::new`]).
-//! - [`Activation`]: `Relu` (branch-free backward), `Tanh`, `Swish`, `Identity`.
+//! - [`Activation`]: `Relu` (branch-free backward), `Tanh`, `Swish`, `Identity`; tanh and swish use
+//!   the vectorisable [`tanh_fast`] / [`sigmoid_fast`] (errors below 2e-7 abs / 1e-6 rel; libm's
+//!   scalar calls were the bottleneck). [`sigmoid`] and [`softplus`] are the exact scalar versions.
 //! - [`Mlp`]: layers + one activation per layer.
 //!   - `mlp.forward(&x, &mut cache) -> &Matrix` fills an [`MlpCache`] (one cache per network and use).
 //!   - `mlp.backward(&mut cache, &d_out, &mut grads) -> &Matrix` **adds** parameter gradients into
@@ -26,7 +29,7 @@
 //! - [`Adam`]: `torch.optim.Adam` semantics, weight decay as L2 added to the gradient (what the authors'
 //!   code uses); set `adam.config.lr` (or [`Adam::set_lr`]) from a [`CosineSchedule`] before each step.
 //! - [`clip_grad_norm`]: global L2 norm over a set, returns the norm before clipping (PyTorch formula).
-//! - [`mse_loss`]: fused MSE value + gradient.
+//! - [`mse_loss`]: fused MSE value + gradient. [`gemm`]: the one matrix product (fixed order).
 //! - [`flush_denormals`]: FTZ/DAZ on the calling thread (call it on the main thread once; workers of
 //!   the pool set it themselves).
 //! - [`Pool`]: persistent threads for independent networks side by side (`pool.join(a, b)`,
