@@ -239,7 +239,7 @@ fn point_motor_clamps_before_gear_and_servo_tracks_yaw_rate() {
     assert!((w / (h * 0.3 * 0.05 / i_eff) - 1.0).abs() < 1e-12, "{w}");
     // Held at ctrl 0.3 the servo settles near, not at, its ideal steady state 0.3c / (0.09 + 0.005)
     // ≈ 0.947 rad/s: the explicit servo chatters inside its clamp band (h·0.09/I_eff ≈ 5 > 2), as
-    // MuJoCo's Euler integrator does (MuJoCo 4.0.1's mean over the same window: 0.79 rad/s).
+    // MuJoCo's Euler integrator does (MuJoCo 4.0.1, sampled the same way: 0.79 rad/s).
     let (_, omegas) = run([0.0, 0.3], 300);
     let mean: f64 = omegas[200..].iter().sum::<f64>() / 100.0;
     assert!(mean > 0.5 && mean < 0.947, "mean {mean}");

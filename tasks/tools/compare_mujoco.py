@@ -270,7 +270,9 @@ def planar(binary, rng, robot):
     spin = [[0.0, 0.5] if robot == "point" else [1.0, -1.0]] * 150
     m = mj_planar(model, robot, [0, 0, 0, 0, 0, 0], spin, settle)
     r = ours(binary, task, m[0], spin)
-    print(f"turn in place for {150 * dt:.0f} s: mean yaw rate (last 50 steps) mujoco {m[-50:, 5].mean():.4f} rad/s, ours {r[-50:, 5].mean():.4f} rad/s")
+    # Mean yaw rate from the heading change: sampled yaw rates alias the point servo's substep chatter.
+    rate = lambda s: (s[-1, 2] - s[-51, 2]) / (50 * dt)
+    print(f"turn in place for {150 * dt:.0f} s: mean yaw rate (heading change over the last 50 steps) mujoco {rate(m):.4f} rad/s, ours {rate(r):.4f} rad/s; heading gap at the end {abs(m[-1, 2] - r[-1, 2]):.4f} rad")
 
 
 def main():
