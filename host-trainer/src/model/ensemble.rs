@@ -102,7 +102,8 @@ pub struct FitReport {
     pub train_rows: usize,
     /// Holdout rows (0: elites were chosen on the training rows).
     pub holdout_rows: usize,
-    /// Mean over members of the NLL term in the last step (normalised target space, MBPO form).
+    /// Mean over members of the NLL term in the last step (normalised target space, MBPO form; NaN
+    /// when `steps` is 0).
     pub last_nll: f32,
     /// Holdout MSE of each member's mean (normalised target space).
     pub holdout_mse: Vec<f32>,
