@@ -311,6 +311,20 @@ impl Ensemble {
         rng: &mut R,
         pool: &Pool,
     ) -> FitReport {
+        self.fit_with_progress(inputs, targets, steps, rng, pool, &mut |_, _| {})
+    }
+
+    /// [`fit`](Self::fit), calling `progress(step, steps)` after every gradient step (a refit takes
+    /// seconds; the caller can drive a progress bar). Same results as `fit`.
+    pub fn fit_with_progress<R: Rng + ?Sized>(
+        &mut self,
+        inputs: &Matrix,
+        targets: &Matrix,
+        steps: usize,
+        rng: &mut R,
+        pool: &Pool,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> FitReport {
         self.check_data(inputs, targets);
         let n = inputs.rows();
         assert!(n > 0, "Ensemble::fit: no data");
@@ -325,8 +339,9 @@ impl Ensemble {
         self.input_norm = Normalizer::fit(inputs, train);
         self.target_norm = Normalizer::fit(targets, train);
         let mut last = Vec::new();
-        for _ in 0..steps {
+        for step in 0..steps {
             last = self.train_step(inputs, targets, train, rng, pool);
+            progress(step + 1, steps);
         }
         let eval_rows = if holdout.is_empty() { train } else { holdout };
         let holdout_mse = self.evaluate_mse(inputs, targets, eval_rows, pool);

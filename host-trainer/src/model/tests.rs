@@ -121,7 +121,19 @@ fn same_seed_gives_bit_identical_parameters_on_any_thread_count() {
         model.predict(&x, &mut rng, &mut pred);
         (serde_json::to_string(&model).unwrap(), pred)
     };
+    // fit_with_progress reports every step and gives the same model as fit.
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (x, y) = dataset(500, &mut rng);
+    let mut model = Ensemble::new(small_config(), 3, 3, &mut rng);
+    let mut seen = Vec::new();
+    model.fit_with_progress(&x, &y, 30, &mut rng, &Pool::new(2), &mut |s, n| {
+        seen.push((s, n))
+    });
+    assert_eq!(seen, (1..=30).map(|s| (s, 30)).collect::<Vec<_>>());
+    let mut pred = Prediction::default();
+    model.predict(&x, &mut rng, &mut pred);
     let (a, pa) = run(1);
+    assert_eq!(serde_json::to_string(&model).unwrap(), a);
     let (b, pb) = run(2);
     assert_eq!(a, b);
     assert_eq!(pa, pb);
