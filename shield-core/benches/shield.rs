@@ -11,23 +11,33 @@ use std::hint::black_box;
 use std::time::Instant;
 use support::{Owned, Spec, Synth};
 
-/// Median over 7 rounds of the mean time per call (µs), each round ~`budget_ms` long.
+/// CPU time this thread has run, in seconds (Linux `schedstat`; the machine is shared, so time
+/// spent descheduled must not count). Falls back to wall time elsewhere.
+fn cpu_now(wall0: Instant) -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .map(|ns| ns as f64 * 1e-9)
+        .unwrap_or_else(|| wall0.elapsed().as_secs_f64())
+}
+
+/// Minimum over 7 rounds of the mean CPU time per call (µs), each round ~`budget_ms` long.
+/// (Minimum, not median: on a shared machine interference only ever adds time.)
 fn time_us(budget_ms: f64, mut f: impl FnMut()) -> f64 {
-    let t = Instant::now();
+    let w = Instant::now();
+    let t = cpu_now(w);
     f();
-    let once = t.elapsed().as_secs_f64().max(1e-9);
+    let once = (cpu_now(w) - t).max(1e-7);
     let iters = ((budget_ms / 1e3 / once) as usize).clamp(3, 1_000_000);
-    let mut rounds: Vec<f64> = (0..7)
+    (0..7)
         .map(|_| {
-            let t = Instant::now();
+            let t = cpu_now(w);
             for _ in 0..iters {
                 f();
             }
-            t.elapsed().as_secs_f64() * 1e6 / iters as f64
+            (cpu_now(w) - t) * 1e6 / iters as f64
         })
-        .collect();
-    rounds.sort_by(f64::total_cmp);
-    rounds[3]
+        .fold(f64::INFINITY, f64::min)
 }
 
 fn bundle_bytes(o: &Owned, threshold: f32) -> Vec<u8> {
@@ -69,6 +79,11 @@ fn bench(name: &str, o: &Owned, s: &Synth) {
                 .unwrap(),
         );
     });
+    let mut a_h = vec![0.0f32; act.len()];
+    let pol = time_us(150.0, || {
+        b.shield_action(black_box(&obs), &mut a_h).unwrap();
+        black_box(&a_h);
+    });
     let eval = |how| {
         time_us(300.0, || {
             black_box(
@@ -98,6 +113,7 @@ fn bench(name: &str, o: &Owned, s: &Synth) {
     row("z_beta, reference kernels", macs_z, z_ref);
     row("z_beta, fast kernels", macs_z, z_fast);
     row("Train filter (switches: z_beta + pi_h)", macs_train, train);
+    row("shield_action (pi_h)", b.macs_per_policy(), pol);
     row(
         "Eval worst case, scratch (reference)",
         macs_eval_scratch,

@@ -140,18 +140,33 @@ impl Bundle<'_> {
     /// # Errors
     /// Wrong lengths, non-finite observation, or a NaN network output.
     pub fn shield_action(&self, obs: &[f32], out: &mut [f32]) -> Result<(), FilterError> {
+        self.shield_action_with(obs, out, LineSearch::Blocked)
+    }
+
+    /// [`Bundle::shield_action`] with the reference kernels (`Scratch`) or the fast ones (others).
+    ///
+    /// # Errors
+    /// As [`Bundle::shield_action`].
+    pub fn shield_action_with(
+        &self,
+        obs: &[f32],
+        out: &mut [f32],
+        how: LineSearch,
+    ) -> Result<(), FilterError> {
         self.check_obs(obs)?;
         self.check_act_len(out.len())?;
         let norm = self.normalise(obs);
-        self.shield_from_norm(&norm, out)
+        self.shield_from_norm(&norm, out, how != LineSearch::Scratch)
     }
 
+    /// Shield action from a normalised observation (`fast`: fast kernels, same bits).
     pub(crate) fn shield_from_norm(
         &self,
         norm: &[f32],
         out: &mut [f32],
+        fast: bool,
     ) -> Result<(), FilterError> {
-        let m = self.policy_means(&self.parts.shield, norm);
+        let m = self.policy_means(&self.parts.shield, norm, fast);
         squash(&self.parts.header, &m, NetId::Shield, out)
     }
 
@@ -160,11 +175,24 @@ impl Bundle<'_> {
     /// # Errors
     /// [`FilterError::NoMainPolicy`], wrong lengths, non-finite observation, NaN output.
     pub fn main_action(&self, obs: &[f32], out: &mut [f32]) -> Result<(), FilterError> {
+        self.main_action_with(obs, out, LineSearch::Blocked)
+    }
+
+    /// [`Bundle::main_action`] with the reference kernels (`Scratch`) or the fast ones (others).
+    ///
+    /// # Errors
+    /// As [`Bundle::main_action`].
+    pub fn main_action_with(
+        &self,
+        obs: &[f32],
+        out: &mut [f32],
+        how: LineSearch,
+    ) -> Result<(), FilterError> {
         let main = self.parts.main.as_ref().ok_or(FilterError::NoMainPolicy)?;
         self.check_obs(obs)?;
         self.check_act_len(out.len())?;
         let norm = self.normalise(obs);
-        let m = self.policy_means(main, &norm);
+        let m = self.policy_means(main, &norm, how != LineSearch::Scratch);
         squash(&self.parts.header, &m, NetId::Main, out)
     }
 

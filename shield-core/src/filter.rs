@@ -116,6 +116,7 @@ impl Bundle<'_> {
             self.shield_from_norm(
                 &prep.norm,
                 a_h.get_mut(..usize::from(act_dim)).unwrap_or(&mut []),
+                how != LineSearch::Scratch,
             )
         };
         let decision = |action, k, z_beta, intervened, candidates| Decision {

@@ -10,7 +10,8 @@ use crate::fmlp::{self, F32Layer};
 use crate::qmlp::{self, BlockOut, Centred, I8Layer, MAX_OUT};
 use crate::requant::Rounding;
 
-/// Candidates per block in the fast line search (stack: int8 ≈ 6 KiB, f32 ≈ 12 KiB per call).
+/// Candidates per block in the fast line search (block buffers on the stack: int8 3 × 2 KiB,
+/// f32 3 × 4 KiB per call).
 pub const BLOCK: usize = fmlp::BLOCK;
 
 /// How the certificate of several candidates is computed. All give identical bits.
@@ -92,20 +93,48 @@ impl Bundle<'_> {
     }
 
     /// Policy pre-tanh means of `net` at the normalised observation (reference kernels).
-    pub(crate) fn policy_means(&self, net: &Network<'_>, norm: &[f32]) -> [f32; MAX_OUT] {
+    /// Policy pre-tanh means of `net` at the normalised observation: reference kernels
+    /// (`fast = false`, the spec) or the fast kernels with a block of one (same bits).
+    pub(crate) fn policy_means(
+        &self,
+        net: &Network<'_>,
+        norm: &[f32],
+        fast: bool,
+    ) -> [f32; MAX_OUT] {
         let obs_dim = usize::from(self.parts.header.obs_dim);
         let x = norm.get(..obs_dim).unwrap_or(norm);
         let mut out = [0.0f32; MAX_OUT];
-        match self.parts.header.precision {
-            Precision::F32 => {
-                let y = f32_net(net, x, None);
-                copy(&mut out, &y);
+        match (self.parts.header.precision, fast) {
+            (Precision::F32, false) => copy(&mut out, &f32_net(net, x, None)),
+            (Precision::F32, true) => {
+                let mut xb: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
+                for (d, v) in xb.iter_mut().zip(x) {
+                    *d = [*v];
+                }
+                let mut t0: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
+                let mut t1: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
+                let in_t0 = f32_block_net(net, fmlp::Start::Bias, &xb, &mut t0, &mut t1);
+                let res = if in_t0 { &t0 } else { &t1 };
+                for (o, r) in out.iter_mut().zip(res.iter()) {
+                    *o = r[0];
+                }
             }
-            Precision::Int8 => {
+            (Precision::Int8, false) => {
                 let mut q = [0i8; MAX_WIDTH];
                 qmlp::quantize_input(x, net.input_scale, net.input_zero, &mut q);
-                let (_, y) = i8_net(net, self.mode(), q.get(..obs_dim).unwrap_or(&q), None);
-                out = y;
+                out = i8_net(net, self.mode(), q.get(..obs_dim).unwrap_or(&q), None).1;
+            }
+            (Precision::Int8, true) => {
+                let zp = i16::from(net.input_zero);
+                let mut xc: [Centred; 1] = [[0; MAX_WIDTH]];
+                for (d, v) in xc[0].iter_mut().zip(x) {
+                    *d = i16::from(qmlp::quantize_one(*v, net.input_scale, net.input_zero)) - zp;
+                }
+                let mut s0: [Centred; 1] = [[0; MAX_WIDTH]];
+                let mut s1: [Centred; 1] = [[0; MAX_WIDTH]];
+                let mut o = [[0.0f32; MAX_OUT]; 1];
+                i8_block_head(net, self.mode(), &xc, &mut s0, &mut s1, &mut o);
+                out = o[0];
             }
         }
         out
@@ -205,10 +234,11 @@ impl Bundle<'_> {
                     (&t1, &mut t0)
                 };
                 // a holds the trunk output; run each head into scratch buffers.
-                let mut h0: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
+                // The trunk input buffer is the heads' second scratch (RAM).
+                let h0 = &mut x;
                 for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
-                    let in_out = f32_block_net(net, fmlp::Start::Bias, a, b, &mut h0);
-                    let res = if in_out { &*b } else { &h0 };
+                    let in_out = f32_block_net(net, fmlp::Start::Bias, a, b, h0);
+                    let res = if in_out { &*b } else { &*h0 };
                     for (r, row) in res.iter().take(MAX_OUT).enumerate() {
                         for (lane, d) in row.iter().zip(dst.iter_mut()) {
                             if let Some(o) = d.get_mut(r) {
@@ -229,16 +259,22 @@ impl Bundle<'_> {
                                 - zp;
                     }
                 }
-                let x = x.get_mut(..nb).unwrap_or(&mut []);
                 let mut t0: [Centred; BLOCK] = [[0; MAX_WIDTH]; BLOCK];
                 let mut t1: [Centred; BLOCK] = [[0; MAX_WIDTH]; BLOCK];
                 let mode = self.mode();
                 let start = qmlp::Start::Partial(partial, prep.obs_dim);
-                let t = i8_block_trunk(trunk, mode, start, x, &mut t0, &mut t1);
-                let t: &[Centred] = if t { &t0 } else { &t1 };
+                let x_in = x.get(..nb).unwrap_or(&[]);
+                let in_t0 = i8_block_trunk(trunk, mode, start, x_in, &mut t0, &mut t1);
+                let (t, spare) = if in_t0 {
+                    (&t0, &mut t1)
+                } else {
+                    (&t1, &mut t0)
+                };
                 let t = t.get(..nb).unwrap_or(t);
+                // The trunk input and the spare trunk buffer are the heads' scratch (RAM).
                 for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
-                    i8_block_head(net, mode, t, dst.get_mut(..nb).unwrap_or(&mut []));
+                    let out = dst.get_mut(..nb).unwrap_or(&mut []);
+                    i8_block_head(net, mode, t, &mut x, spare, out);
                 }
             }
         }
@@ -296,12 +332,12 @@ fn i8_net(
 }
 
 /// Blocked f32 forward. Input in `x`; returns `true` if the output is in `t0`, `false` if in `t1`.
-fn f32_block_net(
+fn f32_block_net<const B: usize>(
     net: &Network<'_>,
     start: fmlp::Start<'_>,
-    x: &fmlp::Block<BLOCK>,
-    t0: &mut fmlp::Block<BLOCK>,
-    t1: &mut fmlp::Block<BLOCK>,
+    x: &fmlp::Block<B>,
+    t0: &mut fmlp::Block<B>,
+    t1: &mut fmlp::Block<B>,
 ) -> bool {
     let mut in_t0 = true;
     for (i, layer) in net.layers.iter().enumerate() {
@@ -359,32 +395,33 @@ fn i8_block_trunk(
     in_t0
 }
 
-/// Blocked int8 head or policy: requantizing hidden layers, dequantizing last layer.
-fn i8_block_head(net: &Network<'_>, mode: Rounding, x: &[Centred], out: &mut [[f32; MAX_OUT]]) {
+/// Blocked int8 head or policy: requantizing hidden layers (ping-pong in `s0`/`s1`), dequantizing last layer.
+fn i8_block_head(
+    net: &Network<'_>,
+    mode: Rounding,
+    x: &[Centred],
+    s0: &mut [Centred],
+    s1: &mut [Centred],
+    out: &mut [[f32; MAX_OUT]],
+) {
     let nb = x.len();
-    let mut a: [Centred; BLOCK] = [[0; MAX_WIDTH]; BLOCK];
-    let mut b: [Centred; BLOCK] = [[0; MAX_WIDTH]; BLOCK];
-    let mut src_is_x = true;
+    let (mut src_is_x, mut in_s0) = (true, false);
     let count = net.layers.len();
     for (i, layer) in net.layers.iter().enumerate() {
         let Some(l) = I8Layer::of(layer) else { break };
-        let src: &[Centred] = if src_is_x {
-            x
-        } else {
-            a.get(..nb).unwrap_or(&[])
+        let (src, dst): (&[Centred], &mut [Centred]) = match (src_is_x, in_s0) {
+            (true, _) => (x, &mut *s0),
+            (false, true) => (&*s0, &mut *s1),
+            (false, false) => (&*s1, &mut *s0),
         };
+        let src = src.get(..nb).unwrap_or(&[]);
         if i + 1 == count {
             qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, src, BlockOut::Float(out));
-        } else {
-            qmlp::dense_i8_block(
-                &l,
-                mode,
-                qmlp::Start::Bias,
-                src,
-                BlockOut::Centred(b.get_mut(..nb).unwrap_or(&mut [])),
-            );
-            core::mem::swap(&mut a, &mut b);
-            src_is_x = false;
+            return;
         }
+        let dst = dst.get_mut(..nb).unwrap_or(&mut []);
+        qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, src, BlockOut::Centred(dst));
+        in_s0 = src_is_x || !in_s0;
+        src_is_x = false;
     }
 }

@@ -36,6 +36,10 @@ fn random_spec(seed: u64) -> Spec {
     }
 }
 
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
 const HOW: [LineSearch; 3] = [LineSearch::Scratch, LineSearch::Reuse, LineSearch::Blocked];
 
 fn check_bundle(s: &Synth, bytes: &[u8], inputs: u64) {
@@ -50,6 +54,18 @@ fn check_bundle(s: &Synth, bytes: &[u8], inputs: u64) {
         }
         if i % 11 == 5 {
             act[0] = f32::NAN;
+        }
+        let mut a_ref = vec![0.0f32; act.len()];
+        let mut a_fast = a_ref.clone();
+        b.shield_action_with(&obs, &mut a_ref, LineSearch::Scratch)
+            .unwrap();
+        b.shield_action(&obs, &mut a_fast).unwrap();
+        assert_eq!(bits(&a_ref), bits(&a_fast), "shield action");
+        if b.has_main_policy() {
+            b.main_action_with(&obs, &mut a_ref, LineSearch::Scratch)
+                .unwrap();
+            b.main_action(&obs, &mut a_fast).unwrap();
+            assert_eq!(bits(&a_ref), bits(&a_fast), "main action");
         }
         let z: Vec<_> = HOW
             .iter()
