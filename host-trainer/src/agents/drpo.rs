@@ -24,7 +24,7 @@ use crate::drc::{
 use crate::multiplier::{Multiplier, MultiplierCache, MultiplierLossConfig};
 use crate::nn::{
     clip_grad_norm, mse_loss, standard_normal, Adam, AdamConfig, CosineSchedule, Matrix, Mlp,
-    MlpCache, Pool, ScopedJob,
+    MlpCache, MlpGrads, Pool, ScopedJob,
 };
 use crate::seeds::Rng;
 use rand::Rng as _;
@@ -308,7 +308,8 @@ impl DrpoAgent {
         }
     }
 
-    /// eq. 19 (main policy, λ fixed), eq. 17 (shield policy, no entropy) and the α loss.
+    /// eq. 19 (main policy, λ fixed), eq. 17 (shield policy, no entropy) and the α loss: draws
+    /// the noise, computes the gradients ([`DrpoAgent::actor_shield_gradients`]), clips and steps.
     /// Returns the actor loss, the shield loss and the certificates `(Z_h, Z_π)` of this batch
     /// for the multiplier.
     pub fn update_actor_and_shield(
@@ -328,6 +329,46 @@ impl DrpoAgent {
         };
         // one randomly chosen critic in the actor loss (the authors' code)
         let k = rng.random_range(0..2usize);
+        let mut g = self.actor_shield_gradients(&obs, &eps_pi, &eps_h, k, pool);
+        let lr = self.actor_schedule.lr(self.actor_opt.steps());
+        let clip = self.cfg.grad_clip;
+        clip_grad_norm(&mut g.actor_grads.tensors_mut(), clip);
+        self.actor_opt.set_lr(lr);
+        self.actor_opt
+            .step(&mut self.actor.net.params_mut(), &g.actor_grads.tensors());
+        if let Some(sg) = g.shield_grads.as_mut() {
+            clip_grad_norm(&mut sg.tensors_mut(), clip);
+            self.shield_opt.set_lr(lr);
+            self.shield_opt
+                .step(&mut self.shield_policy.net.params_mut(), &sg.tensors());
+        }
+        // α: J(α) = mean(−log α·(log π + H̄)); d/d log α = −mean(log π + H̄)
+        let target_entropy = self.cfg.target_entropy.unwrap_or(-(a_dim as f32));
+        let g_alpha = -(g
+            .log_prob
+            .iter()
+            .map(|&l| f64::from(l + target_entropy))
+            .sum::<f64>()
+            / n as f64) as f32;
+        let mut la = [self.log_alpha];
+        self.alpha_opt.step(&mut [&mut la[..]], &[&[g_alpha][..]]);
+        self.log_alpha = la[0];
+        (g.actor_loss, g.shield_loss, g.certificates)
+    }
+
+    /// The losses of eq. 19 and eq. 17 and their parameter gradients for observations `obs`,
+    /// reparameterisation noise `eps_pi` (π) and `eps_h` (π_h), and critic `k` in the actor
+    /// loss. λ(s) is evaluated at `Z_h` and held fixed (eq. 19). Changes nothing.
+    pub fn actor_shield_gradients(
+        &self,
+        obs: &Matrix,
+        eps_pi: &[f32],
+        eps_h: &[f32],
+        k: usize,
+        pool: &Pool,
+    ) -> ActorShieldGrads {
+        let n = obs.rows();
+        let (o, a_dim) = (self.obs_dim, self.act_dim);
         let alpha = self.alpha();
         let phi = self.cfg.phi_inv_beta;
         let certificate = self.cfg.certificate;
@@ -343,7 +384,7 @@ impl DrpoAgent {
         let (q_values, d_a_q) = {
             let (actor, qk, drc, shield) =
                 (&self.actor, &self.q[k], &self.drc, &self.shield_policy);
-            let (obs, eps_pi, eps_h) = (&obs, &eps_pi, &eps_h);
+
             let (pi, q_cache, pi_drc, sh, sh_drc) =
                 (&mut pi, &mut q_cache, &mut pi_drc, &mut sh, &mut sh_drc);
             let (left, ()) = pool.join(
@@ -382,7 +423,7 @@ impl DrpoAgent {
         if certificate {
             let z_h = z_beta_batch(&sh_drc, phi, None, &mut d_mu_h, &mut d_ls_h);
             let mut mc = MultiplierCache::default();
-            self.multiplier.forward(&obs, &z_h, &mut mc);
+            self.multiplier.forward(obs, &z_h, &mut mc);
             lambda.copy_from_slice(&mc.lambda); // λ(s) fixed in this step (eq. 19)
             let z_pi = z_beta_batch(&pi_drc, phi, Some(&lambda), &mut d_mu_pi, &mut d_ls_pi);
             certs = Some(Certificates { z_h, z_pi });
@@ -407,63 +448,44 @@ impl DrpoAgent {
         }
 
         // Phase 2, side by side: actor backward (Q and λ·Z_β paths) and shield backward.
-        let lr = self.actor_schedule.lr(self.actor_opt.steps());
-        let clip = self.cfg.grad_clip;
-        {
-            let (actor, actor_opt, shield, shield_opt, drc) = (
-                &mut self.actor,
-                &mut self.actor_opt,
-                &mut self.shield_policy,
-                &mut self.shield_opt,
-                &self.drc,
-            );
-            let (pi, pi_drc, sh, sh_drc) = (&mut pi, &mut pi_drc, &mut sh, &mut sh_drc);
-            let (d_a_q, d_mu_pi, d_ls_pi, d_mu_h, d_ls_h) =
-                (&d_a_q, &d_mu_pi, &d_ls_pi, &d_mu_h, &d_ls_h);
-            pool.join(
-                move || {
-                    let mut d_a = d_a_q.clone();
-                    if certificate {
-                        let mut d_z = Matrix::default();
-                        drc.backward(pi_drc, d_mu_pi, d_ls_pi, None)
-                            .columns_into(o, a_dim, &mut d_z);
-                        for (x, &y) in d_a.as_mut_slice().iter_mut().zip(d_z.as_slice()) {
-                            *x += y;
-                        }
+        let (actor, shield, drc) = (&self.actor, &self.shield_policy, &self.drc);
+        let (pi_ref, pi_drc, sh, sh_drc) = (&mut pi, &mut pi_drc, &mut sh, &mut sh_drc);
+        let (d_a_q, d_mu_pi, d_ls_pi, d_mu_h, d_ls_h) =
+            (&d_a_q, &d_mu_pi, &d_ls_pi, &d_mu_h, &d_ls_h);
+        let (actor_grads, shield_grads) = pool.join(
+            move || {
+                let mut d_a = d_a_q.clone();
+                if certificate {
+                    let mut d_z = Matrix::default();
+                    drc.backward(pi_drc, d_mu_pi, d_ls_pi, None)
+                        .columns_into(o, a_dim, &mut d_z);
+                    for (x, &y) in d_a.as_mut_slice().iter_mut().zip(d_z.as_slice()) {
+                        *x += y;
                     }
-                    let mut g = actor.net.zero_grads();
-                    actor.backward(pi, &d_a, &vec![alpha * inv_n; n], &mut g);
-                    clip_grad_norm(&mut g.tensors_mut(), clip);
-                    actor_opt.set_lr(lr);
-                    actor_opt.step(&mut actor.net.params_mut(), &g.tensors());
-                },
-                move || {
-                    if certificate {
-                        let mut d_a = Matrix::default();
-                        drc.backward(sh_drc, d_mu_h, d_ls_h, None)
-                            .columns_into(o, a_dim, &mut d_a);
-                        let mut g = shield.net.zero_grads();
-                        shield.backward(sh, &d_a, &vec![0.0; n], &mut g); // no entropy term
-                        clip_grad_norm(&mut g.tensors_mut(), clip);
-                        shield_opt.set_lr(lr);
-                        shield_opt.step(&mut shield.net.params_mut(), &g.tensors());
-                    }
-                },
-            );
+                }
+                let mut g = actor.net.zero_grads();
+                actor.backward(pi_ref, &d_a, &vec![alpha * inv_n; n], &mut g);
+                g
+            },
+            move || {
+                certificate.then(|| {
+                    let mut d_a = Matrix::default();
+                    drc.backward(sh_drc, d_mu_h, d_ls_h, None)
+                        .columns_into(o, a_dim, &mut d_a);
+                    let mut g = shield.net.zero_grads();
+                    shield.backward(sh, &d_a, &vec![0.0; n], &mut g); // no entropy term
+                    g
+                })
+            },
+        );
+        ActorShieldGrads {
+            actor_loss: actor_loss as f32,
+            shield_loss,
+            actor_grads,
+            shield_grads,
+            log_prob: pi.log_prob.clone(),
+            certificates: certs,
         }
-
-        // α: J(α) = mean(−log α·(log π + H̄)); d/d log α = −mean(log π + H̄)
-        let target_entropy = self.cfg.target_entropy.unwrap_or(-(a_dim as f32));
-        let g_alpha = -(pi
-            .log_prob
-            .iter()
-            .map(|&l| f64::from(l + target_entropy))
-            .sum::<f64>()
-            / n as f64) as f32;
-        let mut la = [self.log_alpha];
-        self.alpha_opt.step(&mut [&mut la[..]], &[&[g_alpha][..]]);
-        self.log_alpha = la[0];
-        (actor_loss as f32, shield_loss, certs)
     }
 
     /// The multiplier's two-part loss (see `multiplier`); reuses this batch's certificates from
@@ -546,6 +568,23 @@ impl DrpoAgent {
         self.drc.forward(&critic_input(obs, act), &mut c);
         z_beta_batch(&c, self.cfg.phi_inv_beta, None, &mut d1, &mut d2)
     }
+}
+
+/// Losses and gradients of one actor + shield step (see [`DrpoAgent::actor_shield_gradients`]).
+#[derive(Clone, Debug)]
+pub struct ActorShieldGrads {
+    /// eq. 19 value.
+    pub actor_loss: f32,
+    /// eq. 17 value (certificate on).
+    pub shield_loss: Option<f32>,
+    /// ∂(eq. 19)/∂θ_π.
+    pub actor_grads: MlpGrads,
+    /// ∂(eq. 17)/∂θ_h (certificate on).
+    pub shield_grads: Option<MlpGrads>,
+    /// log π(a|s) of the actor's samples (for the α loss).
+    pub log_prob: Vec<f32>,
+    /// `(Z_h, Z_π)` of the batch (certificate on).
+    pub certificates: Option<Certificates>,
 }
 
 /// The certificates of one batch: `Z_h` (shield actions) and `Z_π` (main-policy actions).
@@ -672,6 +711,82 @@ mod tests {
         assert_ne!(a.actor, before.actor);
         let (_, intervened) = a.act(&[0.0; 4], &mut rng);
         assert!(!intervened);
+    }
+
+    fn bump(net: &mut Mlp, idx: usize, delta: f32) {
+        let mut off = idx;
+        for t in net.params_mut() {
+            if off < t.len() {
+                t[off] += delta;
+                return;
+            }
+            off -= t.len();
+        }
+    }
+
+    /// eq. 19 and eq. 17 gradients of `actor_shield_gradients` (the production code path)
+    /// against central differences of the same function's loss values, noise and critic fixed.
+    #[test]
+    fn actor_and_shield_gradients_match_finite_differences() {
+        let (mut agent, batch) = tiny(true);
+        let pool = Pool::new(1);
+        // a few updates first, so λ, the DRC and the critics are away from their init
+        let mut rng = Seeds::new(2).rng(Stream::Update);
+        for _ in 0..10 {
+            agent.update(&batch, &mut rng, &pool);
+        }
+        let obs = Matrix::from_vec(batch.n, 4, batch.obs.clone());
+        let eps_pi: Vec<f32> = (0..batch.n).map(|_| standard_normal(&mut rng)).collect();
+        let eps_h: Vec<f32> = (0..batch.n).map(|_| standard_normal(&mut rng)).collect();
+        let g = agent.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool);
+        let lambda_used = g.certificates.as_ref().unwrap().z_h.clone();
+        let actor_grads: Vec<f32> = g.actor_grads.tensors().concat();
+        let shield_grads: Vec<f32> = g.shield_grads.as_ref().unwrap().tensors().concat();
+        let h = 1e-2f32;
+        let mut checked = 0;
+        for idx in (0..actor_grads.len()).step_by(23) {
+            let mut p = agent.clone();
+            bump(&mut p.actor.net, idx, h);
+            let lp = f64::from(
+                p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
+                    .actor_loss,
+            );
+            bump(&mut p.actor.net, idx, -2.0 * h);
+            let lm = f64::from(
+                p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
+                    .actor_loss,
+            );
+            let fd = (lp - lm) / f64::from(2.0 * h);
+            let an = f64::from(actor_grads[idx]);
+            assert!(
+                (fd - an).abs() < 2e-2 * (1.0 + an.abs()),
+                "actor param {idx}: fd {fd} vs {an}"
+            );
+            checked += 1;
+        }
+        for idx in (0..shield_grads.len()).step_by(23) {
+            let mut p = agent.clone();
+            bump(&mut p.shield_policy.net, idx, h);
+            let lp = f64::from(
+                p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
+                    .shield_loss
+                    .unwrap(),
+            );
+            bump(&mut p.shield_policy.net, idx, -2.0 * h);
+            let lm = f64::from(
+                p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
+                    .shield_loss
+                    .unwrap(),
+            );
+            let fd = (lp - lm) / f64::from(2.0 * h);
+            let an = f64::from(shield_grads[idx]);
+            assert!(
+                (fd - an).abs() < 2e-2 * (1.0 + an.abs()),
+                "shield param {idx}: fd {fd} vs {an}"
+            );
+            checked += 1;
+        }
+        assert!(checked > 20 && !lambda_used.is_empty());
     }
 
     #[test]
