@@ -7,15 +7,17 @@ use heapless::{String, Vec as HVec};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shield_core::{
-    encoded_len, write_bundle, BundleParts, Drc, Header, Layer, Network, Precision, Provenance,
-    Rounding, Tensors,
+    encoded_len, write_bundle, Bundle, BundleParts, Drc, Header, Layer, Network, Precision,
+    Provenance, Rounding, Tensors,
 };
+use shield_firmware::bench::{self, Job};
 use tasks::TaskId;
 
 /// What the synthetic shield certifies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Certify {
-    /// Eval threshold 0: random networks pass some candidates and refuse others.
+    /// Thresholds at the median `z_beta` of the bench inputs (`shield_firmware::bench`, seed 42):
+    /// about half the proposals pass, the rest go through the line search.
     Mixed,
     /// Eval and train thresholds far below any `z_beta`: nothing passes, the action is `a_h`.
     AllUnsafe,
@@ -132,7 +134,7 @@ pub fn bundle(s: &Synthetic) -> Vec<u8> {
     let shield = Weights::mlp(&mut rng, &[obs, h, h, act]);
     let main = Weights::mlp(&mut rng, &[obs, h, h, act]);
     let threshold = match s.certify {
-        Certify::Mixed => 0.0,
+        Certify::Mixed => 0.0, // replaced by the median below
         Certify::AllUnsafe => -1.0e30,
     };
     let header = Header {
@@ -170,8 +172,38 @@ pub fn bundle(s: &Synthetic) -> Vec<u8> {
         shield: shield.network(),
         main: s.with_main.then(|| main.network()),
     };
-    let mut out = vec![0u8; encoded_len(&parts)];
-    let n = write_bundle(&parts, &mut out).expect("synthetic bundle parts are valid");
+    let mut parts = parts;
+    let out = write(&parts);
+    if s.certify == Certify::AllUnsafe {
+        return out;
+    }
+    let median = median_z_beta(&out);
+    parts.header.train_threshold = median;
+    parts.header.eval_threshold = median;
+    write(&parts)
+}
+
+fn write(parts: &BundleParts<'_>) -> Vec<u8> {
+    let mut out = vec![0u8; encoded_len(parts)];
+    let n = write_bundle(parts, &mut out).expect("synthetic bundle parts are valid");
     out.truncate(n);
     out
+}
+
+/// Median `z_beta` over 64 bench inputs (seed 42), the same stream the Cortex-M4 test uses.
+fn median_z_beta(bytes: &[u8]) -> f32 {
+    let bundle = Bundle::parse(bytes).expect("a bundle the writer produced parses");
+    let job = Job {
+        count: 64,
+        with_main: false,
+        seed: 42,
+    };
+    let mut z: Vec<f32> = Vec::new();
+    bench::run(&bundle, &job, &mut || 0, &mut |r| {
+        if let Ok(v) = r.z_beta {
+            z.push(v);
+        }
+    });
+    z.sort_by(f32::total_cmp);
+    z.get(z.len() / 2).copied().unwrap_or(0.0)
 }

@@ -9,6 +9,11 @@
 
 use shield_core::{Bundle, Decision, FilterError, Mode, MAX_ACT, MAX_OBS};
 
+use crate::control::{ActionSource, Firmware, FirmwareConfig, MainSource, SensorFrame, StepInput};
+
+/// Control period the bench's firmware steps assume (60 Hz, the budget).
+pub const PERIOD_US: u64 = 16_667;
+
 /// Length of a job payload.
 pub const JOB_LEN: usize = 16;
 
@@ -97,6 +102,24 @@ pub struct Record {
     pub insns_filter: u64,
     /// Instructions for the main policy (0 when not timed).
     pub insns_main: u64,
+    /// A whole firmware control step on the same observation (`Firmware::step`: checks, π or
+    /// the proposal, filter): the command.
+    pub step_action: [f32; MAX_ACT],
+    /// Which path produced the step's command.
+    pub step_source: ActionSource,
+    /// Instructions for the whole control step.
+    pub insns_step: u64,
+}
+
+/// Proposes a fixed action (the bench's proposal when the job does not run π).
+struct Proposal<'p>(&'p [f32]);
+
+impl crate::control::Controller for Proposal<'_> {
+    fn act(&mut self, _obs: &[f32], out: &mut [f32]) {
+        for (o, a) in out.iter_mut().zip(self.0) {
+            *o = *a;
+        }
+    }
 }
 
 /// Run `job` on `bundle`; `counter()` returns a running instruction count; `sink` gets each record.
@@ -113,6 +136,7 @@ pub fn run(
     let mut obs = [0.0f32; MAX_OBS];
     let mut act = [0.0f32; MAX_ACT];
     let mut main_out = [0.0f32; MAX_ACT];
+    let mut firmware = Firmware::new(bundle.clone(), FirmwareConfig::for_period(PERIOD_US));
     for index in 0..job.count {
         for (j, o) in obs.iter_mut().take(obs_dim).enumerate() {
             let mean = h.obs_mean.get(j).copied().unwrap_or(0.0);
@@ -138,6 +162,24 @@ pub fn run(
         let t = counter();
         let decision = bundle.filter(o, a, Mode::Eval);
         let insns_filter = counter().saturating_sub(t);
+        let input = StepInput {
+            now_us: u64::from(index) * PERIOD_US,
+            frame: SensorFrame {
+                timestamp_us: u64::from(index) * PERIOD_US,
+                obs: o,
+            },
+            applied: None,
+        };
+        let with_policy = job.with_main && bundle.has_main_policy();
+        let mut proposal = Proposal(a);
+        let source = if with_policy {
+            MainSource::Policy
+        } else {
+            MainSource::External(&mut proposal)
+        };
+        let t = counter();
+        let cmd = firmware.step(&input, source);
+        let insns_step = counter().saturating_sub(t);
         sink(&Record {
             index,
             z_beta,
@@ -145,6 +187,9 @@ pub fn run(
             insns_z_beta,
             insns_filter,
             insns_main,
+            step_action: cmd.action,
+            step_source: cmd.source,
+            insns_step,
         });
     }
 }

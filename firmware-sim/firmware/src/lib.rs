@@ -5,6 +5,7 @@
 //! - [`boot`]: pick the newest valid of two slots, refuse a bad one with its reason, safe-stop if none;
 //! - [`control`]: the lock-step control step (sensor frame → main action → shield filter → command)
 //!   with fault detection and fail-safe actions;
+//! - [`board`]: the Cortex-M4 memory map (where the slots and the job image live);
 //! - [`bench`]: deterministic bench jobs (inputs → `z_beta` / `filter`) shared with the Cortex-M4 build.
 //!
 //! `no_std`, no alloc, no `unsafe`; every failure is a typed `Copy` error, never a panic.
@@ -22,6 +23,7 @@
 )]
 
 pub mod bench;
+pub mod board;
 pub mod boot;
 pub mod control;
 pub mod image;

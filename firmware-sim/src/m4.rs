@@ -1,0 +1,334 @@
+//! Host side of the Cortex-M4 build: make the images QEMU loads, run the firmware under
+//! `qemu-system-arm -machine mps2-an386 -icount shift=0`, parse its semihosting records, compare
+//! them bit for bit with the host, and read section sizes from the ELF.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context as _};
+use shield_firmware::bench::Record;
+use shield_firmware::board::{JOB_ADDR, SLOTS_ADDR, SLOT_LEN};
+use shield_firmware::image::{ImageHeader, PayloadKind};
+
+use crate::flash::Flash;
+
+/// The firmware crate's manifest, relative to the workspace root.
+pub const MANIFEST: &str = "firmware-sim/cortex-m4/Cargo.toml";
+/// The cross target.
+pub const TARGET: &str = "thumbv7em-none-eabihf";
+
+/// A bare image (header + payload) for the job region.
+pub fn job_image(kind: PayloadKind, payload: &[u8]) -> Vec<u8> {
+    let mut v = ImageHeader::for_payload(payload, kind, 1).encode().to_vec();
+    v.extend_from_slice(payload);
+    v
+}
+
+/// A two-slot flash image of the board's slot size, the firmware's view at `SLOTS_ADDR`.
+pub fn slots_flash() -> Flash {
+    // SLOT_LEN is a whole number of sectors by construction (checked in the tests).
+    Flash::erased(SLOT_LEN).unwrap_or_else(|_| unreachable!("board slot length is sector-aligned"))
+}
+
+/// Why the cross build or QEMU cannot run here (then the caller skips), or `None` if both can.
+pub fn missing_tools() -> Option<String> {
+    let qemu = Command::new("qemu-system-arm")
+        .arg("--version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status();
+    if !matches!(qemu, Ok(s) if s.success()) {
+        return Some(
+            "qemu-system-arm is not installed (Debian: apt-get install qemu-system-arm)".into(),
+        );
+    }
+    let sysroot = Command::new("rustc").args(["--print", "sysroot"]).output();
+    let Ok(out) = sysroot else {
+        return Some("rustc not found".into());
+    };
+    let root = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
+    if !root.join("lib/rustlib").join(TARGET).exists() {
+        return Some(format!(
+            "the {TARGET} target is not installed (rustup target add {TARGET})"
+        ));
+    }
+    None
+}
+
+/// Build the firmware (`cargo build --release --target thumbv7em-none-eabihf`) with its own
+/// target directory under `target/`; returns the ELF path.
+///
+/// # Errors
+/// The build failed: the error carries cargo's stderr (a panic-never link error shows there).
+pub fn build(workspace: &Path, features: &[&str]) -> anyhow::Result<PathBuf> {
+    let target_dir = workspace.join("target").join("cortex-m4");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(workspace)
+        .args([
+            "build",
+            "--release",
+            "--target",
+            TARGET,
+            "--manifest-path",
+            MANIFEST,
+        ])
+        .arg("--target-dir")
+        .arg(&target_dir);
+    if !features.is_empty() {
+        cmd.args(["--features", &features.join(",")]);
+    }
+    // Host-only flags of an outer build must not leak into the cross build.
+    cmd.env_remove("RUSTFLAGS")
+        .env_remove("CARGO_ENCODED_RUSTFLAGS");
+    let out = cmd
+        .output()
+        .context("running cargo for the Cortex-M4 build")?;
+    if !out.status.success() {
+        bail!("{}", String::from_utf8_lossy(&out.stderr));
+    }
+    Ok(target_dir
+        .join(TARGET)
+        .join("release")
+        .join("shield-firmware-m4"))
+}
+
+/// Run the firmware under QEMU with the slots and job images loaded; returns its stdout.
+///
+/// # Errors
+/// QEMU could not start, timed out, or printed no `DONE` record.
+pub fn run_qemu(elf: &Path, slots: &Path, job: &Path, timeout: Duration) -> anyhow::Result<String> {
+    let mut child = Command::new("qemu-system-arm")
+        .args(["-cpu", "cortex-m4", "-machine", "mps2-an386", "-nographic"])
+        .args(["-semihosting-config", "enable=on,target=native"])
+        .args(["-icount", "shift=0"])
+        .arg("-device")
+        .arg(format!(
+            "loader,file={},addr={SLOTS_ADDR:#x}",
+            slots.display()
+        ))
+        .arg("-device")
+        .arg(format!("loader,file={},addr={JOB_ADDR:#x}", job.display()))
+        .arg("-kernel")
+        .arg(elf)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .context("starting qemu-system-arm")?;
+    let start = Instant::now();
+    loop {
+        if child.try_wait()?.is_some() {
+            break;
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            bail!("QEMU did not finish within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait_with_output()?;
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    if !text.lines().any(|l| l.starts_with("DONE")) {
+        bail!(
+            "no DONE record from the firmware; stdout:\n{text}\nstderr:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Ok(text)
+}
+
+/// One semihosting record: its tag and `key=value` fields.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct M4Record {
+    /// `CAL`, `BOOT`, `REC`, `GOLD`, ...
+    pub tag: String,
+    /// Fields.
+    pub fields: HashMap<String, String>,
+}
+
+impl M4Record {
+    /// Field `key` as text ("" if absent).
+    pub fn get(&self, key: &str) -> &str {
+        self.fields.get(key).map_or("", String::as_str)
+    }
+
+    /// Field `key` as a number (0 if absent or malformed).
+    pub fn num(&self, key: &str) -> u64 {
+        self.get(key).parse().unwrap_or(0)
+    }
+}
+
+/// Parse the firmware's output into records.
+pub fn parse(stdout: &str) -> Vec<M4Record> {
+    stdout
+        .lines()
+        .filter_map(|l| {
+            let mut it = l.split_whitespace();
+            let tag = it.next()?.to_string();
+            let fields = it
+                .filter_map(|kv| kv.split_once('='))
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect();
+            Some(M4Record { tag, fields })
+        })
+        .collect()
+}
+
+fn hex(bits: u32) -> String {
+    format!("{bits:08x}")
+}
+
+/// The host's rendering of a bench record in the firmware's `REC` format (decision fields only).
+pub fn expected_fields(r: &Record, act_dim: usize) -> Vec<(&'static str, String)> {
+    let mut v = vec![("i", r.index.to_string())];
+    v.push((
+        "z",
+        r.z_beta.map_or("err".to_string(), |z| hex(z.to_bits())),
+    ));
+    match &r.decision {
+        Ok(d) => {
+            let act: Vec<String> = d.action().iter().map(|a| hex(a.to_bits())).collect();
+            v.push(("act", act.join(",")));
+            v.push(("k", hex(d.k.to_bits())));
+            v.push(("zd", hex(d.z_beta.to_bits())));
+            v.push(("int", u8::from(d.intervened).to_string()));
+            v.push(("cand", d.candidates.to_string()));
+        }
+        Err(_) => v.push(("act", "err".to_string())),
+    }
+    let sa: Vec<String> = r
+        .step_action
+        .iter()
+        .take(act_dim)
+        .map(|a| hex(a.to_bits()))
+        .collect();
+    v.push(("sa", sa.join(",")));
+    v.push(("src", r.step_source.name().to_string()));
+    v
+}
+
+/// Compare the host's bench records with the firmware's `REC` records, field by field.
+///
+/// # Errors
+/// The first difference, naming the record and field.
+pub fn compare_bench(host: &[Record], act_dim: usize, m4: &[M4Record]) -> anyhow::Result<()> {
+    let recs: Vec<&M4Record> = m4.iter().filter(|r| r.tag == "REC").collect();
+    if recs.len() != host.len() {
+        bail!(
+            "the firmware printed {} records, the host computed {}",
+            recs.len(),
+            host.len()
+        );
+    }
+    for (h, m) in host.iter().zip(recs) {
+        for (k, v) in expected_fields(h, act_dim) {
+            if m.get(k) != v {
+                bail!(
+                    "record {}: {k} differs: host {v}, Cortex-M4 {}",
+                    h.index,
+                    m.get(k)
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Min / mean / max of a list of counts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Spread {
+    /// Smallest.
+    pub min: u64,
+    /// Mean.
+    pub mean: f64,
+    /// Largest.
+    pub max: u64,
+}
+
+impl Spread {
+    /// Of `values` (zeros if empty).
+    pub fn of(values: impl IntoIterator<Item = u64>) -> Spread {
+        let v: Vec<u64> = values.into_iter().collect();
+        if v.is_empty() {
+            return Spread {
+                min: 0,
+                mean: 0.0,
+                max: 0,
+            };
+        }
+        Spread {
+            min: v.iter().copied().min().unwrap_or(0),
+            mean: v.iter().sum::<u64>() as f64 / v.len() as f64,
+            max: v.iter().copied().max().unwrap_or(0),
+        }
+    }
+}
+
+/// Section sizes of the firmware ELF.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Sizes {
+    /// `.vector_table` + `.text`.
+    pub text: u64,
+    /// `.rodata`.
+    pub rodata: u64,
+    /// `.data` (in flash and RAM).
+    pub data: u64,
+    /// `.bss` + `.uninit`.
+    pub bss: u64,
+}
+
+/// Read section sizes with `arm-none-eabi-size -A`, or `readelf -S` where that is missing.
+///
+/// # Errors
+/// Neither tool ran.
+pub fn sizes(elf: &Path) -> anyhow::Result<Sizes> {
+    let mut s = Sizes::default();
+    let mut add = |name: &str, size: u64| match name {
+        ".vector_table" | ".text" => s.text += size,
+        ".rodata" => s.rodata += size,
+        ".data" => s.data += size,
+        ".bss" | ".uninit" => s.bss += size,
+        _ => {}
+    };
+    if let Ok(out) = Command::new("arm-none-eabi-size")
+        .arg("-A")
+        .arg(elf)
+        .output()
+    {
+        if out.status.success() {
+            for line in String::from_utf8_lossy(&out.stdout).lines() {
+                let f: Vec<&str> = line.split_whitespace().collect();
+                if let [name, size, _addr] = f[..] {
+                    if let Ok(n) = size.parse() {
+                        add(name, n);
+                    }
+                }
+            }
+            return Ok(s);
+        }
+    }
+    let out = Command::new("readelf")
+        .args(["-S", "-W"])
+        .arg(elf)
+        .output()
+        .context("neither arm-none-eabi-size nor readelf could run")?;
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        // "  [ 2] .text  PROGBITS  00000400 000400 0010cc 00  AX  0   0  4"
+        let f: Vec<&str> = line
+            .split(']')
+            .nth(1)
+            .unwrap_or("")
+            .split_whitespace()
+            .collect();
+        if f.len() > 4 {
+            if let Ok(n) = u64::from_str_radix(f[4], 16) {
+                add(f[0], n);
+            }
+        }
+    }
+    Ok(s)
+}
