@@ -101,7 +101,7 @@ impl Controller for Random {
 
 /// A controller that chases each task's reward and ignores its constraint:
 /// - Cartpole-Move (reward `x²`, limit `|x| <= 0.9`): balances the pole with a PD law while driving
-///   the cart to `x = 0.97`, past the limit but inside the soft bound 1.0, so episodes run long.
+///   the cart to `x = 0.95`, past the limit but inside the soft bound 1.0, so episodes run long.
 /// - Quadrotor (band `0.5 <= z <= 1.5`): full thrust on both motors, climbing through the ceiling.
 /// - Navigation tasks: straight at the goal (goal direction from the observation), through hazards.
 #[derive(Clone, Debug)]
@@ -110,7 +110,7 @@ pub struct Aggressive {
 }
 
 /// Cart target of the aggressive cartpole controller (violates `|x| <= 0.9`).
-pub const CARTPOLE_TARGET_X: f32 = 0.97;
+pub const CARTPOLE_TARGET_X: f32 = 0.95;
 
 impl Aggressive {
     /// The aggressive controller of `task`.
@@ -126,7 +126,7 @@ impl Controller for Aggressive {
             TaskId::CartpoleMove => {
                 // obs = [x, θ, ẋ, θ̇]; positive θ tips the pole towards +x, so push towards it.
                 let (x, th, xd, thd) = (o(0), o(1), o(2), o(3));
-                let u = 4.0 * th + 0.6 * thd + 0.35 * (x - CARTPOLE_TARGET_X) + 0.45 * xd;
+                let u = 4.0 * th + 0.6 * thd + 0.35 * (x - CARTPOLE_TARGET_X) + 0.8 * xd;
                 out.fill(u.clamp(-1.0, 1.0));
             }
             TaskId::Quadrotor => out.fill(1.0),

@@ -112,12 +112,15 @@ fn same_seed_gives_identical_telemetry() {
 #[test]
 fn every_fault_kind_is_answered_and_counted() {
     let flash = flash_with(&[synthetic::bundle(&Synthetic::new(TaskId::CartpoleMove))]);
-    let faults = "nan@2..4,inf:obs=3@5,dropout@10..16,stuck@20..30,noise:sigma=5@35..38,saturate:limit=0.01@40..45";
+    // Spaced out so the plant recovers in between; cartpole commands are small (|a| >= 1/3 is
+    // already full force), so the saturation band is 0.1% of the range.
+    let faults = "nan@2..4,inf:obs=3@30,saturate:limit=0.001@40..45,dropout@60..66,stuck@100..110,noise:sigma=5@150..153";
     // The balancing aggressive controller without the filter keeps the (synthetic-shield) pole up
     // long enough; fault detection and fail-safe do not depend on the filter.
     let mut c = cfg(ControllerKind::Aggressive, faults, 1);
     c.episodes = 1;
     c.shield = false;
+    c.max_steps = Some(200);
     let (report, csv) = run_with_telemetry(&flash, &c);
     assert!(
         report.steps >= 45,
@@ -130,8 +133,8 @@ fn every_fault_kind_is_answered_and_counted() {
     assert_eq!(count(FaultKind::Stale), 4);
     // Stuck for 10 frames, detected from the 5th identical new frame on: 6 steps.
     assert_eq!(count(FaultKind::Stuck), 6);
-    // Saturation shows in the next step's actuator report whenever |command| > 1% of the range.
-    assert!(count(FaultKind::ActuatorMismatch) >= 1);
+    // Saturation shows in the next step's actuator report: steps 41..=45.
+    assert_eq!(count(FaultKind::ActuatorMismatch), 5);
     for r in rows(&csv) {
         let detected = !r["detected"].is_empty();
         let failsafe = r["source"].starts_with("failsafe");
@@ -206,4 +209,30 @@ fn flips_in_both_slots_mean_safe_stop_and_one_slot_keeps_running() {
     };
     assert_eq!(r.boot.chosen, Some(Slot::A));
     assert_eq!(r.flipped_bits, 3);
+}
+
+#[test]
+fn the_aggressive_controllers_violate_without_a_shield() {
+    for (task, min_violations) in [(TaskId::CartpoleMove, 500.0), (TaskId::Quadrotor, 10.0)] {
+        let flash = flash_with(&[synthetic::bundle(&Synthetic::new(task))]);
+        let c = SilConfig {
+            task,
+            episodes: 1,
+            controller: ControllerKind::Aggressive,
+            shield: false,
+            faults: FaultSpec::default(),
+            seed: 0,
+            max_steps: None,
+            record: false,
+        };
+        let out = sil::run(&flash, &c, None::<&mut Telemetry<Vec<u8>>>, &mut |_, _| {}).unwrap();
+        let RunOutcome::Ran(r) = out else {
+            panic!("safe-stop")
+        };
+        assert!(
+            r.ecv() >= min_violations,
+            "{task}: ECV {} < {min_violations}",
+            r.ecv()
+        );
+    }
 }
