@@ -121,5 +121,7 @@ fn per_update() {
 fn main() {
     flush_denormals();
     per_update();
-    whole_loop();
+    if std::env::var("HT_BENCH_STEPS").as_deref() != Ok("0") {
+        whole_loop();
+    }
 }

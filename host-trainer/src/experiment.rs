@@ -280,7 +280,7 @@ fn run_episode(
             continue;
         }
         // model refit every `model_refit_period` steps from `model_initial_steps` on
-        if (state.env_steps - cfg.model_initial_steps) % cfg.model_refit_period == 0 {
+        if (state.env_steps - cfg.model_initial_steps).is_multiple_of(cfg.model_refit_period) {
             let (x, y) = model_data(
                 &state.real,
                 spec.act_dim,

@@ -87,6 +87,7 @@ impl Multiplier {
     }
 
     /// λ(s) for a batch of observations and their `Z_h`.
+    #[allow(clippy::needless_range_loop)] // indexes several parallel arrays
     pub fn forward(&self, obs: &Matrix, z_shield: &[f32], cache: &mut MultiplierCache) {
         let (n, d) = obs.shape();
         cache.input.resize(n, d + 1);

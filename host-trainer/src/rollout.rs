@@ -16,6 +16,7 @@ use rand::Rng as _;
 use tasks::Task;
 
 /// Inputs `[s, a]` and targets `[s' − s, r (, h)]` of every real transition, for a refit.
+#[allow(clippy::needless_range_loop)] // indexes several parallel arrays
 pub fn model_data(
     real: &ReplayBuffer,
     act_dim: usize,
@@ -57,6 +58,7 @@ pub struct RolloutStats {
 /// `task` supplies the known constraint `h(obs)` when the task has one; otherwise `h` is read
 /// from the model's prediction.
 #[allow(clippy::too_many_arguments)]
+#[allow(clippy::needless_range_loop)] // indexes several parallel arrays
 pub fn model_rollout(
     agent: &DrpoAgent,
     model: &mut Ensemble,

@@ -179,13 +179,17 @@ impl DrpoAgent {
         self.updates += 1;
         let mut stats = self.update_critics(batch, rng, pool);
         let mut shared = None;
-        if self.updates % self.cfg.actor_every as u64 == 0 {
+        if self.updates.is_multiple_of(self.cfg.actor_every as u64) {
             let (a, s, certs) = self.update_actor_and_shield(batch, rng, pool);
             stats.actor_loss = Some(a);
             stats.shield_loss = s;
             shared = certs;
         }
-        if self.cfg.certificate && self.updates % self.cfg.multiplier_every as u64 == 0 {
+        if self.cfg.certificate
+            && self
+                .updates
+                .is_multiple_of(self.cfg.multiplier_every as u64)
+        {
             let (l, mean) = self.update_multiplier(batch, shared, rng);
             stats.multiplier_loss = Some(l);
             stats.mean_lambda = Some(mean);

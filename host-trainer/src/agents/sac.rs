@@ -136,6 +136,7 @@ impl SquashedGaussian {
 
     /// Backward of a loss through a sample: `d_action` (`n × act_dim`, ∂L/∂a) and `d_log_prob`
     /// (per sample ∂L/∂log π). Adds parameter gradients into `grads`.
+    #[allow(clippy::needless_range_loop)] // indexes several parallel arrays
     pub fn backward(
         &self,
         s: &mut PolicySample,
