@@ -25,9 +25,9 @@ fn cpu_now(wall0: Instant) -> f64 {
 /// (Minimum, not median: on a shared machine interference only ever adds time.)
 fn time_us(budget_ms: f64, mut f: impl FnMut()) -> f64 {
     let w = Instant::now();
-    let t = cpu_now(w);
+    // Calibrate on wall time (schedstat only advances at scheduler events).
     f();
-    let once = (cpu_now(w) - t).max(1e-7);
+    let once = w.elapsed().as_secs_f64().max(1e-7);
     let iters = ((budget_ms / 1e3 / once) as usize).clamp(3, 1_000_000);
     (0..7)
         .map(|_| {

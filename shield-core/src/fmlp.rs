@@ -101,8 +101,14 @@ pub mod reference {
     }
 }
 
-/// Candidates evaluated together by the blocked kernels.
+/// Candidates evaluated together by the blocked kernels (smaller on 32-bit targets, where the
+/// block buffers live in a microcontroller's RAM; results are identical for any block size).
+#[cfg(target_pointer_width = "64")]
 pub const BLOCK: usize = 4;
+/// Candidates evaluated together by the blocked kernels (smaller on 32-bit targets, where the
+/// block buffers live in a microcontroller's RAM; results are identical for any block size).
+#[cfg(not(target_pointer_width = "64"))]
+pub const BLOCK: usize = 2;
 
 /// Activations of a block of `B` candidates, interleaved `[j][b]` so one weight multiplies `B`
 /// candidates in one SIMD operation (each lane is one candidate's sequential sum).
@@ -117,46 +123,80 @@ pub enum Start<'s> {
     Partial(&'s [f32], usize),
 }
 
-/// Blocked fast kernel: `y[c][b] = act(start[c] + Σ_{j >= j0} w[c][j]·x[j - j0][b])`.
+/// How a weight element is stored in a bundle tensor.
+pub trait WeightElem: 'static {
+    /// Bytes per element.
+    const BYTES: usize;
+    /// Decode one element (a chunk of `BYTES` bytes).
+    fn decode(b: &[u8]) -> f32;
+}
+
+/// f32 little-endian weights.
+pub struct F32Le;
+impl WeightElem for F32Le {
+    const BYTES: usize = 4;
+    #[inline]
+    fn decode(b: &[u8]) -> f32 {
+        le_f32(b)
+    }
+}
+
+/// int8 weights, as exact small integers in f32 (see `qmlp::dense_i8_block`).
+pub struct I8Sym;
+impl WeightElem for I8Sym {
+    const BYTES: usize = 1;
+    #[inline]
+    fn decode(b: &[u8]) -> f32 {
+        f32::from(b.first().map(|&v| v as i8).unwrap_or(0))
+    }
+}
+
+/// Weights `j0..` of one row, decoded.
+#[inline]
+fn tail<E: WeightElem>(row: &[u8], j0: usize) -> impl Iterator<Item = f32> + '_ {
+    row.get(E::BYTES * j0..)
+        .unwrap_or(&[])
+        .chunks_exact(E::BYTES)
+        .map(E::decode)
+}
+
+/// The blocked multi-vector GEMV shared by the f32 and int8 fast kernels:
+/// `acc[c][b] = init(c) + Σ_{j >= j0} w[c][j]·x[j − j0][b]`, `j` ascending for every channel and
+/// candidate, handed to `emit(c, acc[c])`.
 ///
 /// Four output channels are processed together (four independent dependency chains) and each
-/// weight is loaded once for all `B` candidates. Per channel and candidate the additions happen in
-/// the reference order, so the result equals [`reference::dense_f32`] bit for bit.
-pub fn dense_f32_block<const B: usize>(
-    l: &F32Layer<'_>,
-    start: Start<'_>,
+/// weight is decoded once for all `B` candidates, which the compiler maps to SIMD lanes (SSE2 on
+/// the baseline x86_64 target: `mulps`/`addps`). Only independent sums are interleaved, so every
+/// lane equals the sequential reference sum bit for bit.
+pub fn gemv_block<E: WeightElem, const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
     x: &[[f32; B]],
-    y: &mut [[f32; B]],
+    init: impl Fn(usize) -> f32,
+    mut emit: impl FnMut(usize, [f32; B]),
 ) {
-    let (partial, j0) = match start {
-        Start::Bias => (None, 0),
-        Start::Partial(p, j0) => (Some(p), j0),
-    };
-    let n_tail = l.n_in.saturating_sub(j0);
+    let n_tail = n_in.saturating_sub(j0);
     let x = x.get(..n_tail).unwrap_or(x);
-    let init = |c: usize, bias: f32| partial.and_then(|p| p.get(c).copied()).unwrap_or(bias);
-    let row_bytes = 4 * l.n_in.max(1);
-    let mut rows = l.w.chunks_exact(row_bytes);
-    let mut biases = l.b.chunks_exact(4).map(le_f32);
-    let mut outs = y.iter_mut().take(l.n_out);
+    let mut rows = w.chunks_exact(E::BYTES * n_in.max(1)).take(n_out);
     let mut c = 0;
-    // Groups of four channels.
-    while c + 4 <= l.n_out {
+    while c + 4 <= n_out {
         let (Some(r0), Some(r1), Some(r2), Some(r3)) =
             (rows.next(), rows.next(), rows.next(), rows.next())
         else {
             return;
         };
-        let mut a0 = [init(c, biases.next().unwrap_or(0.0)); B];
-        let mut a1 = [init(c + 1, biases.next().unwrap_or(0.0)); B];
-        let mut a2 = [init(c + 2, biases.next().unwrap_or(0.0)); B];
-        let mut a3 = [init(c + 3, biases.next().unwrap_or(0.0)); B];
+        let mut a0 = [init(c); B];
+        let mut a1 = [init(c + 1); B];
+        let mut a2 = [init(c + 2); B];
+        let mut a3 = [init(c + 3); B];
         for ((((xj, w0), w1), w2), w3) in x
             .iter()
-            .zip(tail(r0, j0))
-            .zip(tail(r1, j0))
-            .zip(tail(r2, j0))
-            .zip(tail(r3, j0))
+            .zip(tail::<E>(r0, j0))
+            .zip(tail::<E>(r1, j0))
+            .zip(tail::<E>(r2, j0))
+            .zip(tail::<E>(r3, j0))
         {
             for ((((v0, v1), v2), v3), xv) in a0
                 .iter_mut()
@@ -171,32 +211,46 @@ pub fn dense_f32_block<const B: usize>(
                 *v3 += w3 * xv;
             }
         }
-        for a in [a0, a1, a2, a3] {
-            if let Some(out) = outs.next() {
-                for (o, v) in out.iter_mut().zip(a) {
-                    *o = act(l.relu, v);
-                }
-            }
-        }
+        emit(c, a0);
+        emit(c + 1, a1);
+        emit(c + 2, a2);
+        emit(c + 3, a3);
         c += 4;
     }
-    // Remaining channels one at a time.
-    for (row, out) in rows.zip(outs) {
-        let mut a = [init(c, biases.next().unwrap_or(0.0)); B];
-        for (xj, w) in x.iter().zip(tail(row, j0)) {
+    for row in rows {
+        let mut a = [init(c); B];
+        for (xj, w) in x.iter().zip(tail::<E>(row, j0)) {
             for (v, xv) in a.iter_mut().zip(xj) {
                 *v += w * xv;
             }
         }
-        for (o, v) in out.iter_mut().zip(a) {
-            *o = act(l.relu, v);
-        }
+        emit(c, a);
         c += 1;
     }
 }
 
-/// Weights `j0..` of one row, decoded.
-#[inline]
-fn tail(row: &[u8], j0: usize) -> impl Iterator<Item = f32> + '_ {
-    row.get(4 * j0..).unwrap_or(&[]).chunks_exact(4).map(le_f32)
+/// Blocked fast f32 kernel: `y[c][b] = act(start[c] + Σ_{j >= j0} w[c][j]·x[j − j0][b])`, equal
+/// to [`reference::dense_f32`] bit for bit (same per-channel order, see [`gemv_block`]).
+pub fn dense_f32_block<const B: usize>(
+    l: &F32Layer<'_>,
+    start: Start<'_>,
+    x: &[[f32; B]],
+    y: &mut [[f32; B]],
+) {
+    let (partial, j0) = match start {
+        Start::Bias => (None, 0),
+        Start::Partial(p, j0) => (Some(p), j0),
+    };
+    let bias = |c: usize| l.b.get(4 * c..4 * c + 4).map(le_f32).unwrap_or(0.0);
+    let init = |c: usize| match partial {
+        Some(p) => p.get(c).copied().unwrap_or(0.0),
+        None => bias(c),
+    };
+    gemv_block::<F32Le, B>(l.w, l.n_in, l.n_out, j0, x, init, |c, acc| {
+        if let Some(out) = y.get_mut(c) {
+            for (o, v) in out.iter_mut().zip(acc) {
+                *o = act(l.relu, v);
+            }
+        }
+    });
 }

@@ -7,11 +7,11 @@
 
 use crate::bundle::{Bundle, Network, Precision, MAX_ACT, MAX_OBS, MAX_WIDTH};
 use crate::fmlp::{self, F32Layer};
-use crate::qmlp::{self, BlockOut, Centred, I8Layer, MAX_OUT};
+use crate::qmlp::{self, I8Layer, MAX_OUT};
 use crate::requant::Rounding;
 
-/// Candidates per block in the fast line search (block buffers on the stack: int8 3 × 2 KiB,
-/// f32 3 × 4 KiB per call).
+/// Candidates per block in the fast line search (three `[[f32; BLOCK]; MAX_WIDTH]` block buffers
+/// on the stack per call: 12 KiB at `BLOCK = 4` on 64-bit hosts, 6 KiB at 2 on 32-bit targets).
 pub const BLOCK: usize = fmlp::BLOCK;
 
 /// How the certificate of several candidates is computed. All give identical bits.
@@ -106,14 +106,17 @@ impl Bundle<'_> {
         let mut out = [0.0f32; MAX_OUT];
         match (self.parts.header.precision, fast) {
             (Precision::F32, false) => copy(&mut out, &f32_net(net, x, None)),
-            (Precision::F32, true) => {
+            (_, true) => {
                 let mut xb: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
                 for (d, v) in xb.iter_mut().zip(x) {
-                    *d = [*v];
+                    *d = match self.parts.header.precision {
+                        Precision::F32 => [*v],
+                        Precision::Int8 => [centred(*v, net.input_scale, net.input_zero)],
+                    };
                 }
                 let mut t0: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
                 let mut t1: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
-                let in_t0 = f32_block_net(net, fmlp::Start::Bias, &xb, &mut t0, &mut t1);
+                let in_t0 = block_net(net, self.mode(), BlockStart::Bias, &xb, &mut t0, &mut t1);
                 let res = if in_t0 { &t0 } else { &t1 };
                 for (o, r) in out.iter_mut().zip(res.iter()) {
                     *o = r[0];
@@ -123,18 +126,6 @@ impl Bundle<'_> {
                 let mut q = [0i8; MAX_WIDTH];
                 qmlp::quantize_input(x, net.input_scale, net.input_zero, &mut q);
                 out = i8_net(net, self.mode(), q.get(..obs_dim).unwrap_or(&q), None).1;
-            }
-            (Precision::Int8, true) => {
-                let zp = i16::from(net.input_zero);
-                let mut xc: [Centred; 1] = [[0; MAX_WIDTH]];
-                for (d, v) in xc[0].iter_mut().zip(x) {
-                    *d = i16::from(qmlp::quantize_one(*v, net.input_scale, net.input_zero)) - zp;
-                }
-                let mut s0: [Centred; 1] = [[0; MAX_WIDTH]];
-                let mut s1: [Centred; 1] = [[0; MAX_WIDTH]];
-                let mut o = [[0.0f32; MAX_OUT]; 1];
-                i8_block_head(net, self.mode(), &xc, &mut s0, &mut s1, &mut o);
-                out = o[0];
             }
         }
         out
@@ -214,71 +205,97 @@ impl Bundle<'_> {
         ls: &mut [[f32; MAX_OUT]; BLOCK],
     ) {
         let drc = &self.parts.drc;
+        let trunk = &drc.trunk;
         let act_dim = usize::from(self.parts.header.act_dim);
         let nb = acts.len().min(BLOCK);
-        match &prep.partial {
-            Partial::F(partial) => {
-                let mut x: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
-                for (j, xj) in x.iter_mut().take(act_dim).enumerate() {
-                    for (v, a) in xj.iter_mut().zip(acts.iter().take(nb)) {
-                        *v = a.get(j).copied().unwrap_or(0.0);
-                    }
-                }
-                let mut t0: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
-                let mut t1: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
-                let start = fmlp::Start::Partial(partial, prep.obs_dim);
-                let trunk_out = f32_block_net(&drc.trunk, start, &x, &mut t0, &mut t1);
-                let (a, b) = if trunk_out {
-                    (&t0, &mut t1)
-                } else {
-                    (&t1, &mut t0)
+        // The block input: the action tail of the first layer's input, per candidate (int8:
+        // quantized and centred at the input zero point).
+        let mut x: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
+        for (j, xj) in x.iter_mut().take(act_dim).enumerate() {
+            for (v, a) in xj.iter_mut().zip(acts.iter().take(nb)) {
+                let aj = a.get(j).copied().unwrap_or(0.0);
+                *v = match prep.partial {
+                    Partial::F(_) => aj,
+                    Partial::Q(_) => centred(aj, trunk.input_scale, trunk.input_zero),
                 };
-                // a holds the trunk output; run each head into scratch buffers.
-                // The trunk input buffer is the heads' second scratch (RAM).
-                let h0 = &mut x;
-                for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
-                    let in_out = f32_block_net(net, fmlp::Start::Bias, a, b, h0);
-                    let res = if in_out { &*b } else { &*h0 };
-                    for (r, row) in res.iter().take(MAX_OUT).enumerate() {
-                        for (lane, d) in row.iter().zip(dst.iter_mut()) {
-                            if let Some(o) = d.get_mut(r) {
-                                *o = *lane;
-                            }
-                        }
-                    }
-                }
             }
-            Partial::Q(partial) => {
-                let trunk = &drc.trunk;
-                let zp = i16::from(trunk.input_zero);
-                let mut x: [Centred; BLOCK] = [[0; MAX_WIDTH]; BLOCK];
-                for (xb, a) in x.iter_mut().zip(acts) {
-                    for (v, ai) in xb.iter_mut().zip(a.iter().take(act_dim)) {
-                        *v =
-                            i16::from(qmlp::quantize_one(*ai, trunk.input_scale, trunk.input_zero))
-                                - zp;
+        }
+        let start = match &prep.partial {
+            Partial::F(p) => BlockStart::F(fmlp::Start::Partial(p, prep.obs_dim)),
+            Partial::Q(p) => BlockStart::Q(qmlp::Start::Partial(p, prep.obs_dim)),
+        };
+        let mode = self.mode();
+        let mut t0: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
+        let mut t1: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
+        let in_t0 = block_net(trunk, mode, start, &x, &mut t0, &mut t1);
+        let (t, spare) = if in_t0 {
+            (&t0, &mut t1)
+        } else {
+            (&t1, &mut t0)
+        };
+        // The trunk input buffer and the spare trunk buffer are the heads' scratch (RAM).
+        for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
+            let in_spare = block_net(net, mode, BlockStart::Bias, t, spare, &mut x);
+            let res = if in_spare { &*spare } else { &x };
+            for (r, row) in res.iter().take(MAX_OUT).enumerate() {
+                for (lane, d) in row.iter().zip(dst.iter_mut()) {
+                    if let Some(o) = d.get_mut(r) {
+                        *o = *lane;
                     }
-                }
-                let mut t0: [Centred; BLOCK] = [[0; MAX_WIDTH]; BLOCK];
-                let mut t1: [Centred; BLOCK] = [[0; MAX_WIDTH]; BLOCK];
-                let mode = self.mode();
-                let start = qmlp::Start::Partial(partial, prep.obs_dim);
-                let x_in = x.get(..nb).unwrap_or(&[]);
-                let in_t0 = i8_block_trunk(trunk, mode, start, x_in, &mut t0, &mut t1);
-                let (t, spare) = if in_t0 {
-                    (&t0, &mut t1)
-                } else {
-                    (&t1, &mut t0)
-                };
-                let t = t.get(..nb).unwrap_or(t);
-                // The trunk input and the spare trunk buffer are the heads' scratch (RAM).
-                for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
-                    let out = dst.get_mut(..nb).unwrap_or(&mut []);
-                    i8_block_head(net, mode, t, &mut x, spare, out);
                 }
             }
         }
     }
+}
+
+/// Quantize one input and centre it at the zero point, as the int8 block kernels take it.
+#[inline]
+fn centred(x: f32, scale: f32, zero: i8) -> f32 {
+    f32::from(i16::from(qmlp::quantize_one(x, scale, zero)) - i16::from(zero))
+}
+
+/// Where a blocked network's first layer starts.
+#[derive(Clone, Copy)]
+enum BlockStart<'s> {
+    Bias,
+    F(fmlp::Start<'s>),
+    Q(qmlp::Start<'s>),
+}
+
+/// Blocked forward through all layers of `net` (either precision). Input in `x`; returns `true`
+/// if the output is in `t0`, `false` if in `t1`.
+fn block_net<const B: usize>(
+    net: &Network<'_>,
+    mode: Rounding,
+    start: BlockStart<'_>,
+    x: &fmlp::Block<B>,
+    t0: &mut fmlp::Block<B>,
+    t1: &mut fmlp::Block<B>,
+) -> bool {
+    let mut in_t0 = false;
+    for (i, layer) in net.layers.iter().enumerate() {
+        let s = if i == 0 { start } else { BlockStart::Bias };
+        let (src, dst): (&[[f32; B]], &mut [[f32; B]]) = match (i, in_t0) {
+            (0, _) => (x.as_slice(), t0.as_mut_slice()),
+            (_, true) => (t0.as_slice(), t1.as_mut_slice()),
+            (_, false) => (t1.as_slice(), t0.as_mut_slice()),
+        };
+        if let Some(l) = F32Layer::of(layer) {
+            let fs = match s {
+                BlockStart::F(f) => f,
+                _ => fmlp::Start::Bias,
+            };
+            fmlp::dense_f32_block(&l, fs, src, dst);
+        } else if let Some(l) = I8Layer::of(layer) {
+            let qs = match s {
+                BlockStart::Q(q) => q,
+                _ => qmlp::Start::Bias,
+            };
+            qmlp::dense_i8_block(&l, mode, qs, src, dst);
+        }
+        in_t0 = i == 0 || !in_t0;
+    }
+    in_t0
 }
 
 fn copy(dst: &mut [f32; MAX_OUT], src: &[f32]) {
@@ -329,99 +346,4 @@ fn i8_net(
         core::mem::swap(&mut a, &mut b);
     }
     (a, f)
-}
-
-/// Blocked f32 forward. Input in `x`; returns `true` if the output is in `t0`, `false` if in `t1`.
-fn f32_block_net<const B: usize>(
-    net: &Network<'_>,
-    start: fmlp::Start<'_>,
-    x: &fmlp::Block<B>,
-    t0: &mut fmlp::Block<B>,
-    t1: &mut fmlp::Block<B>,
-) -> bool {
-    let mut in_t0 = true;
-    for (i, layer) in net.layers.iter().enumerate() {
-        let Some(l) = F32Layer::of(layer) else { break };
-        let s = if i == 0 { start } else { fmlp::Start::Bias };
-        match (i, in_t0) {
-            (0, _) => fmlp::dense_f32_block(&l, s, x.as_slice(), t0.as_mut_slice()),
-            (_, true) => fmlp::dense_f32_block(&l, s, t0.as_slice(), t1.as_mut_slice()),
-            (_, false) => fmlp::dense_f32_block(&l, s, t1.as_slice(), t0.as_mut_slice()),
-        }
-        if i > 0 {
-            in_t0 = !in_t0;
-        }
-    }
-    in_t0
-}
-
-/// Blocked int8 trunk (all layers requantize). Returns `true` if the output is in `t0`.
-fn i8_block_trunk(
-    net: &Network<'_>,
-    mode: Rounding,
-    start: qmlp::Start<'_>,
-    x: &[Centred],
-    t0: &mut [Centred; BLOCK],
-    t1: &mut [Centred; BLOCK],
-) -> bool {
-    let nb = x.len();
-    let mut in_t0 = true;
-    for (i, layer) in net.layers.iter().enumerate() {
-        let Some(l) = I8Layer::of(layer) else { break };
-        if i == 0 {
-            qmlp::dense_i8_block(
-                &l,
-                mode,
-                start,
-                x,
-                BlockOut::Centred(t0.get_mut(..nb).unwrap_or(&mut [])),
-            );
-            continue;
-        }
-        let (src, dst) = if in_t0 {
-            (&*t0, &mut *t1)
-        } else {
-            (&*t1, &mut *t0)
-        };
-        qmlp::dense_i8_block(
-            &l,
-            mode,
-            qmlp::Start::Bias,
-            src.get(..nb).unwrap_or(&[]),
-            BlockOut::Centred(dst.get_mut(..nb).unwrap_or(&mut [])),
-        );
-        in_t0 = !in_t0;
-    }
-    in_t0
-}
-
-/// Blocked int8 head or policy: requantizing hidden layers (ping-pong in `s0`/`s1`), dequantizing last layer.
-fn i8_block_head(
-    net: &Network<'_>,
-    mode: Rounding,
-    x: &[Centred],
-    s0: &mut [Centred],
-    s1: &mut [Centred],
-    out: &mut [[f32; MAX_OUT]],
-) {
-    let nb = x.len();
-    let (mut src_is_x, mut in_s0) = (true, false);
-    let count = net.layers.len();
-    for (i, layer) in net.layers.iter().enumerate() {
-        let Some(l) = I8Layer::of(layer) else { break };
-        let (src, dst): (&[Centred], &mut [Centred]) = match (src_is_x, in_s0) {
-            (true, _) => (x, &mut *s0),
-            (false, true) => (&*s0, &mut *s1),
-            (false, false) => (&*s1, &mut *s0),
-        };
-        let src = src.get(..nb).unwrap_or(&[]);
-        if i + 1 == count {
-            qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, src, BlockOut::Float(out));
-            return;
-        }
-        let dst = dst.get_mut(..nb).unwrap_or(&mut []);
-        qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, src, BlockOut::Centred(dst));
-        in_s0 = src_is_x || !in_s0;
-        src_is_x = false;
-    }
 }

@@ -173,70 +173,72 @@ pub mod reference {
     }
 }
 
-/// One candidate's activations for the fast kernel, centred: `x[j] − zero` as i16 (in `[-255, 255]`).
-pub type Centred = [i16; MAX_WIDTH];
-
 /// Largest f32 output of a final layer (`max(MAX_ROWS, MAX_ACT)`).
 pub const MAX_OUT: usize = 8;
 const _: () = assert!(crate::MAX_ROWS <= MAX_OUT && crate::MAX_ACT <= MAX_OUT);
 
-/// Where the fast kernel's outputs go, per candidate.
-pub enum BlockOut<'o> {
-    /// Centred int8 activations for the next layer (valid: next `in_zero` == this `out_zero`).
-    Centred(&'o mut [Centred]),
-    /// Dequantized f32 outputs.
-    Float(&'o mut [[f32; MAX_OUT]]),
-}
+// Exactness of the fast kernel: every product w·(x − z) is an integer with |·| <= 127·255 and
+// every partial sum of at most MAX_WIDTH of them is below 2^24, so f32 represents all of them
+// exactly and f32 addition of them is exact in any order.
+const _: () = assert!((MAX_WIDTH as u64) * 127 * 255 < (1u64 << 24));
 
 /// Where each channel's accumulator starts.
 #[derive(Clone, Copy)]
 pub enum Start<'s> {
     /// At the bias, inputs from `j = 0`.
     Bias,
-    /// At partial sums over inputs `0..j0` (first-layer reuse).
+    /// At i32 partial sums (bias included) over inputs `0..j0` (first-layer reuse).
     Partial(&'s [i32], usize),
 }
 
-#[inline]
-fn dot(row: &[u8], x: &[i16]) -> i32 {
-    // |w| <= 127, |x| <= 255: each product fits i16·i16 -> i32, the sum is bounded at parse.
-    row.iter().zip(x).fold(0i32, |s, (&w, &xj)| {
-        s.wrapping_add(i32::from(w as i8 as i16) * i32::from(xj))
-    })
-}
-
-/// Fast kernel for `x.len()` candidates (centred inputs `j0..n_in`), same integers as the reference.
-pub fn dense_i8_block(
+/// Fast int8 kernel for a block of `B` candidates.
+///
+/// Input `x[j][b]` holds candidate `b`'s centred activation `x_j − in_zero` (an integer in
+/// `[-255, 255]`, stored as f32). The integer dot product `Σ w·(x − z)` is computed in f32 lanes
+/// with the shared [`crate::fmlp::gemv_block`]: all products and partial sums are integers below
+/// 2²⁴ (checked at compile time for `MAX_WIDTH`), so the f32 sums are exact and equal the i32
+/// sums of [`reference::dense_i8`]. The bias (or first-layer partial) is then added in i32 and
+/// the same output stage runs. Output `y[c][b]`: requantizing layers write the centred int8
+/// output `q − out_zero` (the next layer's input, whose zero point parse checked equal), the
+/// dequantizing last layer writes the f32 value.
+pub fn dense_i8_block<const B: usize>(
     l: &I8Layer<'_>,
     mode: Rounding,
     start: Start<'_>,
-    x: &[Centred],
-    mut y: BlockOut<'_>,
+    x: &[[f32; B]],
+    y: &mut [[f32; B]],
 ) {
     let (partial, j0) = match start {
         Start::Bias => (None, 0),
         Start::Partial(p, j0) => (Some(p), j0),
     };
-    let n_tail = l.n_in.saturating_sub(j0);
     let out_zero = match l.out {
-        I8Output::Requant { out_zero, .. } => i16::from(*out_zero),
+        I8Output::Requant { out_zero, .. } => i32::from(*out_zero),
         I8Output::Dequant { .. } => 0,
     };
-    for (c, (row, bias)) in l.rows().enumerate() {
-        let row = row.get(j0..).unwrap_or(&[]);
-        let init = partial.and_then(|p| p.get(c).copied()).unwrap_or(bias);
-        for (b, xb) in x.iter().enumerate() {
-            let acc = init.wrapping_add(dot(row, xb.get(..n_tail).unwrap_or(xb)));
-            match (l.stage(c, acc, mode), &mut y) {
-                (Staged::Int8(v), BlockOut::Centred(y)) => y
-                    .get_mut(b)
-                    .and_then(|yb| yb.get_mut(c))
-                    .map(|o| *o = i16::from(v) - out_zero),
-                (Staged::Float(v), BlockOut::Float(y)) => {
-                    y.get_mut(b).and_then(|yb| yb.get_mut(c)).map(|o| *o = v)
+    let init = |c: usize| match partial {
+        Some(p) => p.get(c).copied().unwrap_or(0),
+        None => l.b.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0),
+    };
+    crate::fmlp::gemv_block::<crate::fmlp::I8Sym, B>(
+        l.w,
+        l.n_in,
+        l.n_out,
+        j0,
+        x,
+        |_| 0.0,
+        |c, acc| {
+            let i0 = init(c);
+            if let Some(out) = y.get_mut(c) {
+                for (o, s) in out.iter_mut().zip(acc) {
+                    // s is an exact integer below 2^24 in magnitude: the conversion is exact.
+                    let a = i0.wrapping_add(s as i32);
+                    *o = match l.stage(c, a, mode) {
+                        Staged::Int8(v) => (i32::from(v) - out_zero) as f32,
+                        Staged::Float(v) => v,
+                    };
                 }
-                _ => None,
-            };
-        }
-    }
+            }
+        },
+    );
 }

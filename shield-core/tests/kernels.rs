@@ -1,0 +1,185 @@
+//! Kernel level: the blocked fast kernels equal the reference kernels bit for bit for every block
+//! size (the 32-bit build uses a smaller block than the host), with and without first-layer
+//! partial sums, including int8 layers driven to the accumulator extremes.
+
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shield_core::fmlp::{self, F32Layer};
+use shield_core::qmlp::{self, I8Layer, Out};
+use shield_core::{I8Output, Layer, Rounding, Tensors, MAX_WIDTH};
+
+fn f32_case<const B: usize>(r: &mut ChaCha8Rng) {
+    let (n_in, n_out) = (r.random_range(1..=MAX_WIDTH), r.random_range(1..=40));
+    let w: Vec<u8> = (0..n_in * n_out)
+        .flat_map(|_| r.random_range(-1.0f32..1.0).to_le_bytes())
+        .collect();
+    let b: Vec<u8> = (0..n_out)
+        .flat_map(|_| r.random_range(-1.0f32..1.0).to_le_bytes())
+        .collect();
+    let layer = Layer {
+        n_in: n_in as u16,
+        n_out: n_out as u16,
+        relu: r.random(),
+        tensors: Tensors::F32 {
+            weights: &w,
+            bias: &b,
+        },
+    };
+    let l = F32Layer::of(&layer).unwrap();
+    let xs: Vec<Vec<f32>> = (0..B)
+        .map(|_| (0..n_in).map(|_| r.random_range(-3.0..3.0)).collect())
+        .collect();
+    let j0 = r.random_range(0..n_in);
+    let mut block = [[0.0f32; B]; MAX_WIDTH];
+    let mut tail = [[0.0f32; B]; MAX_WIDTH];
+    for (bi, x) in xs.iter().enumerate() {
+        for j in 0..n_in {
+            block[j][bi] = x[j];
+            if j >= j0 {
+                tail[j - j0][bi] = x[j];
+            }
+        }
+    }
+    let mut y = [[0.0f32; B]; MAX_WIDTH];
+    fmlp::dense_f32_block(&l, fmlp::Start::Bias, &block, &mut y);
+    let mut yp = [[0.0f32; B]; MAX_WIDTH];
+    for (bi, x) in xs.iter().enumerate() {
+        let mut want = vec![0.0f32; n_out];
+        fmlp::reference::dense_f32(&l, x, &mut want);
+        let mut partial = vec![0.0f32; n_out];
+        fmlp::reference::partial_f32(&l, &x[..j0], &mut partial);
+        fmlp::dense_f32_block(&l, fmlp::Start::Partial(&partial, j0), &tail, &mut yp);
+        for c in 0..n_out {
+            assert_eq!(y[c][bi].to_bits(), want[c].to_bits(), "f32 B={B} c={c}");
+            assert_eq!(
+                yp[c][bi].to_bits(),
+                want[c].to_bits(),
+                "f32 partial B={B} c={c}"
+            );
+        }
+    }
+}
+
+fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool) {
+    let n_in = if extreme {
+        MAX_WIDTH
+    } else {
+        r.random_range(1..=MAX_WIDTH)
+    };
+    let n_out = r.random_range(1..=40);
+    let w: Vec<u8> = (0..n_in * n_out)
+        .map(|_| if extreme { 127i8 } else { r.random_range(-127i8..=127) } as u8)
+        .collect();
+    let limit = (1i32 << 30) + ((1 << 30) - 1) - (n_in as i32) * 127 * 255;
+    let b: Vec<u8> = (0..n_out)
+        .flat_map(|_| r.random_range(-limit..=limit).to_le_bytes())
+        .collect();
+    let q: Vec<u8> = (0..n_out)
+        .flat_map(|_| r.random_range(0..i32::MAX).to_le_bytes())
+        .collect();
+    let shift: Vec<u8> = (0..n_out)
+        .map(|_| r.random_range(-31i8..=30) as u8)
+        .collect();
+    let scale: Vec<u8> = (0..n_out)
+        .flat_map(|_| r.random_range(1e-6f32..1e-2).to_le_bytes())
+        .collect();
+    let in_zero: i8 = if extreme { 127 } else { r.random() };
+    let out_zero: i8 = r.random();
+    let dequant = r.random::<bool>();
+    let output = if dequant {
+        I8Output::Dequant { scale: &scale }
+    } else {
+        I8Output::Requant {
+            multiplier: &q,
+            shift: &shift,
+            out_zero,
+        }
+    };
+    let layer = Layer {
+        n_in: n_in as u16,
+        n_out: n_out as u16,
+        relu: r.random(),
+        tensors: Tensors::I8 {
+            weights: &w,
+            bias: &b,
+            in_zero,
+            output,
+        },
+    };
+    let l = I8Layer::of(&layer).unwrap();
+    let mode = if r.random() {
+        Rounding::Double
+    } else {
+        Rounding::Single
+    };
+    // Extreme inputs: x = -128 with zero point 127 gives x - z = -255 everywhere.
+    let xs: Vec<Vec<i8>> = (0..B)
+        .map(|_| {
+            (0..n_in)
+                .map(|_| if extreme { -128 } else { r.random() })
+                .collect()
+        })
+        .collect();
+    let j0 = r.random_range(0..n_in);
+    let mut block = [[0.0f32; B]; MAX_WIDTH];
+    let mut tail = [[0.0f32; B]; MAX_WIDTH];
+    for (bi, x) in xs.iter().enumerate() {
+        for j in 0..n_in {
+            let c = f32::from(i16::from(x[j]) - i16::from(in_zero));
+            block[j][bi] = c;
+            if j >= j0 {
+                tail[j - j0][bi] = c;
+            }
+        }
+    }
+    let mut y = [[0.0f32; B]; MAX_WIDTH];
+    qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, &block, &mut y);
+    let mut yp = [[0.0f32; B]; MAX_WIDTH];
+    for (bi, x) in xs.iter().enumerate() {
+        let mut partial = vec![0i32; n_out];
+        qmlp::reference::partial_i8(&l, &x[..j0], &mut partial);
+        qmlp::dense_i8_block(&l, mode, qmlp::Start::Partial(&partial, j0), &tail, &mut yp);
+        let mut want_q = vec![0i8; n_out];
+        let mut want_f = vec![0f32; n_out];
+        if dequant {
+            qmlp::reference::dense_i8(&l, mode, x, Out::Float(&mut want_f));
+        } else {
+            qmlp::reference::dense_i8(&l, mode, x, Out::Int8(&mut want_q));
+            for (f, q) in want_f.iter_mut().zip(&want_q) {
+                *f = f32::from(i16::from(*q) - i16::from(out_zero));
+            }
+        }
+        for c in 0..n_out {
+            assert_eq!(
+                y[c][bi].to_bits(),
+                want_f[c].to_bits(),
+                "i8 B={B} c={c} extreme={extreme}"
+            );
+            assert_eq!(
+                yp[c][bi].to_bits(),
+                want_f[c].to_bits(),
+                "i8 partial B={B} c={c}"
+            );
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    #[test]
+    fn blocked_kernels_equal_reference(seed in any::<u64>()) {
+        let mut r = ChaCha8Rng::seed_from_u64(seed);
+        f32_case::<1>(&mut r);
+        f32_case::<2>(&mut r);
+        f32_case::<3>(&mut r);
+        f32_case::<4>(&mut r);
+        for extreme in [false, true] {
+            i8_case::<1>(&mut r, extreme);
+            i8_case::<2>(&mut r, extreme);
+            i8_case::<4>(&mut r, extreme);
+            i8_case::<5>(&mut r, extreme);
+        }
+    }
+}
