@@ -12,6 +12,7 @@ use anyhow::{bail, Context as _};
 use clap::{Args, Parser, Subcommand};
 use shield_core::Bundle;
 use shield_firmware::boot::Slot;
+use shield_firmware::control::Unusable;
 use shield_firmware::image::PayloadKind;
 use tasks::TaskId;
 
@@ -141,6 +142,18 @@ pub struct RunArgs {
     /// Do not draw the picture.
     #[arg(long)]
     pub no_png: bool,
+    /// Command on an unusable observation: `safe-default` (zero action) or `shield-last-good`
+    /// (π_h on the last usable observation).
+    #[arg(long, default_value = "safe-default", value_parser = parse_unusable)]
+    pub on_unusable: Unusable,
+}
+
+fn parse_unusable(s: &str) -> Result<Unusable, String> {
+    match s {
+        "safe-default" => Ok(Unusable::SafeDefault),
+        "shield-last-good" => Ok(Unusable::ShieldOnLastGood),
+        _ => Err(format!("'{s}': expected safe-default or shield-last-good")),
+    }
 }
 
 /// `demo` arguments.
@@ -351,6 +364,7 @@ fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
         seed: a.seed,
         max_steps: a.max_steps,
         record: !a.no_png,
+        unusable: a.on_unusable,
     };
     let Some(main) = sil_run(&flash, &cfg, a.telemetry.as_deref(), a.json)? else {
         return Ok(ExitCode::from(1));
@@ -433,6 +447,7 @@ fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
             seed: a.seed,
             max_steps: None,
             record: !a.no_png,
+            unusable: Unusable::SafeDefault,
         };
         match sil_run(&flash, &cfg, None, false)? {
             Some(r) => reports.push(r),

@@ -74,6 +74,21 @@ impl BundleCost {
     }
 }
 
+/// Cortex-M4 instructions of an f32 control step of `macs` multiply-accumulates, estimated from
+/// the QEMU measurements (`tests/tests/cortex_m4.rs`, README): a straight line through the
+/// worst-case steps of the hidden-64 (150 592 MACs, 611 960 instructions) and hidden-256
+/// (2 322 688 MACs, 7 254 560 instructions) synthetic bundles. An estimate for the report only;
+/// the measured figures come from the firmware under QEMU.
+pub fn estimated_m4_insns(macs: u64) -> u64 {
+    if macs == 0 {
+        return 0;
+    }
+    let slope = (7_254_560.0 - 611_960.0) / (2_322_688.0 - 150_592.0);
+    (611_960.0 + slope * (macs as f64 - 150_592.0))
+        .max(0.0)
+        .round() as u64
+}
+
 /// Budget of one control step of period `dt` seconds, in cycles at [`MCU_HZ`].
 pub fn budget_cycles(dt: f64) -> u64 {
     (MCU_HZ * dt).round() as u64

@@ -7,7 +7,7 @@ use serde_json::{json, Value};
 use shield_core::BundleError;
 use shield_firmware::boot::{BootReport, Slot, SlotStatus};
 
-use crate::cost::TARGET_INSNS_PER_STEP;
+use crate::cost::{estimated_m4_insns, TARGET_INSNS_PER_STEP};
 use crate::sil::RunReport;
 
 /// One line describing a slot's boot status.
@@ -87,6 +87,17 @@ pub fn table(runs: &[(&str, &RunReport)]) -> String {
         format!("{} / {:.0} / {}", r.cost.min, r.cost.mean, r.cost.max)
     });
     add("worst-case MACs / step", &|r| r.cost.worst.to_string());
+    add(
+        "Cortex-M4 instructions / step, est. (min / max / worst)",
+        &|r| {
+            format!(
+                "{} / {} / {}",
+                estimated_m4_insns(r.cost.min),
+                estimated_m4_insns(r.cost.max),
+                estimated_m4_insns(r.cost.worst)
+            )
+        },
+    );
     add("budget / step (cycles @ 168 MHz)", &|r| {
         r.cost.budget_cycles.to_string()
     });
@@ -107,7 +118,7 @@ pub fn table(runs: &[(&str, &RunReport)]) -> String {
     }
     let _ = writeln!(
         s,
-        "\n(target: worst-case instructions per control step <= {TARGET_INSNS_PER_STEP}; instruction counts come from the Cortex-M4 build under QEMU, see firmware-sim/README.md)"
+        "\n(target: worst-case Cortex-M4 instructions per control step <= {TARGET_INSNS_PER_STEP}; the estimate is a fit to f32 steps measured under QEMU; measured figures: firmware-sim/README.md)"
     );
     s
 }
@@ -148,6 +159,9 @@ pub fn json(r: &RunReport) -> Value {
             "macs_mean": r.cost.mean,
             "macs_max": r.cost.max,
             "macs_worst": r.cost.worst,
+            "m4_insns_est_min": estimated_m4_insns(r.cost.min),
+            "m4_insns_est_max": estimated_m4_insns(r.cost.max),
+            "m4_insns_est_worst": estimated_m4_insns(r.cost.worst),
             "budget_cycles": r.cost.budget_cycles,
             "overruns": r.cost.overruns,
             "target_insns_per_step": TARGET_INSNS_PER_STEP,

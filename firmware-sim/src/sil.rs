@@ -16,7 +16,7 @@ use shield_core::{Bundle, BundleError};
 use shield_firmware::boot::{BootReport, Slot};
 use shield_firmware::control::{
     ActionSource, Command, Controller, FaultKind, Firmware, FirmwareConfig, MainSource,
-    SensorFrame, StepInput,
+    SensorFrame, StepInput, Unusable,
 };
 use shield_firmware::image::{PayloadKind, HEADER_LEN};
 use tasks::{EpisodeMode, Task, TaskId, Trajectory};
@@ -46,6 +46,8 @@ pub struct SilConfig {
     pub max_steps: Option<usize>,
     /// Record trajectories (for pictures).
     pub record: bool,
+    /// Response to an unusable observation (NaN/Inf, stale, stuck).
+    pub unusable: Unusable,
 }
 
 /// One episode's results.
@@ -307,10 +309,11 @@ fn actuate(cmd: &[f32], low: &[f32], high: &[f32], faults: &ActiveFaults) -> Vec
 }
 
 /// Firmware configuration for `task`: the SIL defaults (see `FirmwareConfig::for_period`).
-pub fn firmware_config(task: TaskId, shield: bool) -> FirmwareConfig {
+pub fn firmware_config(task: TaskId, shield: bool, unusable: Unusable) -> FirmwareConfig {
     let spec = tasks::spec(task);
     let mut cfg = FirmwareConfig::for_period(period_us(spec.dt));
     cfg.shield = shield;
+    cfg.unusable = unusable;
     cfg
 }
 
@@ -349,7 +352,7 @@ pub fn run<W: Write>(
     let budget = budget_cycles(spec.dt);
     let period = period_us(spec.dt);
     let max_steps = cfg.max_steps.unwrap_or(spec.max_steps).min(spec.max_steps);
-    let fw_cfg = firmware_config(cfg.task, cfg.shield);
+    let fw_cfg = firmware_config(cfg.task, cfg.shield, cfg.unusable);
 
     let mut injected: Vec<(&'static str, u64)> = Vec::new();
     for f in cfg

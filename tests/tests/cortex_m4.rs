@@ -241,6 +241,35 @@ fn cortex_m4_bench_decisions_are_bit_identical_and_counted() {
             one(&recs, "STACK").num("bytes")
         ));
     }
+    // The shipped Cartpole-Move bundle, once the lead has put it in weights/.
+    let shipped = workspace().join("weights/cartpole-move.bin");
+    if let Ok(bytes) = std::fs::read(&shipped) {
+        let bundle = Bundle::parse(&bytes).unwrap();
+        let job = Job {
+            count: 20,
+            with_main: true,
+            seed: 42,
+        };
+        let mut host = Vec::new();
+        bench::run(&bundle, &job, &mut || 0, &mut |r| host.push(*r));
+        let recs = run(
+            &elf,
+            "shipped",
+            &bytes,
+            PayloadKind::BenchJob,
+            &job.encode(),
+        );
+        m4::compare_bench(&host, usize::from(bundle.header().act_dim), &recs).unwrap();
+        let r: Vec<&M4Record> = recs.iter().filter(|r| r.tag == "REC").collect();
+        let step = Spread::of(r.iter().map(|r| r.num("inss")));
+        lines.push(format!(
+            "| weights/cartpole-move.bin | {} | | | | {} / {:.0} / {} | | |",
+            bundle.macs_per_z_beta(),
+            step.min,
+            step.mean,
+            step.max
+        ));
+    }
     for l in &lines {
         say(l);
     }

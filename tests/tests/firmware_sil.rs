@@ -36,6 +36,7 @@ fn cfg(controller: ControllerKind, faults: &str, seed: u64) -> SilConfig {
         seed,
         max_steps: Some(120),
         record: false,
+        unusable: shield_firmware::control::Unusable::SafeDefault,
     }
 }
 
@@ -224,6 +225,7 @@ fn the_aggressive_controllers_violate_without_a_shield() {
             seed: 0,
             max_steps: None,
             record: false,
+            unusable: shield_firmware::control::Unusable::SafeDefault,
         };
         let out = sil::run(&flash, &c, None::<&mut Telemetry<Vec<u8>>>, &mut |_, _| {}).unwrap();
         let RunOutcome::Ran(r) = out else {
