@@ -20,6 +20,17 @@ use std::time::Instant;
 
 const BLOCK: usize = 100;
 
+/// CPU seconds (user + system, all threads) of this process so far, from /proc (Linux);
+/// wall time on a shared 2-core machine depends on everyone else's load, CPU time much less.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
+    // fields 14 and 15 of stat (utime, stime) are 11 and 12 after the ")"; 100 ticks/s
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn whole_loop() {
     let steps: usize = std::env::var("HT_BENCH_STEPS")
         .ok()
@@ -36,6 +47,7 @@ fn whole_loop() {
     let dir = std::env::temp_dir().join(format!("ht-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let mut last = 0.0f64;
+    let mut last_cpu = cpu_seconds();
     println!(
         "whole loop, paper preset, cartpole-move, {} threads",
         cfg.threads
@@ -43,17 +55,19 @@ fn whole_loop() {
     train(cfg, &dir, &TrainOptions::default(), &mut |r, _| {
         let dt = r.wall_time_s - last;
         last = r.wall_time_s;
+        let cpu = cpu_seconds() - last_cpu;
+        last_cpu += cpu;
+        let note = match r.env_steps {
+            0..=200 => ", random warm-up",
+            201..=300 => ", warm-up + first model fit (1000 fit steps)",
+            _ => "",
+        };
         println!(
-            "  steps {:>5}-{:>5}: {:>7.2} env steps/s ({:.2} s per block{})",
+            "  steps {:>5}-{:>5}: {:>6.2} env steps/s wall, {:.1} CPU-ms per step{note}",
             r.env_steps - BLOCK,
             r.env_steps,
             BLOCK as f64 / dt,
-            dt,
-            if r.env_steps <= 300 {
-                ", random warm-up"
-            } else {
-                ""
-            }
+            cpu * 1e3 / BLOCK as f64
         );
     })
     .unwrap();
@@ -96,12 +110,18 @@ fn per_update() {
     );
     let time = |name: &str, n: usize, f: &mut dyn FnMut()| {
         f();
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), cpu_seconds());
         for _ in 0..n {
             f();
         }
         let per = t.elapsed().as_secs_f64() / n as f64;
-        println!("  {name:<42} {:>8.1} /s  ({:.2} ms)", 1.0 / per, per * 1e3);
+        let cpu = (cpu_seconds() - c) / n as f64;
+        println!(
+            "  {name:<42} {:>7.1} /s wall ({:.2} ms), {:.2} CPU-ms each",
+            1.0 / per,
+            per * 1e3,
+            cpu * 1e3
+        );
     };
     time(
         "critic update (twin Q + DRC, side by side)",

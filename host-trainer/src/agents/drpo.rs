@@ -10,8 +10,8 @@
 //! With `certificate = false` the same agent is "MBPO-like": SAC on the same model-based
 //! pipeline with no DRC, no shield policy, no multiplier and no switch.
 //!
-//! Work sharing (maths unchanged): the twin critics and the DRC update side by side on the nn
-//! [`Pool`]; the DRC forward at `(s, a_h ~ π_h(s))` of the actor step serves the shield loss,
+//! Work sharing (maths unchanged), each step side by side on the nn [`Pool`]: the two policy
+//! samples at s', the three target forwards (Q'₁, Q'₂, target DRC), the three critic updates; the DRC forward at `(s, a_h ~ π_h(s))` of the actor step serves the shield loss,
 //! the multiplier input `Z_h` and λ's feasibility mask. All noise is drawn on the calling thread
 //! in a fixed order before any parallel work, so results do not depend on the thread count.
 
@@ -226,17 +226,42 @@ impl DrpoAgent {
         let alpha = self.alpha();
         let x = critic_input(&obs, &act);
 
-        // --- SAC target: y_q = r' + γ(1−d)(min_k Q'_k(s', a') − α log π(a'|s'))
-        let mut next_pi = PolicySample::default();
-        self.actor.sample_with(&next_obs, &eps_pi, &mut next_pi);
-        let x_next = critic_input(&next_obs, &next_pi.action);
-        let (q_t0, q_t1) = {
-            let (t0, t1) = (&self.q_target[0], &self.q_target[1]);
+        // Targets. Phase A, side by side: a' ~ π(s') and a'_h ~ π_h(s'). Phase B: Q'₁, Q'₂ at
+        // (s', a') and the target DRC at (s', a'_h).
+        let (mut next_pi, mut next_h) = (PolicySample::default(), PolicySample::default());
+        {
+            let (actor, shield, next_obs) = (&self.actor, &self.shield_policy, &next_obs);
+            let (np, nh, eps_pi, eps_h) = (&mut next_pi, &mut next_h, &eps_pi, &eps_h);
+            let certificate = cfg.certificate;
             pool.join(
-                || t0.forward(&x_next, &mut MlpCache::default()).clone(),
-                || t1.forward(&x_next, &mut MlpCache::default()).clone(),
-            )
-        };
+                move || actor.sample_with(next_obs, eps_pi, np),
+                move || {
+                    if certificate {
+                        shield.sample_with(next_obs, eps_h, nh);
+                    }
+                },
+            );
+        }
+        let x_next = critic_input(&next_obs, &next_pi.action);
+        let (mut q_t0, mut q_t1, mut tc) =
+            (Matrix::default(), Matrix::default(), DrcCache::default());
+        {
+            let (t0, t1, drc_t) = (&self.q_target[0], &self.q_target[1], &self.drc_target);
+            let (x_next, next_obs, next_h) = (&x_next, &next_obs, &next_h);
+            let (o0, o1, oc) = (&mut q_t0, &mut q_t1, &mut tc);
+            let mut jobs: Vec<ScopedJob<'_>> = vec![
+                Box::new(move || *o0 = t0.forward(x_next, &mut MlpCache::default()).clone()),
+                Box::new(move || *o1 = t1.forward(x_next, &mut MlpCache::default()).clone()),
+            ];
+            if cfg.certificate {
+                jobs.push(Box::new(move || {
+                    drc_t.forward(&critic_input(next_obs, &next_h.action), oc)
+                }));
+            }
+            pool.run(jobs);
+        }
+
+        // --- SAC target: y_q = r' + γ(1−d)(min_k Q'_k(s', a') − α log π(a'|s'))
         let mut y_q = Matrix::zeros(n, 1);
         for b in 0..n {
             let r = cfg.reward_scale * batch.reward[b] + cfg.alive_bonus;
@@ -247,12 +272,6 @@ impl DrpoAgent {
         // --- DRC target (eq. 7): a'_h ~ π_h(s'), ζ' from the TARGET DRC, h = h(s') scaled
         let mut y_z = Matrix::zeros(n, rows);
         if cfg.certificate {
-            let mut next_h = PolicySample::default();
-            self.shield_policy
-                .sample_with(&next_obs, &eps_h, &mut next_h);
-            let mut tc = DrcCache::default();
-            self.drc_target
-                .forward(&critic_input(&next_obs, &next_h.action), &mut tc);
             for b in 0..n {
                 let terminal = batch.terminal[b] > 0.5;
                 for r in 0..rows {
