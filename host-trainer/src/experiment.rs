@@ -74,7 +74,7 @@ pub struct TrainOptions {
 pub fn task_id(cfg: &TrainConfig) -> Result<TaskId> {
     cfg.task
         .parse::<TaskId>()
-        .map_err(|e| anyhow!("task {:?}: {e:?}", cfg.task))
+        .map_err(|e| anyhow!("--task: {e}"))
 }
 
 fn ensemble_config(cfg: &TrainConfig) -> EnsembleConfig {

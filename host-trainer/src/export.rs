@@ -161,3 +161,53 @@ fn truncate(s: &str, max: usize) -> &str {
     }
     &s[..end]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{Matrix, MlpCache};
+    use crate::seeds::{Seeds, Stream};
+    use rand::Rng as _;
+
+    /// The bundle computes what the host networks compute: Z_β (max over rows, soft-clamped σ),
+    /// the shield action and the main action, on random inputs.
+    #[test]
+    fn bundle_matches_host_networks() {
+        let mut cfg =
+            TrainConfig::resolve("quick", "cartpole-move", &["hidden=32".into()]).unwrap();
+        cfg.resolve_derived(1);
+        let mut rng = Seeds::new(9).rng(Stream::Init);
+        let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 10, &mut rng);
+        let info = ExportInfo {
+            task: "cartpole-move",
+            act_low: &[-1.0],
+            act_high: &[1.0],
+            env_steps: 7,
+            source_rev: "test",
+        };
+        let bytes = export_f32(&agent, &cfg, &info).unwrap();
+        let bundle = shield_core::Bundle::parse(&bytes).unwrap();
+        assert_eq!(bundle.header().rows, 4);
+        assert_eq!(bundle.header().provenance.env_steps, 7);
+        for _ in 0..20 {
+            let obs: Vec<f32> = (0..4).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let act = [rng.random_range(-1.0f32..1.0)];
+            let o = Matrix::from_vec(1, 4, obs.clone());
+            let host_z = agent.z_beta(&o, &Matrix::from_vec(1, 1, act.to_vec()))[0];
+            let dev_z = bundle.z_beta(&obs, &act).unwrap();
+            assert!(
+                (host_z - dev_z).abs() < 1e-4 * (1.0 + host_z.abs()),
+                "{host_z} vs {dev_z}"
+            );
+            let mut out = [0.0f32];
+            bundle.shield_action(&obs, &mut out).unwrap();
+            let host_h = agent
+                .shield_policy
+                .deterministic(&o, &mut MlpCache::default());
+            assert!((out[0] - host_h.get(0, 0)).abs() < 1e-5);
+            bundle.main_action(&obs, &mut out).unwrap();
+            let host_pi = agent.actor.deterministic(&o, &mut MlpCache::default());
+            assert!((out[0] - host_pi.get(0, 0)).abs() < 1e-5);
+        }
+    }
+}
