@@ -127,9 +127,9 @@ impl Bundle<'_> {
                 for (d, s) in a.iter_mut().zip(act) {
                     *d = *s;
                 }
-                let mut mu = [[0.0f32; MAX_OUT]; crate::forward::BLOCK];
+                let mut mu = [[0.0f32; MAX_OUT]; 1];
                 let mut ls = mu;
-                self.drc_block(&prep, &[a], &mut mu, &mut ls);
+                self.drc_block::<1>(&prep, &[a], &mut mu, &mut ls);
                 combine(&self.parts.header, &mu[0], &ls[0])
             }
         })

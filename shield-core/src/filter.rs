@@ -139,9 +139,9 @@ impl Bundle<'_> {
                     combine(h, &mu, &ls)
                 }
                 LineSearch::Blocked => {
-                    let mut mu = [[0.0f32; MAX_OUT]; BLOCK];
+                    let mut mu = [[0.0f32; MAX_OUT]; 1];
                     let mut ls = mu;
-                    self.drc_block(&prep, core::slice::from_ref(act), &mut mu, &mut ls);
+                    self.drc_block::<1>(&prep, core::slice::from_ref(act), &mut mu, &mut ls);
                     combine(h, &mu[0], &ls[0])
                 }
             }
@@ -200,7 +200,12 @@ impl Bundle<'_> {
                     } else {
                         let mut mu = [[0.0f32; MAX_OUT]; BLOCK];
                         let mut ls = mu;
-                        self.drc_block(&prep, cands.get(..nb).unwrap_or(&[]), &mut mu, &mut ls);
+                        self.drc_block::<BLOCK>(
+                            &prep,
+                            cands.get(..nb).unwrap_or(&[]),
+                            &mut mu,
+                            &mut ls,
+                        );
                         for ((z, m), l) in zs.iter_mut().zip(&mu).zip(&ls).take(nb) {
                             *z = combine(h, m, l);
                         }

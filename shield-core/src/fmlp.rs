@@ -127,17 +127,28 @@ pub enum Start<'s> {
 pub trait WeightElem: 'static {
     /// Bytes per element.
     const BYTES: usize;
+    /// Decode a tile of each row into a buffer first (pays off when decoding is not a plain load).
+    const TILED: bool;
     /// Decode one element (a chunk of `BYTES` bytes).
     fn decode(b: &[u8]) -> f32;
+    /// Decode consecutive elements of `src` into `dst` (a simple loop the compiler vectorises).
+    fn decode_into(src: &[u8], dst: &mut [f32]);
 }
 
 /// f32 little-endian weights.
 pub struct F32Le;
 impl WeightElem for F32Le {
     const BYTES: usize = 4;
+    const TILED: bool = false;
     #[inline]
     fn decode(b: &[u8]) -> f32 {
         le_f32(b)
+    }
+    #[inline]
+    fn decode_into(src: &[u8], dst: &mut [f32]) {
+        for (d, c) in dst.iter_mut().zip(src.chunks_exact(4)) {
+            *d = le_f32(c);
+        }
     }
 }
 
@@ -145,11 +156,21 @@ impl WeightElem for F32Le {
 pub struct I8Sym;
 impl WeightElem for I8Sym {
     const BYTES: usize = 1;
+    const TILED: bool = true;
     #[inline]
     fn decode(b: &[u8]) -> f32 {
         f32::from(b.first().map(|&v| v as i8).unwrap_or(0))
     }
+    #[inline]
+    fn decode_into(src: &[u8], dst: &mut [f32]) {
+        for (d, &v) in dst.iter_mut().zip(src) {
+            *d = f32::from(v as i8);
+        }
+    }
 }
+
+/// Weights decoded per tile of a four-row group (stack: 4 × TILE f32).
+const TILE: usize = 64;
 
 /// Weights `j0..` of one row, decoded.
 #[inline]
@@ -191,24 +212,56 @@ pub fn gemv_block<E: WeightElem, const B: usize>(
         let mut a1 = [init(c + 1); B];
         let mut a2 = [init(c + 2); B];
         let mut a3 = [init(c + 3); B];
-        for ((((xj, w0), w1), w2), w3) in x
-            .iter()
-            .zip(tail::<E>(r0, j0))
-            .zip(tail::<E>(r1, j0))
-            .zip(tail::<E>(r2, j0))
-            .zip(tail::<E>(r3, j0))
-        {
-            for ((((v0, v1), v2), v3), xv) in a0
-                .iter_mut()
-                .zip(a1.iter_mut())
-                .zip(a2.iter_mut())
-                .zip(a3.iter_mut())
-                .zip(xj)
+        if !E::TILED {
+            // Decoding is a plain load: stream the four rows directly.
+            for ((((xj, w0), w1), w2), w3) in x
+                .iter()
+                .zip(tail::<E>(r0, j0))
+                .zip(tail::<E>(r1, j0))
+                .zip(tail::<E>(r2, j0))
+                .zip(tail::<E>(r3, j0))
             {
-                *v0 += w0 * xv;
-                *v1 += w1 * xv;
-                *v2 += w2 * xv;
-                *v3 += w3 * xv;
+                for ((((v0, v1), v2), v3), xv) in a0
+                    .iter_mut()
+                    .zip(a1.iter_mut())
+                    .zip(a2.iter_mut())
+                    .zip(a3.iter_mut())
+                    .zip(xj)
+                {
+                    *v0 += w0 * xv;
+                    *v1 += w1 * xv;
+                    *v2 += w2 * xv;
+                    *v3 += w3 * xv;
+                }
+            }
+            emit(c, a0);
+            emit(c + 1, a1);
+            emit(c + 2, a2);
+            emit(c + 3, a3);
+            c += 4;
+            continue;
+        }
+        let mut wt = [[0.0f32; TILE]; 4];
+        for (t, xt) in x.chunks(TILE).enumerate() {
+            // Decode this tile of the four rows once (vectorised), then accumulate j ascending.
+            let from = E::BYTES * (j0 + t * TILE);
+            for (dst, r) in wt.iter_mut().zip([r0, r1, r2, r3]) {
+                E::decode_into(r.get(from..).unwrap_or(&[]), dst);
+            }
+            let [w0s, w1s, w2s, w3s] = &wt;
+            for ((((xj, w0), w1), w2), w3) in xt.iter().zip(w0s).zip(w1s).zip(w2s).zip(w3s) {
+                for ((((v0, v1), v2), v3), xv) in a0
+                    .iter_mut()
+                    .zip(a1.iter_mut())
+                    .zip(a2.iter_mut())
+                    .zip(a3.iter_mut())
+                    .zip(xj)
+                {
+                    *v0 += w0 * xv;
+                    *v1 += w1 * xv;
+                    *v2 += w2 * xv;
+                    *v3 += w3 * xv;
+                }
             }
         }
         emit(c, a0);

@@ -116,7 +116,7 @@ impl Bundle<'_> {
                 }
                 let mut t0: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
                 let mut t1: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
-                let in_t0 = block_net(net, self.mode(), BlockStart::Bias, &xb, &mut t0, &mut t1);
+                let in_t0 = block_net(net, self.mode(), BlockStart::Bias, &xb, &mut t0, &mut t1, 1);
                 let res = if in_t0 { &t0 } else { &t1 };
                 for (o, r) in out.iter_mut().zip(res.iter()) {
                     *o = r[0];
@@ -197,20 +197,20 @@ impl Bundle<'_> {
     }
 
     /// `(μ, raw log σ)` for `acts.len() <= BLOCK` candidates with the blocked kernels.
-    pub(crate) fn drc_block(
+    pub(crate) fn drc_block<const B: usize>(
         &self,
         prep: &Prepared,
         acts: &[Act],
-        mu: &mut [[f32; MAX_OUT]; BLOCK],
-        ls: &mut [[f32; MAX_OUT]; BLOCK],
+        mu: &mut [[f32; MAX_OUT]; B],
+        ls: &mut [[f32; MAX_OUT]; B],
     ) {
         let drc = &self.parts.drc;
         let trunk = &drc.trunk;
         let act_dim = usize::from(self.parts.header.act_dim);
-        let nb = acts.len().min(BLOCK);
+        let nb = acts.len().min(B);
         // The block input: the action tail of the first layer's input, per candidate (int8:
         // quantized and centred at the input zero point).
-        let mut x: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
+        let mut x: fmlp::Block<B> = [[0.0; B]; MAX_WIDTH];
         for (j, xj) in x.iter_mut().take(act_dim).enumerate() {
             for (v, a) in xj.iter_mut().zip(acts.iter().take(nb)) {
                 let aj = a.get(j).copied().unwrap_or(0.0);
@@ -225,9 +225,9 @@ impl Bundle<'_> {
             Partial::Q(p) => BlockStart::Q(qmlp::Start::Partial(p, prep.obs_dim)),
         };
         let mode = self.mode();
-        let mut t0: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
-        let mut t1: fmlp::Block<BLOCK> = [[0.0; BLOCK]; MAX_WIDTH];
-        let in_t0 = block_net(trunk, mode, start, &x, &mut t0, &mut t1);
+        let mut t0: fmlp::Block<B> = [[0.0; B]; MAX_WIDTH];
+        let mut t1: fmlp::Block<B> = [[0.0; B]; MAX_WIDTH];
+        let in_t0 = block_net(trunk, mode, start, &x, &mut t0, &mut t1, nb);
         let (t, spare) = if in_t0 {
             (&t0, &mut t1)
         } else {
@@ -235,7 +235,7 @@ impl Bundle<'_> {
         };
         // The trunk input buffer and the spare trunk buffer are the heads' scratch (RAM).
         for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
-            let in_spare = block_net(net, mode, BlockStart::Bias, t, spare, &mut x);
+            let in_spare = block_net(net, mode, BlockStart::Bias, t, spare, &mut x, nb);
             let res = if in_spare { &*spare } else { &x };
             for (r, row) in res.iter().take(MAX_OUT).enumerate() {
                 for (lane, d) in row.iter().zip(dst.iter_mut()) {
@@ -271,6 +271,7 @@ fn block_net<const B: usize>(
     x: &fmlp::Block<B>,
     t0: &mut fmlp::Block<B>,
     t1: &mut fmlp::Block<B>,
+    lanes: usize,
 ) -> bool {
     let mut in_t0 = false;
     for (i, layer) in net.layers.iter().enumerate() {
@@ -291,7 +292,7 @@ fn block_net<const B: usize>(
                 BlockStart::Q(q) => q,
                 _ => qmlp::Start::Bias,
             };
-            qmlp::dense_i8_block(&l, mode, qs, src, dst);
+            qmlp::dense_i8_block(&l, mode, qs, src, dst, lanes);
         }
         in_t0 = i == 0 || !in_t0;
     }

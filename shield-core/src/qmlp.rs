@@ -57,23 +57,48 @@ impl<'a> I8Layer<'a> {
             .zip(self.b.chunks_exact(4).map(le_i32))
     }
 
-    /// Per-channel output stage: requantized int8, or dequantized f32.
+    /// Output-stage parameters of channel `c`, decoded once.
     #[inline]
-    fn stage(&self, c: usize, acc: i32, mode: Rounding) -> Staged {
+    fn channel_stage(&self, c: usize) -> ChannelStage {
         match self.out {
             I8Output::Requant {
                 multiplier,
                 shift,
                 out_zero,
-            } => {
-                let q = multiplier.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0);
-                let s = shift.get(c).map(|&s| s as i8).unwrap_or(0);
-                Staged::Int8(requant_clamp(acc, q, s, *out_zero, self.relu, mode))
+            } => ChannelStage::Requant {
+                q: multiplier.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0),
+                shift: shift.get(c).map(|&s| s as i8).unwrap_or(0),
+                out_zero: *out_zero,
+            },
+            I8Output::Dequant { scale } => ChannelStage::Dequant {
+                scale: scale.get(4 * c..4 * c + 4).map(le_f32).unwrap_or(0.0),
+            },
+        }
+    }
+
+    /// Per-channel output stage: requantized int8, or dequantized f32.
+    #[inline]
+    fn stage(&self, c: usize, acc: i32, mode: Rounding) -> Staged {
+        self.channel_stage(c).apply(acc, self.relu, mode)
+    }
+}
+
+#[derive(Clone, Copy)]
+enum ChannelStage {
+    Requant { q: i32, shift: i8, out_zero: i8 },
+    Dequant { scale: f32 },
+}
+
+impl ChannelStage {
+    #[inline]
+    fn apply(self, acc: i32, relu: bool, mode: Rounding) -> Staged {
+        match self {
+            ChannelStage::Requant { q, shift, out_zero } => {
+                Staged::Int8(requant_clamp(acc, q, shift, out_zero, relu, mode))
             }
-            I8Output::Dequant { scale } => {
-                let sc = scale.get(4 * c..4 * c + 4).map(le_f32).unwrap_or(0.0);
-                let v = acc as f32 * sc;
-                Staged::Float(if self.relu { v.max(0.0) } else { v })
+            ChannelStage::Dequant { scale } => {
+                let v = acc as f32 * scale;
+                Staged::Float(if relu { v.max(0.0) } else { v })
             }
         }
     }
@@ -200,13 +225,15 @@ pub enum Start<'s> {
 /// sums of [`reference::dense_i8`]. The bias (or first-layer partial) is then added in i32 and
 /// the same output stage runs. Output `y[c][b]`: requantizing layers write the centred int8
 /// output `q − out_zero` (the next layer's input, whose zero point parse checked equal), the
-/// dequantizing last layer writes the f32 value.
+/// dequantizing last layer writes the f32 value. Only the first `lanes` candidates get an output
+/// stage (the rest of a partly filled block is left untouched).
 pub fn dense_i8_block<const B: usize>(
     l: &I8Layer<'_>,
     mode: Rounding,
     start: Start<'_>,
     x: &[[f32; B]],
     y: &mut [[f32; B]],
+    lanes: usize,
 ) {
     let (partial, j0) = match start {
         Start::Bias => (None, 0),
@@ -229,11 +256,12 @@ pub fn dense_i8_block<const B: usize>(
         |_| 0.0,
         |c, acc| {
             let i0 = init(c);
+            let stage = l.channel_stage(c);
             if let Some(out) = y.get_mut(c) {
-                for (o, s) in out.iter_mut().zip(acc) {
+                for (o, s) in out.iter_mut().zip(acc).take(lanes) {
                     // s is an exact integer below 2^24 in magnitude: the conversion is exact.
                     let a = i0.wrapping_add(s as i32);
-                    *o = match l.stage(c, a, mode) {
+                    *o = match stage.apply(a, l.relu, mode) {
                         Staged::Int8(v) => (i32::from(v) - out_zero) as f32,
                         Staged::Float(v) => v,
                     };

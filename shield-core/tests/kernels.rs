@@ -134,12 +134,19 @@ fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool) {
         }
     }
     let mut y = [[0.0f32; B]; MAX_WIDTH];
-    qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, &block, &mut y);
+    qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, &block, &mut y, B);
     let mut yp = [[0.0f32; B]; MAX_WIDTH];
     for (bi, x) in xs.iter().enumerate() {
         let mut partial = vec![0i32; n_out];
         qmlp::reference::partial_i8(&l, &x[..j0], &mut partial);
-        qmlp::dense_i8_block(&l, mode, qmlp::Start::Partial(&partial, j0), &tail, &mut yp);
+        qmlp::dense_i8_block(
+            &l,
+            mode,
+            qmlp::Start::Partial(&partial, j0),
+            &tail,
+            &mut yp,
+            B,
+        );
         let mut want_q = vec![0i8; n_out];
         let mut want_f = vec![0f32; n_out];
         if dequant {
