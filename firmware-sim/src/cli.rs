@@ -19,6 +19,7 @@ use tasks::TaskId;
 use crate::controllers::ControllerKind;
 use crate::faults::FaultSpec;
 use crate::flash::{plan_update, Flash, DEFAULT_SLOT_LEN, SECTOR_LEN};
+use crate::m4;
 use crate::sil::{self, RunOutcome, RunReport, SilConfig};
 use crate::synthetic::{self, Certify, Synthetic};
 use crate::telemetry::Telemetry;
@@ -49,6 +50,34 @@ pub enum Command {
     Demo(DemoArgs),
     /// Write a synthetic bundle (random f32 weights) for trials and measurements.
     Synth(SynthArgs),
+    /// Run the booted bundle on the emulated Cortex-M4 (QEMU): decisions vs host, instructions, sizes.
+    M4(M4Args),
+}
+
+/// `m4` arguments.
+#[derive(Args, Debug)]
+#[group(required = true, multiple = false, id = "source")]
+pub struct M4Source {
+    /// Bundle file.
+    #[arg(long)]
+    pub bundle: Option<PathBuf>,
+    /// Flash image (its booting bundle is used).
+    #[arg(long)]
+    pub image: Option<PathBuf>,
+}
+
+/// `m4` arguments.
+#[derive(Args, Debug)]
+pub struct M4Args {
+    /// What to run.
+    #[command(flatten)]
+    pub source: M4Source,
+    /// Bench inputs.
+    #[arg(long, default_value_t = 20)]
+    pub count: u32,
+    /// Seed of the bench inputs.
+    #[arg(long, default_value_t = 42)]
+    pub seed: u64,
 }
 
 /// `synth` arguments.
@@ -211,6 +240,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(a) => run_cmd(&a),
         Command::Demo(a) => demo(&a),
         Command::Synth(a) => synth(&a),
+        Command::M4(a) => m4_cmd(&a),
     }
 }
 
@@ -496,6 +526,78 @@ fn synth(a: &SynthArgs) -> anyhow::Result<ExitCode> {
         bytes.len(),
         a.task,
         a.hidden
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn m4_cmd(a: &M4Args) -> anyhow::Result<ExitCode> {
+    let bytes = match (&a.source.bundle, &a.source.image) {
+        (Some(b), _) => read(b)?,
+        (None, Some(img)) => {
+            let flash = Flash::load(img)?;
+            let (report, bundle) = sil::boot_flash(&flash);
+            if bundle.is_none() {
+                eprintln!(
+                    "firmware-sim: {}: no bootable slot:\n{}",
+                    img.display(),
+                    report::boot_lines(&report)
+                );
+                return Ok(ExitCode::from(1));
+            }
+            let slot = report.chosen.context("a bootable slot")?;
+            let (_, payload) = shield_firmware::image::verify(flash.slot(slot))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            payload.to_vec()
+        }
+        (None, None) => bail!("give --bundle or --image"),
+    };
+    if let Some(why) = m4::missing_tools() {
+        bail!("cannot run the Cortex-M4 build here: {why}");
+    }
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    eprintln!("building firmware-sim/cortex-m4 for {} ...", m4::TARGET);
+    let (elf, link_error) = m4::build_for_measuring(&workspace)?;
+    if let Some(e) = &link_error {
+        eprintln!(
+            "warning: the panic-never release link failed; measuring the find-panics build:\n{}",
+            e.lines()
+                .filter(|l| l.contains("panic"))
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
+    }
+    let job = shield_firmware::bench::Job {
+        count: a.count,
+        with_main: true,
+        seed: a.seed,
+    };
+    let (_, f) = match m4::bench(&elf, "cli", &bytes, &job, false) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("firmware-sim: {e:#}");
+            return Ok(ExitCode::from(1));
+        }
+    };
+    let sizes = m4::sizes(&elf)?;
+    println!("Cortex-M4 (QEMU mps2-an386, -icount shift=0): {} inputs, decisions bit-identical to the host", a.count);
+    println!("| | min | mean | max |\n|---|---|---|---|");
+    for (name, s) in [
+        ("insns / z_beta", f.z_beta),
+        ("insns / filter", f.filter),
+        ("insns / main policy", f.main),
+        ("insns / control step", f.step),
+    ] {
+        println!("| {name} | {} | {:.0} | {} |", s.min, s.mean, s.max);
+    }
+    println!(
+        "z_beta MACs {}, worst-case MACs / step {}; target <= {} instructions / step",
+        f.z_beta_macs,
+        f.worst_macs,
+        crate::cost::TARGET_INSNS_PER_STEP
+    );
+    println!(
+        ".text {} B, .rodata {} B, .data {} B, .bss {} B, stack high-water {} B",
+        sizes.text, sizes.rodata, sizes.data, sizes.bss, f.stack
     );
     Ok(ExitCode::SUCCESS)
 }

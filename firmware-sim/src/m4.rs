@@ -332,3 +332,144 @@ pub fn sizes(elf: &Path) -> anyhow::Result<Sizes> {
     }
     Ok(s)
 }
+
+/// Figures of one bench job on the Cortex-M4.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BenchFigures {
+    /// MACs of one `z_beta` from scratch.
+    pub z_beta_macs: u64,
+    /// Worst-case MACs of a control step (full line search and π).
+    pub worst_macs: u64,
+    /// Instructions per `z_beta`.
+    pub z_beta: Spread,
+    /// Instructions per `filter(Eval)`.
+    pub filter: Spread,
+    /// Instructions per main-policy pass.
+    pub main: Spread,
+    /// Instructions per whole `Firmware::step`.
+    pub step: Spread,
+    /// Stack high-water mark in bytes.
+    pub stack: u64,
+    /// The `CAL` record read 2n instructions within one tick.
+    pub calibrated: bool,
+    /// Which slot booted and the other's status (`a`/`b`, `valid`/`refused`).
+    pub boot: (String, String),
+}
+
+/// Write `bundle` into slot a of a board-sized two-slot image at `path`; with `corrupt_b`, also a
+/// newer copy with one flipped bit into slot b (the device must refuse it and boot a).
+///
+/// # Errors
+/// Flash or I/O errors.
+pub fn write_slots(path: &Path, bundle: &[u8], corrupt_b: bool) -> anyhow::Result<()> {
+    use shield_firmware::boot::Slot;
+    let mut flash = slots_flash();
+    flash.write_image(Slot::A, bundle, PayloadKind::Bundle, 1)?;
+    if corrupt_b {
+        flash.write_image(Slot::B, bundle, PayloadKind::Bundle, 2)?;
+        let b = flash.slot_range(Slot::B).start;
+        flash.bytes_mut()[b + 100] ^= 0x10;
+    }
+    std::fs::write(path, flash.bytes()).with_context(|| format!("{}", path.display()))
+}
+
+fn tmp_path(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("firmware-sim-m4-{}-{name}", std::process::id()))
+}
+
+/// Run `job` image `kind`/`payload` on the firmware with `bundle` in slot a; returns the records.
+///
+/// # Errors
+/// QEMU failures, or a firmware that reports failure (`DONE ok=0`).
+pub fn run_job(
+    elf: &Path,
+    name: &str,
+    bundle: &[u8],
+    corrupt_b: bool,
+    kind: PayloadKind,
+    payload: &[u8],
+) -> anyhow::Result<Vec<M4Record>> {
+    let slots = tmp_path(&format!("{name}-slots.img"));
+    let job = tmp_path(&format!("{name}-job.img"));
+    write_slots(&slots, bundle, corrupt_b)?;
+    std::fs::write(&job, job_image(kind, payload))?;
+    let out = run_qemu(elf, &slots, &job, Duration::from_secs(600));
+    let _ = std::fs::remove_file(&slots);
+    let _ = std::fs::remove_file(&job);
+    let recs = parse(&out?);
+    let done = recs.iter().find(|r| r.tag == "DONE");
+    if done.map(|d| d.get("ok")) != Some("1") {
+        bail!("{name}: the firmware reported failure: {recs:?}");
+    }
+    Ok(recs)
+}
+
+/// Run a bench job on the Cortex-M4 and on the host, compare every decision bit, and collect the
+/// instruction counts.
+///
+/// # Errors
+/// A bundle that does not parse, QEMU failures, or any differing decision.
+pub fn bench(
+    elf: &Path,
+    name: &str,
+    bundle_bytes: &[u8],
+    job: &shield_firmware::bench::Job,
+    corrupt_b: bool,
+) -> anyhow::Result<(Vec<Record>, BenchFigures)> {
+    let bundle = shield_core::Bundle::parse(bundle_bytes).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut host = Vec::new();
+    shield_firmware::bench::run(&bundle, job, &mut || 0, &mut |r| host.push(*r));
+    let recs = run_job(
+        elf,
+        name,
+        bundle_bytes,
+        corrupt_b,
+        PayloadKind::BenchJob,
+        &job.encode(),
+    )?;
+    compare_bench(&host, usize::from(bundle.header().act_dim), &recs)
+        .with_context(|| format!("{name}: Cortex-M4 and host differ"))?;
+    let tagged = |tag: &str| -> Option<&M4Record> { recs.iter().find(|r| r.tag == tag) };
+    let rec: Vec<&M4Record> = recs.iter().filter(|r| r.tag == "REC").collect();
+    let spread = |key: &str| Spread::of(rec.iter().map(|r| r.num(key)));
+    let calibrated = tagged("CAL").is_some_and(|c| {
+        (c.num("ticks") * c.num("insns_per_tick")).abs_diff(c.num("extra_insns"))
+            <= c.num("insns_per_tick")
+    });
+    let boot = tagged("BOOT").map_or((String::new(), String::new()), |b| {
+        (b.get("slot").to_string(), b.get("b").to_string())
+    });
+    let figures = BenchFigures {
+        z_beta_macs: u64::from(bundle.macs_per_z_beta()),
+        worst_macs: u64::from(bundle.macs_per_eval_worst())
+            + bundle
+                .parts()
+                .main
+                .as_ref()
+                .map_or(0, crate::cost::network_macs),
+        z_beta: spread("insz"),
+        filter: spread("insf"),
+        main: spread("insm"),
+        step: spread("inss"),
+        stack: tagged("STACK").map_or(0, |s| s.num("bytes")),
+        calibrated,
+        boot,
+    };
+    Ok((host, figures))
+}
+
+/// The firmware ELF to measure: the panic-never release build, or, if that link fails, the
+/// `find-panics` build of the same code (the second value says which, with the link error).
+///
+/// # Errors
+/// Both builds failed.
+pub fn build_for_measuring(workspace: &Path) -> anyhow::Result<(PathBuf, Option<String>)> {
+    match build(workspace, &[]) {
+        Ok(elf) => Ok((elf, None)),
+        Err(e) => {
+            let why = format!("{e:#}");
+            let elf = build(workspace, &["find-panics"])?;
+            Ok((elf, Some(why)))
+        }
+    }
+}

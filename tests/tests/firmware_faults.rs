@@ -31,7 +31,7 @@ impl Controller for Fixed {
 }
 
 fn step(
-    fw: &mut Firmware<'_>,
+    fw: &mut Firmware<'_, '_>,
     t: u64,
     frame_t: u64,
     obs: &[f32],
@@ -79,7 +79,7 @@ fn assert_shield_action(
 fn nan_and_inf_observations_get_the_safe_default() {
     let bytes = bundle_bytes();
     let bundle = Bundle::parse(&bytes).unwrap();
-    let mut fw = Firmware::new(bundle, config());
+    let mut fw = Firmware::new(&bundle, config());
     assert!(step(&mut fw, 0, 0, &OBS, None, 0.1).faults.is_empty());
     let mut bad = OBS;
     bad[2] = f32::NAN;
@@ -101,7 +101,7 @@ fn unusable_observation_can_use_the_shield_on_the_last_good_one() {
     let bundle = Bundle::parse(&bytes).unwrap();
     let mut cfg = config();
     cfg.unusable = Unusable::ShieldOnLastGood;
-    let mut fw = Firmware::new(bundle.clone(), cfg);
+    let mut fw = Firmware::new(&bundle, cfg);
     // No good observation yet: the safe default.
     assert_safe_default(
         &step(&mut fw, 0, 0, &[f32::NAN; 4], None, 0.1),
@@ -120,7 +120,7 @@ fn unusable_observation_can_use_the_shield_on_the_last_good_one() {
 fn dropout_is_tolerated_up_to_the_timeout_then_stale() {
     let bytes = bundle_bytes();
     let bundle = Bundle::parse(&bytes).unwrap();
-    let mut fw = Firmware::new(bundle, config());
+    let mut fw = Firmware::new(&bundle, config());
     step(&mut fw, 0, 0, &OBS, None, 0.1);
     // The frame from t = 0 again: 1 and 2 periods old are within 2.5 periods.
     assert!(step(&mut fw, 1, 0, &OBS, None, 0.1).faults.is_empty());
@@ -136,7 +136,7 @@ fn a_stuck_sensor_is_detected_after_the_configured_frames() {
     let bytes = bundle_bytes();
     let bundle = Bundle::parse(&bytes).unwrap();
     let cfg = config();
-    let mut fw = Firmware::new(bundle, cfg);
+    let mut fw = Firmware::new(&bundle, cfg);
     for t in 0..=u64::from(cfg.stuck_frames) {
         let cmd = step(&mut fw, t, t, &OBS, None, 0.1);
         if t < u64::from(cfg.stuck_frames) {
@@ -153,7 +153,7 @@ fn a_stuck_sensor_is_detected_after_the_configured_frames() {
 fn actuator_saturation_gets_the_shield_action() {
     let bytes = bundle_bytes();
     let bundle = Bundle::parse(&bytes).unwrap();
-    let mut fw = Firmware::new(bundle.clone(), config());
+    let mut fw = Firmware::new(&bundle, config());
     let first = step(&mut fw, 0, 0, &OBS, None, 0.9);
     let commanded = first.action()[0];
     // The actuator applied only part of it.
@@ -169,7 +169,7 @@ fn actuator_saturation_gets_the_shield_action() {
 fn a_nan_main_action_gets_the_shield_action() {
     let bytes = bundle_bytes();
     let bundle = Bundle::parse(&bytes).unwrap();
-    let mut fw = Firmware::new(bundle.clone(), config());
+    let mut fw = Firmware::new(&bundle, config());
     let cmd = step(&mut fw, 0, 0, &OBS, None, f32::NAN);
     assert_shield_action(&bundle, &cmd, &OBS, FaultKind::BadMainAction);
     assert_eq!(fw.counters().get(FaultKind::BadMainAction), 1);
@@ -179,7 +179,7 @@ fn a_nan_main_action_gets_the_shield_action() {
 fn the_bundle_policy_runs_inside_the_firmware() {
     let bytes = bundle_bytes();
     let bundle = Bundle::parse(&bytes).unwrap();
-    let mut fw = Firmware::new(bundle.clone(), config());
+    let mut fw = Firmware::new(&bundle, config());
     let cmd = fw.step(
         &StepInput {
             now_us: 0,

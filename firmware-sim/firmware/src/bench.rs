@@ -136,7 +136,7 @@ pub fn run(
     let mut obs = [0.0f32; MAX_OBS];
     let mut act = [0.0f32; MAX_ACT];
     let mut main_out = [0.0f32; MAX_ACT];
-    let mut firmware = Firmware::new(bundle.clone(), FirmwareConfig::for_period(PERIOD_US));
+    let mut firmware = Firmware::new(bundle, FirmwareConfig::for_period(PERIOD_US));
     for index in 0..job.count {
         for (j, o) in obs.iter_mut().take(obs_dim).enumerate() {
             let mean = h.obs_mean.get(j).copied().unwrap_or(0.0);

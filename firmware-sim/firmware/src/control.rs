@@ -249,9 +249,10 @@ impl Command {
     }
 }
 
-/// The running firmware: a booted bundle plus the state the fault detectors need.
-pub struct Firmware<'a> {
-    bundle: Bundle<'a>,
+/// The running firmware: the booted bundle (borrowed: the parsed view stays where boot put it)
+/// plus the state the fault detectors need.
+pub struct Firmware<'b, 'a> {
+    bundle: &'b Bundle<'a>,
     cfg: FirmwareConfig,
     obs_dim: usize,
     act_dim: usize,
@@ -264,9 +265,9 @@ pub struct Firmware<'a> {
     steps: u32,
 }
 
-impl<'a> Firmware<'a> {
+impl<'b, 'a> Firmware<'b, 'a> {
     /// Start the control loop on a booted bundle.
-    pub fn new(bundle: Bundle<'a>, cfg: FirmwareConfig) -> Firmware<'a> {
+    pub fn new(bundle: &'b Bundle<'a>, cfg: FirmwareConfig) -> Firmware<'b, 'a> {
         let h = bundle.header();
         let obs_dim = usize::from(h.obs_dim).min(MAX_OBS);
         let act_dim = usize::from(h.act_dim).min(MAX_ACT);
@@ -286,8 +287,8 @@ impl<'a> Firmware<'a> {
     }
 
     /// The booted bundle.
-    pub fn bundle(&self) -> &Bundle<'a> {
-        &self.bundle
+    pub fn bundle(&self) -> &'b Bundle<'a> {
+        self.bundle
     }
 
     /// The configuration.
