@@ -2,9 +2,9 @@
 //! activations with a zero point, i32 bias and accumulator, integer requantization.
 //!
 //! [`reference::dense_i8`] is the specification. The fast kernel [`dense_i8_block`] evaluates a
-//! block of candidates: the weight row is widened once and dotted with each candidate's centred
-//! input; integer addition is associative, so vectorising over `j` is exact, and the result
-//! equals the reference bit for bit (the accumulator bound checked at parse rules out overflow).
+//! block of candidates with the same blocked GEMV as the f32 path: the integer products and
+//! their partial sums stay below 2²⁴, so f32 lanes hold them exactly and the result equals the
+//! reference bit for bit (the accumulator bound checked at parse rules out i32 overflow).
 
 use crate::bundle::parse::{le_f32, le_i32};
 use crate::bundle::{I8Output, Layer, Tensors, MAX_WIDTH};
