@@ -410,6 +410,20 @@ pub fn z_beta_batch(
     z
 }
 
+/// Test helper shared by the finite-difference tests: add `delta` to parameter `idx` of `net`
+/// (flat index over its tensors in `params()` order).
+#[cfg(test)]
+pub(crate) fn bump_param(net: &mut Mlp, idx: usize, delta: f32) {
+    let mut off = idx;
+    for t in net.params_mut() {
+        if off < t.len() {
+            t[off] += delta;
+            return;
+        }
+        off -= t.len();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -594,17 +608,7 @@ mod tests {
             .map(|p| p.len())
             .sum::<usize>();
         for k in (0..n).step_by(7) {
-            let get = |d: &mut Drc, delta: f32| {
-                let mut ps = d.mu_head.params_mut();
-                let mut off = k;
-                for p in ps.iter_mut() {
-                    if off < p.len() {
-                        p[off] += delta;
-                        break;
-                    }
-                    off -= p.len();
-                }
-            };
+            let get = |d: &mut Drc, delta: f32| bump_param(&mut d.mu_head, k, delta);
             get(&mut probe, 1e-3);
             let lp = mean_loss(&probe);
             get(&mut probe, -2e-3);

@@ -333,17 +333,7 @@ fn run_episode(
         block.returns.push(block.current);
     }
     // evaluation through shield-core on the f32 bundle of the current networks
-    let bundle = export_f32(
-        &state.agent,
-        &cfg,
-        &ExportInfo {
-            task: &cfg.task,
-            act_low: &spec.act_low,
-            act_high: &spec.act_high,
-            env_steps: state.env_steps as u64,
-            source_rev,
-        },
-    )?;
+    let bundle = current_bundle(state, &spec, source_rev)?;
     checkpoint::write_atomic(&out.join("bundle-f32.bin"), &bundle)?;
     let eval = evaluate(
         &bundle,
@@ -373,6 +363,23 @@ fn run_episode(
         multiplier_loss: block.multiplier.get(),
         wall_time_s: state.wall_before + start.elapsed().as_secs_f64(),
     })
+}
+
+/// The f32 bundle of a run's current networks (what evaluation runs and `export` writes).
+pub fn current_bundle(
+    state: &TrainState,
+    spec: &tasks::TaskSpec,
+    source_rev: &str,
+) -> Result<Vec<u8>> {
+    let cfg = &state.config;
+    let info = ExportInfo {
+        task: &cfg.task,
+        act_low: &spec.act_low,
+        act_high: &spec.act_high,
+        env_steps: state.env_steps as u64,
+        source_rev,
+    };
+    export_f32(&state.agent, cfg, &info)
 }
 
 /// Evaluation results (means over episodes).

@@ -192,16 +192,8 @@ mod tests {
         let mut probe = m.clone();
         let n = grads.len();
         for k in (0..n).step_by(5) {
-            let bump = |p: &mut Multiplier, delta: f32| {
-                let mut off = k;
-                for t in p.net.params_mut() {
-                    if off < t.len() {
-                        t[off] += delta;
-                        return;
-                    }
-                    off -= t.len();
-                }
-            };
+            let bump =
+                |p: &mut Multiplier, delta: f32| crate::drc::bump_param(&mut p.net, k, delta);
             bump(&mut probe, 1e-2);
             let lp = loss_of(&probe);
             bump(&mut probe, -2e-2);

@@ -736,17 +736,6 @@ mod tests {
         assert!(!intervened);
     }
 
-    fn bump(net: &mut Mlp, idx: usize, delta: f32) {
-        let mut off = idx;
-        for t in net.params_mut() {
-            if off < t.len() {
-                t[off] += delta;
-                return;
-            }
-            off -= t.len();
-        }
-    }
-
     /// eq. 19 and eq. 17 gradients of `actor_shield_gradients` (the production code path)
     /// against central differences of the same function's loss values, noise and critic fixed.
     #[test]
@@ -769,12 +758,12 @@ mod tests {
         let mut checked = 0;
         for idx in (0..actor_grads.len()).step_by(23) {
             let mut p = agent.clone();
-            bump(&mut p.actor.net, idx, h);
+            crate::drc::bump_param(&mut p.actor.net, idx, h);
             let lp = f64::from(
                 p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
                     .actor_loss,
             );
-            bump(&mut p.actor.net, idx, -2.0 * h);
+            crate::drc::bump_param(&mut p.actor.net, idx, -2.0 * h);
             let lm = f64::from(
                 p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
                     .actor_loss,
@@ -789,13 +778,13 @@ mod tests {
         }
         for idx in (0..shield_grads.len()).step_by(23) {
             let mut p = agent.clone();
-            bump(&mut p.shield_policy.net, idx, h);
+            crate::drc::bump_param(&mut p.shield_policy.net, idx, h);
             let lp = f64::from(
                 p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
                     .shield_loss
                     .unwrap(),
             );
-            bump(&mut p.shield_policy.net, idx, -2.0 * h);
+            crate::drc::bump_param(&mut p.shield_policy.net, idx, -2.0 * h);
             let lm = f64::from(
                 p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
                     .shield_loss

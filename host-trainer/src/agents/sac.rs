@@ -220,16 +220,7 @@ mod tests {
         const H: f32 = 3e-3;
         let mut probe = pi.clone();
         for k in (0..grads.len()).step_by(3) {
-            let bump = |p: &mut SquashedGaussian, d: f32| {
-                let mut off = k;
-                for t in p.net.params_mut() {
-                    if off < t.len() {
-                        t[off] += d;
-                        return;
-                    }
-                    off -= t.len();
-                }
-            };
+            let bump = |p: &mut SquashedGaussian, d: f32| crate::drc::bump_param(&mut p.net, k, d);
             bump(&mut probe, H);
             let lp = loss(&probe);
             bump(&mut probe, -2.0 * H);

@@ -6,7 +6,6 @@
 
 use crate::config::{Algo, TrainConfig};
 use crate::experiment::{self, evaluate, load_state, TrainOptions};
-use crate::export::{export_f32, ExportInfo};
 use crate::metrics::EpisodeRow;
 use crate::seeds::{Seeds, Stream};
 use anyhow::{Context, Result};
@@ -149,17 +148,7 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     let spec = env.spec().clone();
     let bytes = match &args.bundle {
         Some(p) => std::fs::read(p).with_context(|| format!("reading {}", p.display()))?,
-        None => export_f32(
-            &state.agent,
-            cfg,
-            &ExportInfo {
-                task: &cfg.task,
-                act_low: &spec.act_low,
-                act_high: &spec.act_high,
-                env_steps: state.env_steps as u64,
-                source_rev: &source_rev(),
-            },
-        )?,
+        None => experiment::current_bundle(&state, &spec, &source_rev())?,
     };
     let mut rng = Seeds::new(args.seed).rng(Stream::Eval);
     let r = evaluate(
@@ -183,17 +172,7 @@ pub fn run_export(args: &ExportArgs) -> Result<()> {
     let cfg = &state.config;
     let env = tasks::make(experiment::task_id(cfg)?, EpisodeMode::Eval);
     let spec = env.spec();
-    let bytes = export_f32(
-        &state.agent,
-        cfg,
-        &ExportInfo {
-            task: &cfg.task,
-            act_low: &spec.act_low,
-            act_high: &spec.act_high,
-            env_steps: state.env_steps as u64,
-            source_rev: &source_rev(),
-        },
-    )?;
+    let bytes = experiment::current_bundle(&state, spec, &source_rev())?;
     crate::checkpoint::write_atomic(&args.out, &bytes)?;
     println!(
         "{}: f32 bundle, {} bytes, {} env steps",
