@@ -1,0 +1,111 @@
+//! The command line's exit codes (0 ok, 1 check failed, 2 tool failure) and messages.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+use firmware_sim::synthetic::{self, Synthetic};
+use tasks::TaskId;
+
+fn bin(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(args)
+        .output()
+        .expect("run firmware-sim")
+}
+
+fn dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("firmware-sim-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn flash_inspect_run_and_their_exit_codes() {
+    let d = dir();
+    let bundle = d.join("s.bin");
+    std::fs::write(
+        &bundle,
+        synthetic::bundle(&Synthetic::new(TaskId::CartpoleMove)),
+    )
+    .unwrap();
+    let (b, img) = (bundle.to_str().unwrap(), d.join("f.img"));
+    let img = img.to_str().unwrap();
+
+    let o = bin(&[
+        "flash",
+        "--bundle",
+        b,
+        "--image",
+        img,
+        "--slot-size",
+        "131072",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("to slot a, sequence 1"), "{}", text(&o));
+    let o = bin(&["flash", "--bundle", b, "--image", img]);
+    assert!(text(&o).contains("to slot b, sequence 2"), "{}", text(&o));
+
+    let o = bin(&["inspect", "--image", img]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("boots slot b"));
+
+    let o = bin(&[
+        "run",
+        "--image",
+        img,
+        "--controller",
+        "zero",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "20",
+        "--no-png",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["episodes"][0]["steps"], 20);
+
+    // A corrupted bundle: inspect says so and exits 1; flash refuses it with 1.
+    let mut bad = std::fs::read(&bundle).unwrap();
+    bad[40] ^= 1;
+    let badp = d.join("bad.bin");
+    std::fs::write(&badp, &bad).unwrap();
+    let o = bin(&["inspect", "--bundle", badp.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("INVALID"), "{}", text(&o));
+    let o = bin(&["flash", "--bundle", badp.to_str().unwrap(), "--image", img]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("refusing to flash"), "{}", text(&o));
+
+    // Both slots flipped: safe-stop, exit 1.
+    let o = bin(&[
+        "run",
+        "--image",
+        img,
+        "--episodes",
+        "1",
+        "--no-png",
+        "--faults",
+        "flip:bits=1:slot=a,flip:bits=1:slot=b",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("SAFE-STOP"), "{}", text(&o));
+
+    // Tool failures: a bad fault spec (clap), a missing demo bundle.
+    let o = bin(&["run", "--image", img, "--faults", "smoke"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("unknown kind 'smoke'"), "{}", text(&o));
+    let o = bin(&["demo", "--bundle", d.join("missing.bin").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("bundle not found"), "{}", text(&o));
+    std::fs::remove_dir_all(&d).unwrap();
+}
