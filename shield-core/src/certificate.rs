@@ -153,10 +153,7 @@ impl Bundle<'_> {
         out: &mut [f32],
         how: LineSearch,
     ) -> Result<(), FilterError> {
-        self.check_obs(obs)?;
-        self.check_act_len(out.len())?;
-        let norm = self.normalise(obs);
-        self.shield_from_norm(&norm, out, how != LineSearch::Scratch)
+        self.policy_action(&self.parts.shield, NetId::Shield, obs, out, how)
     }
 
     /// Shield action from a normalised observation (`fast`: fast kernels, same bits).
@@ -189,11 +186,23 @@ impl Bundle<'_> {
         how: LineSearch,
     ) -> Result<(), FilterError> {
         let main = self.parts.main.as_ref().ok_or(FilterError::NoMainPolicy)?;
+        self.policy_action(main, NetId::Main, obs, out, how)
+    }
+
+    /// Checked inputs, then a policy's squashed action.
+    fn policy_action(
+        &self,
+        net: &crate::bundle::Network<'_>,
+        id: NetId,
+        obs: &[f32],
+        out: &mut [f32],
+        how: LineSearch,
+    ) -> Result<(), FilterError> {
         self.check_obs(obs)?;
         self.check_act_len(out.len())?;
         let norm = self.normalise(obs);
-        let m = self.policy_means(main, &norm, how != LineSearch::Scratch);
-        squash(&self.parts.header, &m, NetId::Main, out)
+        let m = self.policy_means(net, &norm, how != LineSearch::Scratch);
+        squash(&self.parts.header, &m, id, out)
     }
 
     /// Multiply-accumulates of one `z_beta` from scratch (trunk + both heads).

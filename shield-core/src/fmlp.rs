@@ -181,6 +181,31 @@ fn tail<E: WeightElem>(row: &[u8], j0: usize) -> impl Iterator<Item = f32> + '_ 
         .map(E::decode)
 }
 
+/// One input position for four channels and `B` candidates: `a_k[b] += w[k]·x[b]`.
+#[inline(always)]
+fn mac4<const B: usize>(
+    a0: &mut [f32; B],
+    a1: &mut [f32; B],
+    a2: &mut [f32; B],
+    a3: &mut [f32; B],
+    w: [f32; 4],
+    x: &[f32; B],
+) {
+    let [w0, w1, w2, w3] = w;
+    for ((((v0, v1), v2), v3), xv) in a0
+        .iter_mut()
+        .zip(a1.iter_mut())
+        .zip(a2.iter_mut())
+        .zip(a3.iter_mut())
+        .zip(x)
+    {
+        *v0 += w0 * xv;
+        *v1 += w1 * xv;
+        *v2 += w2 * xv;
+        *v3 += w3 * xv;
+    }
+}
+
 /// The blocked multi-vector GEMV shared by the f32 and int8 fast kernels:
 /// `acc[c][b] = init(c) + Σ_{j >= j0} w[c][j]·x[j − j0][b]`, `j` ascending for every channel and
 /// candidate, handed to `emit(c, acc[c])`.
@@ -221,46 +246,19 @@ pub fn gemv_block<E: WeightElem, const B: usize>(
                 .zip(tail::<E>(r2, j0))
                 .zip(tail::<E>(r3, j0))
             {
-                for ((((v0, v1), v2), v3), xv) in a0
-                    .iter_mut()
-                    .zip(a1.iter_mut())
-                    .zip(a2.iter_mut())
-                    .zip(a3.iter_mut())
-                    .zip(xj)
-                {
-                    *v0 += w0 * xv;
-                    *v1 += w1 * xv;
-                    *v2 += w2 * xv;
-                    *v3 += w3 * xv;
+                mac4(&mut a0, &mut a1, &mut a2, &mut a3, [w0, w1, w2, w3], xj);
+            }
+        } else {
+            let mut wt = [[0.0f32; TILE]; 4];
+            for (t, xt) in x.chunks(TILE).enumerate() {
+                // Decode this tile of the four rows once (vectorised), then accumulate j ascending.
+                let from = E::BYTES * (j0 + t * TILE);
+                for (dst, r) in wt.iter_mut().zip([r0, r1, r2, r3]) {
+                    E::decode_into(r.get(from..).unwrap_or(&[]), dst);
                 }
-            }
-            emit(c, a0);
-            emit(c + 1, a1);
-            emit(c + 2, a2);
-            emit(c + 3, a3);
-            c += 4;
-            continue;
-        }
-        let mut wt = [[0.0f32; TILE]; 4];
-        for (t, xt) in x.chunks(TILE).enumerate() {
-            // Decode this tile of the four rows once (vectorised), then accumulate j ascending.
-            let from = E::BYTES * (j0 + t * TILE);
-            for (dst, r) in wt.iter_mut().zip([r0, r1, r2, r3]) {
-                E::decode_into(r.get(from..).unwrap_or(&[]), dst);
-            }
-            let [w0s, w1s, w2s, w3s] = &wt;
-            for ((((xj, w0), w1), w2), w3) in xt.iter().zip(w0s).zip(w1s).zip(w2s).zip(w3s) {
-                for ((((v0, v1), v2), v3), xv) in a0
-                    .iter_mut()
-                    .zip(a1.iter_mut())
-                    .zip(a2.iter_mut())
-                    .zip(a3.iter_mut())
-                    .zip(xj)
-                {
-                    *v0 += w0 * xv;
-                    *v1 += w1 * xv;
-                    *v2 += w2 * xv;
-                    *v3 += w3 * xv;
+                let [w0s, w1s, w2s, w3s] = &wt;
+                for ((((xj, w0), w1), w2), w3) in xt.iter().zip(w0s).zip(w1s).zip(w2s).zip(w3s) {
+                    mac4(&mut a0, &mut a1, &mut a2, &mut a3, [*w0, *w1, *w2, *w3], xj);
                 }
             }
         }

@@ -508,12 +508,12 @@ fn quantize_net(
             b.extend(bq.to_le_bytes());
         }
         let is_last = li + 1 == n;
-        let out = if is_last && dequant_last {
+        let (out, output) = if is_last && dequant_last {
             let scale = w_scales
                 .iter()
                 .flat_map(|sw| (cur.scale * sw).to_le_bytes())
                 .collect();
-            OwnedOut::Dequant { scale }
+            (OwnedOut::Dequant { scale }, None)
         } else {
             let outs: Vec<Vec<f32>> = all.iter().map(|o| o[li].clone()).collect();
             let (lo, hi) = range(&outs);
@@ -531,24 +531,7 @@ fn quantize_net(
                 shift,
                 out_zero: oq.zero,
             };
-            layers.push(OwnedLayer {
-                n_in: l.n_in as u16,
-                n_out: l.n_out as u16,
-                relu: l.relu,
-                t: OwnedTensors::I8 {
-                    w,
-                    b,
-                    in_zero: cur.zero,
-                    out,
-                },
-                meta: Some(QMeta {
-                    input: cur,
-                    w_scales,
-                    output: Some(oq),
-                }),
-            });
-            cur = oq;
-            continue;
+            (out, Some(oq))
         };
         layers.push(OwnedLayer {
             n_in: l.n_in as u16,
@@ -563,9 +546,10 @@ fn quantize_net(
             meta: Some(QMeta {
                 input: cur,
                 w_scales,
-                output: None,
+                output,
             }),
         });
+        cur = output.unwrap_or(cur);
     }
     let outs = all.iter().map(|o| o[n - 1].clone()).collect();
     (
