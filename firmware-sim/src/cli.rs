@@ -138,9 +138,10 @@ pub struct RunArgs {
     /// Flash image to boot.
     #[arg(long)]
     pub image: PathBuf,
-    /// Task (plant): cartpole-move, quadrotor, point-goal, car-goal, point-goal1, car-goal1.
-    #[arg(long, default_value = "cartpole-move")]
-    pub task: TaskId,
+    /// Task (plant): cartpole-move, quadrotor, point-goal, car-goal, point-goal1, car-goal1
+    /// (default: the booted bundle's task).
+    #[arg(long)]
+    pub task: Option<TaskId>,
     /// Episodes.
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
@@ -383,10 +384,20 @@ fn picture(task: TaskId, runs: &[(&str, &RunReport)], path: &Path) -> anyhow::Re
     Ok(())
 }
 
+/// The task a booted image's bundle is for (`None` if nothing boots or the name is unknown).
+fn bundle_task(flash: &Flash) -> Option<TaskId> {
+    let (_, b) = sil::boot_flash(flash);
+    b?.header().task.as_str().parse().ok()
+}
+
 fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
     let flash = Flash::load(&a.image)?;
+    let task = a
+        .task
+        .or_else(|| bundle_task(&flash))
+        .unwrap_or(TaskId::CartpoleMove);
     let cfg = SilConfig {
-        task: a.task,
+        task,
         episodes: a.episodes,
         controller: a.controller,
         shield: !a.no_shield,
@@ -412,7 +423,7 @@ fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
             } else {
                 (&other, &main)
             };
-            picture(a.task, &[("shield", with), ("no shield", without)], &a.png)?;
+            picture(task, &[("shield", with), ("no shield", without)], &a.png)?;
         }
     }
     if a.json {
