@@ -127,50 +127,19 @@ pub enum Start<'s> {
 pub trait WeightElem: 'static {
     /// Bytes per element.
     const BYTES: usize;
-    /// Decode a tile of each row into a buffer first (pays off when decoding is not a plain load).
-    const TILED: bool;
     /// Decode one element (a chunk of `BYTES` bytes).
     fn decode(b: &[u8]) -> f32;
-    /// Decode consecutive elements of `src` into `dst` (a simple loop the compiler vectorises).
-    fn decode_into(src: &[u8], dst: &mut [f32]);
 }
 
 /// f32 little-endian weights.
 pub struct F32Le;
 impl WeightElem for F32Le {
     const BYTES: usize = 4;
-    const TILED: bool = false;
     #[inline]
     fn decode(b: &[u8]) -> f32 {
         le_f32(b)
     }
-    #[inline]
-    fn decode_into(src: &[u8], dst: &mut [f32]) {
-        for (d, c) in dst.iter_mut().zip(src.chunks_exact(4)) {
-            *d = le_f32(c);
-        }
-    }
 }
-
-/// int8 weights, as exact small integers in f32 (see `qmlp::dense_i8_block`).
-pub struct I8Sym;
-impl WeightElem for I8Sym {
-    const BYTES: usize = 1;
-    const TILED: bool = true;
-    #[inline]
-    fn decode(b: &[u8]) -> f32 {
-        f32::from(b.first().map(|&v| v as i8).unwrap_or(0))
-    }
-    #[inline]
-    fn decode_into(src: &[u8], dst: &mut [f32]) {
-        for (d, &v) in dst.iter_mut().zip(src) {
-            *d = f32::from(v as i8);
-        }
-    }
-}
-
-/// Weights decoded per tile of a four-row group (stack: 4 × TILE f32).
-const TILE: usize = 64;
 
 /// Weights `j0..` of one row, decoded.
 #[inline]
@@ -206,7 +175,7 @@ fn mac4<const B: usize>(
     }
 }
 
-/// The blocked multi-vector GEMV shared by the f32 and int8 fast kernels:
+/// The blocked multi-vector GEMV of the f32 fast kernel:
 /// `acc[c][b] = init(c) + Σ_{j >= j0} w[c][j]·x[j − j0][b]`, `j` ascending for every channel and
 /// candidate, handed to `emit(c, acc[c])`.
 ///
@@ -237,30 +206,14 @@ pub fn gemv_block<E: WeightElem, const B: usize>(
         let mut a1 = [init(c + 1); B];
         let mut a2 = [init(c + 2); B];
         let mut a3 = [init(c + 3); B];
-        if !E::TILED {
-            // Decoding is a plain load: stream the four rows directly.
-            for ((((xj, w0), w1), w2), w3) in x
-                .iter()
-                .zip(tail::<E>(r0, j0))
-                .zip(tail::<E>(r1, j0))
-                .zip(tail::<E>(r2, j0))
-                .zip(tail::<E>(r3, j0))
-            {
-                mac4(&mut a0, &mut a1, &mut a2, &mut a3, [w0, w1, w2, w3], xj);
-            }
-        } else {
-            let mut wt = [[0.0f32; TILE]; 4];
-            for (t, xt) in x.chunks(TILE).enumerate() {
-                // Decode this tile of the four rows once (vectorised), then accumulate j ascending.
-                let from = E::BYTES * (j0 + t * TILE);
-                for (dst, r) in wt.iter_mut().zip([r0, r1, r2, r3]) {
-                    E::decode_into(r.get(from..).unwrap_or(&[]), dst);
-                }
-                let [w0s, w1s, w2s, w3s] = &wt;
-                for ((((xj, w0), w1), w2), w3) in xt.iter().zip(w0s).zip(w1s).zip(w2s).zip(w3s) {
-                    mac4(&mut a0, &mut a1, &mut a2, &mut a3, [*w0, *w1, *w2, *w3], xj);
-                }
-            }
+        for ((((xj, w0), w1), w2), w3) in x
+            .iter()
+            .zip(tail::<E>(r0, j0))
+            .zip(tail::<E>(r1, j0))
+            .zip(tail::<E>(r2, j0))
+            .zip(tail::<E>(r3, j0))
+        {
+            mac4(&mut a0, &mut a1, &mut a2, &mut a3, [w0, w1, w2, w3], xj);
         }
         emit(c, a0);
         emit(c + 1, a1);

@@ -2,9 +2,9 @@
 //! activations with a zero point, i32 bias and accumulator, integer requantization.
 //!
 //! [`reference::dense_i8`] is the specification. The fast kernel [`dense_i8_block`] evaluates a
-//! block of candidates with the same blocked GEMV as the f32 path: the integer products and
-//! their partial sums stay below 2²⁴, so f32 lanes hold them exactly and the result equals the
-//! reference bit for bit (the accumulator bound checked at parse rules out i32 overflow).
+//! block of candidates: each weight row is dotted with each candidate's contiguous centred input,
+//! a reduction over `j` the compiler vectorises; integer addition is associative and the
+//! accumulator bound checked at parse rules out overflow, so it equals the reference bit for bit.
 
 use crate::bundle::parse::{le_f32, le_i32};
 use crate::bundle::{I8Output, Layer, Tensors, MAX_WIDTH};
@@ -202,10 +202,7 @@ pub mod reference {
 pub const MAX_OUT: usize = 8;
 const _: () = assert!(crate::MAX_ROWS <= MAX_OUT && crate::MAX_ACT <= MAX_OUT);
 
-// Exactness of the fast kernel: every product w·(x − z) is an integer with |·| <= 127·255 and
-// every partial sum of at most MAX_WIDTH of them is below 2^24, so f32 represents all of them
-// exactly and f32 addition of them is exact in any order.
-const _: () = assert!((MAX_WIDTH as u64) * 127 * 255 < (1u64 << 24));
+// The block stores centred activations as f32: integers in [-255, 255], exact in f32 and i16.
 
 /// Where each channel's accumulator starts.
 #[derive(Clone, Copy)]
@@ -219,11 +216,9 @@ pub enum Start<'s> {
 /// Fast int8 kernel for a block of `B` candidates.
 ///
 /// Input `x[j][b]` holds candidate `b`'s centred activation `x_j − in_zero` (an integer in
-/// `[-255, 255]`, stored as f32). The integer dot product `Σ w·(x − z)` is computed in f32 lanes
-/// with the shared [`crate::fmlp::gemv_block`]: all products and partial sums are integers below
-/// 2²⁴ (checked at compile time for `MAX_WIDTH`), so the f32 sums are exact and equal the i32
-/// sums of [`reference::dense_i8`]. The bias (or first-layer partial) is then added in i32 and
-/// the same output stage runs. Output `y[c][b]`: requantizing layers write the centred int8
+/// `[-255, 255]`, stored as f32 in the layout shared with the f32 kernels). It is transposed to
+/// one i16 row per candidate; `Σ w·(x − z)` is an i32 dot product per (channel, candidate), the
+/// bias (or first-layer partial) is added and the same output stage runs. Output `y[c][b]`: requantizing layers write the centred int8
 /// output `q − out_zero` (the next layer's input, whose zero point parse checked equal), the
 /// dequantizing last layer writes the f32 value. Only the first `lanes` candidates get an output
 /// stage (the rest of a partly filled block is left untouched).
@@ -243,30 +238,41 @@ pub fn dense_i8_block<const B: usize>(
         I8Output::Requant { out_zero, .. } => i32::from(*out_zero),
         I8Output::Dequant { .. } => 0,
     };
-    let init = |c: usize| match partial {
-        Some(p) => p.get(c).copied().unwrap_or(0),
-        None => l.b.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0),
-    };
-    crate::fmlp::gemv_block::<crate::fmlp::I8Sym, B>(
-        l.w,
-        l.n_in,
-        l.n_out,
-        j0,
-        x,
-        |_| 0.0,
-        |c, acc| {
-            let i0 = init(c);
-            let stage = l.channel_stage(c);
-            if let Some(out) = y.get_mut(c) {
-                for (o, s) in out.iter_mut().zip(acc).take(lanes) {
-                    // s is an exact integer below 2^24 in magnitude: the conversion is exact.
-                    let a = i0.wrapping_add(s as i32);
-                    *o = match stage.apply(a, l.relu, mode) {
-                        Staged::Int8(v) => (i32::from(v) - out_zero) as f32,
-                        Staged::Float(v) => v,
-                    };
-                }
+    // Transpose the block to one contiguous i16 row per candidate (centred values in
+    // [-255, 255], exact), so each weight row meets each candidate in one dot product that the
+    // compiler vectorises over `j` (integer sums: any order is exact).
+    let n_tail = l.n_in.saturating_sub(j0);
+    let mut xt = [[0i16; MAX_WIDTH]; B];
+    for (j, xj) in x.iter().take(n_tail).enumerate() {
+        for (row, v) in xt.iter_mut().zip(xj) {
+            if let Some(d) = row.get_mut(j) {
+                *d = *v as i16;
             }
-        },
-    );
+        }
+    }
+    let xt = xt.get(..lanes.min(B)).unwrap_or(&[]);
+    for (c, (row, bias)) in l.rows().enumerate() {
+        let row = row.get(j0..).unwrap_or(&[]);
+        let i0 = match partial {
+            Some(p) => p.get(c).copied().unwrap_or(0),
+            None => bias,
+        };
+        let stage = l.channel_stage(c);
+        let Some(out) = y.get_mut(c) else { break };
+        for (o, xb) in out.iter_mut().zip(xt) {
+            let a = i0.wrapping_add(dot(row, xb.get(..n_tail).unwrap_or(xb)));
+            *o = match stage.apply(a, l.relu, mode) {
+                Staged::Int8(v) => (i32::from(v) - out_zero) as f32,
+                Staged::Float(v) => v,
+            };
+        }
+    }
+}
+
+/// `Σ_j w[j]·x[j]` over i8 weights and centred i16 inputs (bounded at parse: no overflow).
+#[inline]
+fn dot(row: &[u8], x: &[i16]) -> i32 {
+    row.iter().zip(x).fold(0i32, |s, (&w, &xj)| {
+        s.wrapping_add(i32::from(w as i8) * i32::from(xj))
+    })
 }
