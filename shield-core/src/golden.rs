@@ -33,7 +33,11 @@ pub const GOLDEN_HEADER_LEN: usize = 16;
 
 /// Bytes of one record for the given dimensions.
 pub const fn record_len(obs_dim: usize, act_dim: usize) -> usize {
-    4 * obs_dim + 4 * act_dim + 1 + 1 + 4 + 4 * act_dim + 4 + 4 + 1 + 1
+    // Saturating so that no argument can overflow (dims are at most 64 and 8 in practice).
+    obs_dim
+        .saturating_mul(4)
+        .saturating_add(act_dim.saturating_mul(8))
+        .saturating_add(16)
 }
 
 /// Why a golden file was rejected.
@@ -308,7 +312,7 @@ impl<'a> GoldenFile<'a> {
         let mut r = Reader {
             b: self
                 .records
-                .get(i.checked_mul(rl)?..(i + 1).checked_mul(rl)?)?,
+                .get(i.checked_mul(rl)?..i.checked_add(1)?.checked_mul(rl)?)?,
         };
         let mut obs = [0.0f32; MAX_OBS];
         for o in obs.iter_mut().take(od) {
