@@ -172,6 +172,10 @@ pub struct RunArgs {
     /// Do not draw the picture.
     #[arg(long)]
     pub no_png: bool,
+    /// Also replay the first N steps of episode 0 on the emulated Cortex-M4 (QEMU) and report
+    /// their measured instructions per control step (needs the thumbv7em target and QEMU).
+    #[arg(long, value_name = "N")]
+    pub m4: Option<u32>,
     /// Command on an unusable observation: `safe-default` (zero action) or `shield-last-good`
     /// (π_h on the last usable observation).
     #[arg(long, default_value = "safe-default", value_parser = parse_unusable)]
@@ -404,14 +408,14 @@ fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
         faults: a.faults.clone(),
         seed: a.seed,
         max_steps: a.max_steps,
-        record: !a.no_png,
+        record: !a.no_png || a.m4.is_some(),
         unusable: a.on_unusable,
     };
     let Some(main) = sil_run(&flash, &cfg, a.telemetry.as_deref(), a.json)? else {
         return Ok(ExitCode::from(1));
     };
     // The picture shows episode 0 with and without the shield: run the other mode for one episode.
-    if cfg.record {
+    if !a.no_png {
         let other_cfg = SilConfig {
             episodes: 1,
             shield: !cfg.shield,
@@ -426,14 +430,78 @@ fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
             picture(task, &[("shield", with), ("no shield", without)], &a.png)?;
         }
     }
+    let m4_line = match a.m4 {
+        Some(n) => Some(m4_replay(
+            &flash,
+            &main,
+            n,
+            cfg.controller == ControllerKind::Policy,
+        )?),
+        None => None,
+    };
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report::json(&main))?);
+        let mut v = report::json(&main);
+        if let Some(line) = &m4_line {
+            v["cortex_m4"] = serde_json::Value::String(line.clone());
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("boot:\n{}", report::boot_lines(&main.boot));
         let label = if cfg.shield { "shield" } else { "no shield" };
         println!("{}", report::table(&[(label, &main)]));
+        if let Some(line) = &m4_line {
+            println!("{line}");
+        }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Replay the first `n` frames of episode 0 (observation, proposal) on the Cortex-M4
+/// through `Firmware::step`; returns the report line with measured instructions per step.
+fn m4_replay(flash: &Flash, r: &RunReport, n: u32, with_main: bool) -> anyhow::Result<String> {
+    if let Some(why) = m4::missing_tools() {
+        bail!("--m4: cannot run the Cortex-M4 build here: {why}");
+    }
+    let (report, _) = sil::boot_flash(flash);
+    let slot = report.chosen.context("--m4: nothing boots")?;
+    let (_, bundle) =
+        shield_firmware::image::verify(flash.slot(slot)).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let frames = r.episodes.first().map_or(&[][..], |e| &e.frames[..]);
+    let mut inputs = Vec::new();
+    let mut count = 0u32;
+    // Every frame, unusable ones included: the device must answer them as the host did.
+    for (obs, proposed) in frames.iter().take(n as usize) {
+        let p: Vec<f32> = if with_main {
+            vec![0.0; r.act_dim()]
+        } else {
+            proposed.clone()
+        };
+        for v in obs.iter().chain(&p) {
+            inputs.extend_from_slice(&v.to_le_bytes());
+        }
+        count += 1;
+    }
+    if count == 0 {
+        bail!("--m4: episode 0 has no step to replay");
+    }
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    eprintln!("building firmware-sim/cortex-m4 and replaying {count} steps under QEMU ...");
+    let (elf, link_error) = m4::build_for_measuring(&workspace)?;
+    let job = shield_firmware::bench::Job {
+        count,
+        with_main,
+        seed: 0,
+        explicit: true,
+    };
+    let (_, f) = m4::bench(&elf, "replay", bundle, &job, &inputs, false)?;
+    Ok(format!(
+        "Cortex-M4 (QEMU, measured{}): {count} steps of episode 0 replayed bit-identically; instructions / control step min {} / mean {:.0} / max {} (target <= {})",
+        if link_error.is_some() { ", find-panics build" } else { "" },
+        f.step.min,
+        f.step.mean,
+        f.step.max,
+        crate::cost::TARGET_INSNS_PER_STEP
+    ))
 }
 
 /// Locate the demo bundle: as given, or relative to the workspace (so `cargo run` works from anywhere).
@@ -581,8 +649,9 @@ fn m4_cmd(a: &M4Args) -> anyhow::Result<ExitCode> {
         count: a.count,
         with_main: true,
         seed: a.seed,
+        explicit: false,
     };
-    let (_, f) = match m4::bench(&elf, "cli", &bytes, &job, false) {
+    let (_, f) = match m4::bench(&elf, "cli", &bytes, &job, &[], false) {
         Ok(v) => v,
         Err(e) => {
             eprintln!("firmware-sim: {e:#}");

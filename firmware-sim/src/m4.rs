@@ -414,18 +414,21 @@ pub fn bench(
     name: &str,
     bundle_bytes: &[u8],
     job: &shield_firmware::bench::Job,
+    inputs: &[u8],
     corrupt_b: bool,
 ) -> anyhow::Result<(Vec<Record>, BenchFigures)> {
     let bundle = shield_core::Bundle::parse(bundle_bytes).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut host = Vec::new();
-    shield_firmware::bench::run(&bundle, job, &mut || 0, &mut |r| host.push(*r));
+    shield_firmware::bench::run(&bundle, job, inputs, &mut || 0, &mut |r| host.push(*r));
+    let mut payload = job.encode().to_vec();
+    payload.extend_from_slice(inputs);
     let recs = run_job(
         elf,
         name,
         bundle_bytes,
         corrupt_b,
         PayloadKind::BenchJob,
-        &job.encode(),
+        &payload,
     )?;
     compare_bench(&host, usize::from(bundle.header().act_dim), &recs)
         .with_context(|| format!("{name}: Cortex-M4 and host differ"))?;

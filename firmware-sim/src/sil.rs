@@ -73,6 +73,8 @@ pub struct EpisodeResult {
     pub fail_safe: u64,
     /// The recorded trajectory, if asked for.
     pub trajectory: Option<Trajectory>,
+    /// With `record`: each step's sensor frame and proposed action (for a Cortex-M4 replay).
+    pub frames: Vec<(Vec<f32>, Vec<f32>)>,
 }
 
 /// Per-step cost statistics in MACs.
@@ -122,6 +124,11 @@ pub struct RunReport {
 }
 
 impl RunReport {
+    /// Action dimension of the task.
+    pub fn act_dim(&self) -> usize {
+        tasks::spec(self.task).act_dim
+    }
+
     /// Mean episode return.
     pub fn er(&self) -> f64 {
         mean(self.episodes.iter().map(|e| e.ret))
@@ -402,6 +409,7 @@ pub fn run<W: Write>(
             k_count: 0,
             fail_safe: 0,
             trajectory: None,
+            frames: Vec::new(),
         };
         for t in 0..max_steps {
             let now = t as u64 * period;
@@ -425,6 +433,14 @@ pub fn run<W: Write>(
                 None => MainSource::Policy,
             };
             let cmd: Command = firmware.step(&input, main);
+            if cfg.record {
+                // No proposal when the observation was unusable: zeros (the replay's firmware
+                // rejects the same frame before it looks at one).
+                let proposed = cmd
+                    .proposed
+                    .map_or(vec![0.0; spec.act_dim], |p| p[..spec.act_dim].to_vec());
+                r.frames.push((sensor.frame.clone(), proposed));
+            }
             let out = actuate(cmd.action(), &spec.act_low, &spec.act_high, &active);
             let step = task.step(&out);
             let macs = costs.step(&cmd, with_main);

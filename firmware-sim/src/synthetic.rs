@@ -197,9 +197,10 @@ fn median_z_beta(bytes: &[u8]) -> f32 {
         count: 64,
         with_main: false,
         seed: 42,
+        explicit: false,
     };
     let mut z: Vec<f32> = Vec::new();
-    bench::run(&bundle, &job, &mut || 0, &mut |r| {
+    bench::run(&bundle, &job, &[], &mut || 0, &mut |r| {
         if let Ok(v) = r.z_beta {
             z.push(v);
         }

@@ -143,9 +143,10 @@ fn cortex_m4_bench_decisions_are_bit_identical_and_counted() {
             count,
             with_main: true,
             seed: 42,
+            explicit: false,
         };
         let (host, f) =
-            m4::bench(&elf, &name, &bytes, &job, true).unwrap_or_else(|e| panic!("{e:#}"));
+            m4::bench(&elf, &name, &bytes, &job, &[], true).unwrap_or_else(|e| panic!("{e:#}"));
         assert!(
             f.calibrated,
             "{name}: SysTick does not count 40 instructions per tick under -icount shift=0"
@@ -174,4 +175,71 @@ fn cortex_m4_bench_decisions_are_bit_identical_and_counted() {
             f.stack
         ));
     }
+}
+
+#[test]
+fn cortex_m4_replays_a_sil_run_bit_for_bit() {
+    use firmware_sim::controllers::ControllerKind;
+    use firmware_sim::sil::{self, RunOutcome, SilConfig};
+    use firmware_sim::telemetry::Telemetry;
+
+    let Some(elf) = elf() else { return };
+    let bytes = synthetic::bundle(&Synthetic::new(TaskId::CartpoleMove));
+    let mut flash = firmware_sim::flash::Flash::erased(1 << 17).unwrap();
+    flash
+        .write_image(
+            shield_firmware::boot::Slot::A,
+            &bytes,
+            PayloadKind::Bundle,
+            1,
+        )
+        .unwrap();
+    let cfg = SilConfig {
+        task: TaskId::CartpoleMove,
+        episodes: 1,
+        controller: ControllerKind::Aggressive,
+        shield: true,
+        faults: "nan@3..5".parse().unwrap(),
+        seed: 0,
+        max_steps: Some(40),
+        record: true,
+        unusable: shield_firmware::control::Unusable::SafeDefault,
+    };
+    let RunOutcome::Ran(r) = sil::run(
+        &flash,
+        &cfg,
+        None::<&mut Telemetry<Vec<u8>>>,
+        &mut |_, _| {},
+    )
+    .unwrap() else {
+        panic!("safe-stop")
+    };
+    let frames = &r.episodes[0].frames;
+    let mut inputs = Vec::new();
+    for (obs, proposed) in frames {
+        for v in obs.iter().chain(proposed) {
+            inputs.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let job = Job {
+        count: frames.len() as u32,
+        with_main: false,
+        seed: 0,
+        explicit: true,
+    };
+    let (host, f) = m4::bench(&elf, "sil-replay", &bytes, &job, &inputs, false)
+        .unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!(host.len(), frames.len());
+    // The NaN frames are replayed too and answered with the safe default on both sides (the
+    // replay re-stamps frames at 60 Hz, so timing faults such as dropouts are not reproduced).
+    assert!(host
+        .iter()
+        .any(|h| h.step_source == shield_firmware::control::ActionSource::FailSafeDefault));
+    say(&format!(
+        "cortex-m4 SIL replay: {} steps bit-identical; instructions / control step min {} / mean {:.0} / max {}",
+        host.len(),
+        f.step.min,
+        f.step.mean,
+        f.step.max
+    ));
 }

@@ -88,8 +88,8 @@ fn main() -> ! {
 
     let ok = match image::verify(memory::job()) {
         Ok((h, payload)) if h.kind == PayloadKind::BenchJob => match Job::decode(payload) {
-            Some(job) => {
-                run_job(&bundle, &job, &clock);
+            Some((job, inputs)) => {
+                run_job(&bundle, &job, inputs, &clock);
                 true
             }
             None => false,
@@ -108,7 +108,7 @@ fn main() -> ! {
     finish(ok)
 }
 
-fn run_job(bundle: &Bundle<'_>, job: &Job, clock: &clock::Clock) {
+fn run_job(bundle: &Bundle<'_>, job: &Job, inputs: &[u8], clock: &clock::Clock) {
     let start = clock.now();
     // A running instruction count from SysTick; the bench measures differences only.
     let mut counter = || clock.insns_since(start);
@@ -136,7 +136,7 @@ fn run_job(bundle: &Bundle<'_>, job: &Job, clock: &clock::Clock) {
             .dec("inss", r.insns_step)
             .send();
     };
-    bench::run(bundle, job, &mut counter, &mut sink);
+    bench::run(bundle, job, inputs, &mut counter, &mut sink);
 }
 
 /// Replay golden vectors record by record: `GOLD` per record (match and instructions), then

@@ -3,9 +3,11 @@
 //! runs it under QEMU and prints each [`Record`]; the host runs the same function and the cross
 //! test compares the decisions bit for bit.
 //!
-//! Job payload (16 bytes, little-endian): `count: u32`, `flags: u32` (bit 0: also run the main
-//! policy), `seed: u64`. Inputs: observations `mean + std·u`, `u` uniform in `[-2, 2)`; proposed
-//! actions uniform in `[act_low, act_high]`; drawn with xorshift64* from `seed`.
+//! Job payload (little-endian): `count: u32`, `flags: u32` (bit 0: also run the main policy;
+//! bit 1: explicit inputs follow), `seed: u64`, then, with bit 1, `count` records of
+//! `obs_dim + act_dim` f32 (observation, proposed action), e.g. the frames of a SIL run.
+//! Without bit 1 the inputs are drawn with xorshift64* from `seed`: observations `mean + std·u`,
+//! `u` uniform in `[-2, 2)`; proposed actions uniform in `[act_low, act_high]`.
 
 use shield_core::{Bundle, Decision, FilterError, Mode, MAX_ACT, MAX_OBS};
 
@@ -14,7 +16,7 @@ use crate::control::{ActionSource, Firmware, FirmwareConfig, MainSource, SensorF
 /// Control period the bench's firmware steps assume (60 Hz, the budget).
 pub const PERIOD_US: u64 = 16_667;
 
-/// Length of a job payload.
+/// Length of a job header (the payload without explicit inputs).
 pub const JOB_LEN: usize = 16;
 
 /// A bench job.
@@ -26,6 +28,8 @@ pub struct Job {
     pub with_main: bool,
     /// Seed of the input stream.
     pub seed: u64,
+    /// Explicit inputs follow the header (instead of the seeded stream).
+    pub explicit: bool,
 }
 
 impl Job {
@@ -34,7 +38,7 @@ impl Job {
         let mut out = [0u8; JOB_LEN];
         let parts = [
             self.count.to_le_bytes(),
-            u32::from(self.with_main).to_le_bytes(),
+            (u32::from(self.with_main) | (u32::from(self.explicit) << 1)).to_le_bytes(),
         ];
         for (dst, src) in out.chunks_exact_mut(4).zip(parts.iter()) {
             dst.copy_from_slice(src);
@@ -45,15 +49,23 @@ impl Job {
         out
     }
 
-    /// Decode a payload; `None` unless it is exactly [`JOB_LEN`] bytes.
-    pub fn decode(bytes: &[u8]) -> Option<Job> {
-        let b: &[u8; JOB_LEN] = bytes.try_into().ok()?;
+    /// Decode a payload into the job and its explicit input bytes (empty without bit 1);
+    /// `None` if shorter than [`JOB_LEN`], or if a seeded job has trailing bytes.
+    pub fn decode(bytes: &[u8]) -> Option<(Job, &[u8])> {
+        let (head, rest) = bytes.split_at_checked(JOB_LEN)?;
+        let b: &[u8; JOB_LEN] = head.try_into().ok()?;
         let [c0, c1, c2, c3, f0, f1, f2, f3, s @ ..] = *b;
-        Some(Job {
+        let flags = u32::from_le_bytes([f0, f1, f2, f3]);
+        let job = Job {
             count: u32::from_le_bytes([c0, c1, c2, c3]),
-            with_main: u32::from_le_bytes([f0, f1, f2, f3]) & 1 != 0,
+            with_main: flags & 1 != 0,
             seed: u64::from_le_bytes(s),
-        })
+            explicit: flags & 2 != 0,
+        };
+        if !job.explicit && !rest.is_empty() {
+            return None;
+        }
+        Some((job, rest))
     }
 }
 
@@ -122,10 +134,55 @@ impl crate::control::Controller for Proposal<'_> {
     }
 }
 
-/// Run `job` on `bundle`; `counter()` returns a running instruction count; `sink` gets each record.
+/// Input `index` of an explicit job: `obs_dim + act_dim` LE f32 per record; `false` past the end.
+fn explicit_input(inputs: &[u8], index: usize, obs: &mut [f32], act: &mut [f32]) -> bool {
+    let n = obs.len() + act.len();
+    let Some(rec) = inputs.get(index * n * 4..(index + 1) * n * 4) else {
+        return false;
+    };
+    for (v, b) in obs
+        .iter_mut()
+        .chain(act.iter_mut())
+        .zip(rec.chunks_exact(4))
+    {
+        *v = f32::from_le_bytes([
+            b.first().copied().unwrap_or(0),
+            b.get(1).copied().unwrap_or(0),
+            b.get(2).copied().unwrap_or(0),
+            b.get(3).copied().unwrap_or(0),
+        ]);
+    }
+    true
+}
+
+/// Input of a seeded job: observation `mean + std·u`, `u` uniform in `[-2, 2)`; action uniform
+/// in the bounds.
+fn seeded_input(
+    rng: &mut XorShift64Star,
+    h: &shield_core::Header,
+    obs: &mut [f32; MAX_OBS],
+    act: &mut [f32; MAX_ACT],
+    obs_dim: usize,
+    act_dim: usize,
+) {
+    for (j, o) in obs.iter_mut().take(obs_dim).enumerate() {
+        let mean = h.obs_mean.get(j).copied().unwrap_or(0.0);
+        let std = h.obs_std.get(j).copied().unwrap_or(1.0);
+        *o = mean + std * (4.0 * rng.next_unit() - 2.0);
+    }
+    for (j, a) in act.iter_mut().take(act_dim).enumerate() {
+        let lo = h.act_low.get(j).copied().unwrap_or(-1.0);
+        let hi = h.act_high.get(j).copied().unwrap_or(1.0);
+        *a = lo + (hi - lo) * rng.next_unit();
+    }
+}
+
+/// Run `job` on `bundle` (`inputs`: the explicit input bytes of an explicit job); `counter()`
+/// returns a running instruction count; `sink` gets each record.
 pub fn run(
     bundle: &Bundle<'_>,
     job: &Job,
+    inputs: &[u8],
     counter: &mut dyn FnMut() -> u64,
     sink: &mut dyn FnMut(&Record),
 ) {
@@ -138,15 +195,16 @@ pub fn run(
     let mut main_out = [0.0f32; MAX_ACT];
     let mut firmware = Firmware::new(bundle, FirmwareConfig::for_period(PERIOD_US));
     for index in 0..job.count {
-        for (j, o) in obs.iter_mut().take(obs_dim).enumerate() {
-            let mean = h.obs_mean.get(j).copied().unwrap_or(0.0);
-            let std = h.obs_std.get(j).copied().unwrap_or(1.0);
-            *o = mean + std * (4.0 * rng.next_unit() - 2.0);
-        }
-        for (j, a) in act.iter_mut().take(act_dim).enumerate() {
-            let lo = h.act_low.get(j).copied().unwrap_or(-1.0);
-            let hi = h.act_high.get(j).copied().unwrap_or(1.0);
-            *a = lo + (hi - lo) * rng.next_unit();
+        if job.explicit {
+            let (o, a) = (
+                obs.get_mut(..obs_dim).unwrap_or(&mut []),
+                act.get_mut(..act_dim).unwrap_or(&mut []),
+            );
+            if !explicit_input(inputs, index as usize, o, a) {
+                return;
+            }
+        } else {
+            seeded_input(&mut rng, h, &mut obs, &mut act, obs_dim, act_dim);
         }
         let o = obs.get(..obs_dim).unwrap_or(&[]);
         let a = act.get(..act_dim).unwrap_or(&[]);
@@ -204,9 +262,23 @@ mod tests {
             count: 17,
             with_main: true,
             seed: 0x0123_4567_89AB_CDEF,
+            explicit: false,
         };
-        assert_eq!(Job::decode(&job.encode()), Some(job));
+        assert_eq!(Job::decode(&job.encode()), Some((job, &[][..])));
         assert_eq!(Job::decode(&[0; 15]), None);
+        let mut long = job.encode().to_vec();
+        long.push(0);
+        assert_eq!(Job::decode(&long), None, "a seeded job with trailing bytes");
+        let explicit = Job {
+            explicit: true,
+            ..job
+        };
+        let mut bytes = explicit.encode().to_vec();
+        bytes.extend_from_slice(&1.5f32.to_le_bytes());
+        assert_eq!(
+            Job::decode(&bytes),
+            Some((explicit, &1.5f32.to_le_bytes()[..]))
+        );
     }
 
     #[test]
