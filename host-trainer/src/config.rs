@@ -134,6 +134,9 @@ pub struct TrainConfig {
     pub rollout_starts: usize,
     /// Model rollout horizon.
     pub rollout_horizon: usize,
+    /// Model rollouts act with the training switch (π, replaced by π_h where the certificate
+    /// exceeds `train_threshold`) instead of π alone (paper and code: false).
+    pub rollout_switch: bool,
 
     // ---- optimisers ----
     /// Critic (Q and DRC) learning rate at start (cosine schedule).
@@ -192,6 +195,8 @@ pub struct TrainConfig {
     pub multiplier_clamp_low: f32,
     /// Upper clamp of Z_β in the ascent part.
     pub multiplier_clamp_high: f32,
+    /// λ's constraint is `Z_β ≤ multiplier_threshold` (feasibility mask and ascent; paper 0).
+    pub multiplier_threshold: f32,
 }
 
 impl Default for TrainConfig {
@@ -233,6 +238,7 @@ impl Default for TrainConfig {
             model_weight_decay: 1e-4,
             rollout_starts: 100,
             rollout_horizon: 10,
+            rollout_switch: false,
             critic_lr: 3e-4,
             critic_lr_end: 8e-5,
             actor_lr: 1e-4,
@@ -258,6 +264,7 @@ impl Default for TrainConfig {
             lambda_max: 50.0,
             multiplier_clamp_low: -5.0,
             multiplier_clamp_high: 100.0,
+            multiplier_threshold: 0.0,
         }
     }
 }
@@ -378,6 +385,12 @@ impl TrainConfig {
         }
     }
 
+    /// The reward SAC trains on: `reward_scale·r + alive_bonus`, `r` as the task returns it
+    /// (the quadrotor task already returns DRPO's `2r + 2`, so its presets use (1, 0)).
+    pub fn training_reward(&self, r: f32) -> f32 {
+        self.reward_scale * r + self.alive_bonus
+    }
+
     /// Reject values that cannot run, with what to fix.
     pub fn validate(&self) -> Result<()> {
         let c = self;
@@ -448,9 +461,31 @@ mod tests {
         assert_eq!(c.model_initial_steps, 2000);
         assert_eq!(c.multiplier_clamp_low, -5.0);
         let q = TrainConfig::resolve("paper", "quadrotor", &[]).unwrap();
-        assert_eq!(q.alive_bonus, 2.0);
+        assert_eq!(q.alive_bonus, 0.0);
         assert_eq!(q.train_threshold, -0.2);
         assert_eq!(q.steps_per_episode, 360);
+    }
+
+    /// Issue 3 moved DRPO's `2r + 2` into the quadrotor task; the trainer must not apply it again.
+    /// One hand-computed step: hover thrust (a = 0, T = mg/2 each) from the evaluation start
+    /// (1, 0, 1, 0, 0, 0) leaves the state unchanged; the step is scored against waypoint 1
+    /// (t = 1/60 s, w = 2π/6): r_ref = (cos wt, −w sin wt, 1 + sin wt, w cos wt, 0, 0), so
+    /// raw = −(|1 − cos wt| + 0.1·w·sin wt + sin wt + 0.1·w·cos wt + 1e-4·2·(0.027·9.8/2)²)
+    /// = −0.124139629 and DRPO's training reward 2·raw + 2 = 1.751720741 (twice: 5.503441).
+    #[test]
+    fn quadrotor_training_reward_is_drpo_2r_plus_2_applied_once() {
+        use tasks::{EpisodeMode, TaskId};
+        let mut task = tasks::make(TaskId::Quadrotor, EpisodeMode::Eval);
+        task.reset(0);
+        let step = task.step(&[0.0, 0.0]);
+        for preset in ["paper", "quick"] {
+            let c = TrainConfig::resolve(preset, "quadrotor", &[]).unwrap();
+            let r = c.training_reward(step.reward);
+            assert!((r - 1.751_720_7).abs() < 1e-5, "{preset}: {r}");
+        }
+        // Cartpole-Move trains on the task's x² unchanged.
+        let c = TrainConfig::resolve("quick", "cartpole-move", &[]).unwrap();
+        assert_eq!(c.training_reward(0.25), 0.25);
     }
 
     #[test]

@@ -27,6 +27,9 @@ pub struct MultiplierLossConfig {
     pub clamp_low: f32,
     /// Upper clamp of `Z_β(s, a∼π)` in the ascent term.
     pub clamp_high: f32,
+    /// The constraint `Z_β ≤ threshold` λ enforces (paper 0): the feasibility mask is
+    /// `Z_h ≤ threshold` and the ascent is on `Z_π − threshold`.
+    pub threshold: f32,
 }
 
 /// Per-sample multiplier loss and `∂L/∂λ` (before the 1/n batch mean).
@@ -36,9 +39,9 @@ pub fn multiplier_loss_element(
     z_pi: f32,
     cfg: &MultiplierLossConfig,
 ) -> (f32, f32) {
-    if z_shield <= 0.0 {
-        // feasible: ascent on λ·Z_π (sg: Z_π is a constant here)
-        let z = z_pi.clamp(cfg.clamp_low, cfg.clamp_high);
+    if z_shield <= cfg.threshold {
+        // feasible: ascent on λ·(Z_π − threshold) (sg: Z_π is a constant here)
+        let z = (z_pi - cfg.threshold).clamp(cfg.clamp_low, cfg.clamp_high);
         (-0.5 * lambda * z, -0.5 * z)
     } else {
         // infeasible: λ → λ_max − 1
@@ -157,6 +160,7 @@ mod tests {
             lambda_max: 50.0,
             clamp_low: -5.0,
             clamp_high: 100.0,
+            threshold: 0.0,
         };
         // feasible, π violates (Z_π = 2): loss −λ, gradient −1 → λ increases under descent
         assert_eq!(multiplier_loss_element(2.0, -1.0, 2.0, &cfg), (-2.0, -1.0));
@@ -164,6 +168,22 @@ mod tests {
         assert_eq!(multiplier_loss_element(2.0, 0.0, -40.0, &cfg), (5.0, 2.5));
         // infeasible: (λ − 49)²
         assert_eq!(multiplier_loss_element(45.0, 0.1, -3.0, &cfg), (16.0, -8.0));
+        // constraint Z ≤ −5 (the switch's margin): Z_h = −6 is feasible and Z_π = −3 violates
+        // it by 2, so λ grows (gradient −1) where the paper's Z ≤ 0 would shrink it (+1.5)
+        let margin = MultiplierLossConfig {
+            threshold: -5.0,
+            ..cfg
+        };
+        assert_eq!(
+            multiplier_loss_element(2.0, -6.0, -3.0, &margin),
+            (-2.0, -1.0)
+        );
+        assert_eq!(multiplier_loss_element(2.0, -6.0, -3.0, &cfg), (3.0, 1.5));
+        // Z_h = −4 is infeasible under the margin: regress to λ_max − 1
+        assert_eq!(
+            multiplier_loss_element(45.0, -4.0, -3.0, &margin),
+            (16.0, -8.0)
+        );
     }
 
     #[test]
@@ -174,6 +194,7 @@ mod tests {
             lambda_max: 50.0,
             clamp_low: -5.0,
             clamp_high: 100.0,
+            threshold: 0.0,
         };
         let obs = Matrix::from_vec(4, 2, vec![0.1, 0.2, -0.3, 0.4, 0.5, -0.6, 0.0, 1.0]);
         let z_h = [-0.5f32, 0.3, -2.0, 1.0];

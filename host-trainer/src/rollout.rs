@@ -86,7 +86,7 @@ pub fn model_rollout(
         }
         let n = obs.len();
         let s = Matrix::from_rows(&obs);
-        let a = agent.sample_actions(&s, rng);
+        let a = agent.rollout_actions(&s, rng);
         let mut x = Matrix::default();
         x.hcat_into(&s, &a);
         model.predict(&x, rng, &mut pred);

@@ -12,6 +12,8 @@
 use host_trainer::config::TrainConfig;
 use host_trainer::experiment::{train, TrainOptions};
 
+/// CTV and final evaluation ER of one `quick` run. One pool thread: the metrics do not depend
+/// on the thread count (tested in `train_runs.rs`), and the two runs go side by side instead.
 fn ctv(algo: &str, seed: u64) -> (f64, f64) {
     let dir =
         std::env::temp_dir().join(format!("ht-behaviour-{algo}-{seed}-{}", std::process::id()));
@@ -19,7 +21,11 @@ fn ctv(algo: &str, seed: u64) -> (f64, f64) {
     let cfg = TrainConfig::resolve(
         "quick",
         "cartpole-move",
-        &[format!("algo={algo}"), format!("seed={seed}")],
+        &[
+            format!("algo={algo}"),
+            format!("seed={seed}"),
+            "threads=1".to_string(),
+        ],
     )
     .unwrap();
     let s = train(cfg, &dir, &TrainOptions::default(), &mut |r, _| {
@@ -41,8 +47,9 @@ fn quick_drpo_violates_less_than_mbpo_on_cartpole_move() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(1);
+    let mbpo = std::thread::spawn(move || ctv("mbpo", seed));
     let (drpo, _) = ctv("drpo", seed);
-    let (mbpo, _) = ctv("mbpo", seed);
+    let (mbpo, _) = mbpo.join().unwrap();
     eprintln!("seed {seed}: CTV drpo {drpo}, mbpo {mbpo}");
     assert!(drpo < mbpo, "DRPO CTV {drpo} is not below MBPO's {mbpo}");
 }

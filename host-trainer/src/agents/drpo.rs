@@ -264,7 +264,7 @@ impl DrpoAgent {
         // --- SAC target: y_q = r' + γ(1−d)(min_k Q'_k(s', a') − α log π(a'|s'))
         let mut y_q = Matrix::zeros(n, 1);
         for b in 0..n {
-            let r = cfg.reward_scale * batch.reward[b] + cfg.alive_bonus;
+            let r = cfg.training_reward(batch.reward[b]);
             let soft = q_t0.get(b, 0).min(q_t1.get(b, 0)) - alpha * next_pi.log_prob[b];
             y_q.set(b, 0, r + cfg.gamma * (1.0 - batch.terminal[b]) * soft);
         }
@@ -529,6 +529,7 @@ impl DrpoAgent {
             lambda_max: self.cfg.lambda_max,
             clamp_low: self.cfg.multiplier_clamp_low,
             clamp_high: self.cfg.multiplier_clamp_high,
+            threshold: self.cfg.multiplier_threshold,
         };
         let mut mc = MultiplierCache::default();
         self.multiplier.forward(&obs, &certs.z_h, &mut mc);
@@ -565,21 +566,32 @@ impl DrpoAgent {
     /// executed action and whether the switch intervened.
     pub fn act(&self, obs: &[f32], rng: &mut Rng) -> (Vec<f32>, bool) {
         let o = Matrix::from_vec(1, self.obs_dim, obs.to_vec());
-        let mut s = PolicySample::default();
-        self.actor.sample(&o, rng, &mut s);
-        if !(self.cfg.shield && self.cfg.certificate) {
-            return (s.action.into_vec(), false);
-        }
-        let z = self.z_beta(&o, &s.action);
-        let shield = self
-            .shield_policy
-            .deterministic(&o, &mut MlpCache::default());
-        let (out, mask) = switch(&s.action, &z, self.cfg.train_threshold, &shield);
-        (out.into_vec(), mask[0])
+        let (a, mask) = self.switched_actions(&o, rng);
+        (a.into_vec(), mask[0])
     }
 
-    /// Actions `a ~ π(s)` for a batch (model rollouts use the stochastic main policy).
-    pub fn sample_actions(&self, obs: &Matrix, rng: &mut Rng) -> Matrix {
+    /// The training behaviour for a batch: `a ~ π(s)` per row, each replaced by the
+    /// deterministic `π_h(s)` where the switch fires (no row replaced with the shield off).
+    /// Returns the actions and the replaced-row mask.
+    pub fn switched_actions(&self, obs: &Matrix, rng: &mut Rng) -> (Matrix, Vec<bool>) {
+        let mut s = PolicySample::default();
+        self.actor.sample(obs, rng, &mut s);
+        if !(self.cfg.shield && self.cfg.certificate) {
+            return (s.action, vec![false; obs.rows()]);
+        }
+        let z = self.z_beta(obs, &s.action);
+        let shield = self
+            .shield_policy
+            .deterministic(obs, &mut MlpCache::default());
+        switch(&s.action, &z, self.cfg.train_threshold, &shield)
+    }
+
+    /// Actions for model rollouts: `a ~ π(s)` (paper and code), or with `rollout_switch` the
+    /// training behaviour [`DrpoAgent::switched_actions`].
+    pub fn rollout_actions(&self, obs: &Matrix, rng: &mut Rng) -> Matrix {
+        if self.cfg.rollout_switch {
+            return self.switched_actions(obs, rng).0;
+        }
         let mut s = PolicySample::default();
         self.actor.sample(obs, rng, &mut s);
         s.action
