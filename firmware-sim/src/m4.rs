@@ -118,6 +118,28 @@ pub fn run_qemu(elf: &Path, slots: &Path, job: &Path, timeout: Duration) -> anyh
         .stderr(Stdio::piped())
         .spawn()
         .context("starting qemu-system-arm")?;
+    // Drain stdout and stderr while QEMU runs: a full pipe would block its semihosting writes.
+    let drain = |r: Option<Box<dyn std::io::Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut buf = String::new();
+            if let Some(mut r) = r {
+                let _ = r.read_to_string(&mut buf);
+            }
+            buf
+        })
+    };
+    let out_reader = drain(
+        child
+            .stdout
+            .take()
+            .map(|o| Box::new(o) as Box<dyn std::io::Read + Send>),
+    );
+    let err_reader = drain(
+        child
+            .stderr
+            .take()
+            .map(|e| Box::new(e) as Box<dyn std::io::Read + Send>),
+    );
     let start = Instant::now();
     loop {
         if child.try_wait()?.is_some() {
@@ -130,13 +152,10 @@ pub fn run_qemu(elf: &Path, slots: &Path, job: &Path, timeout: Duration) -> anyh
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let out = child.wait_with_output()?;
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let text = out_reader.join().unwrap_or_default();
+    let stderr = err_reader.join().unwrap_or_default();
     if !text.lines().any(|l| l.starts_with("DONE")) {
-        bail!(
-            "no DONE record from the firmware; stdout:\n{text}\nstderr:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        bail!("no DONE record from the firmware; stdout:\n{text}\nstderr:\n{stderr}");
     }
     Ok(text)
 }
