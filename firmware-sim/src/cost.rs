@@ -76,15 +76,15 @@ impl BundleCost {
 
 /// Cortex-M4 instructions of an f32 control step of `macs` multiply-accumulates, estimated from
 /// the QEMU measurements (`tests/tests/cortex_m4.rs`, README): a straight line through the
-/// worst-case steps of the hidden-64 (150 592 MACs, 627 200 instructions) and hidden-256
-/// (2 322 688 MACs, 7 388 400 instructions) synthetic bundles. An estimate for the report only;
+/// worst-case steps of the hidden-64 (150 592 MACs, 594 480 instructions) and hidden-256
+/// (2 322 688 MACs, 7 093 480 instructions) synthetic bundles. An estimate for the report only;
 /// the measured figures come from the firmware under QEMU.
 pub fn estimated_m4_insns(macs: u64) -> u64 {
     if macs == 0 {
         return 0;
     }
-    let slope = (7_388_400.0 - 627_200.0) / (2_322_688.0 - 150_592.0);
-    (627_200.0 + slope * (macs as f64 - 150_592.0))
+    let slope = (7_093_480.0 - 594_480.0) / (2_322_688.0 - 150_592.0);
+    (594_480.0 + slope * (macs as f64 - 150_592.0))
         .max(0.0)
         .round() as u64
 }
