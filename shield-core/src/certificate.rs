@@ -17,6 +17,21 @@ pub fn softplus(x: f32) -> f32 {
     x.max(0.0) + libm::log1pf(libm::expf(-x.abs()))
 }
 
+/// `x.clamp(lo, hi)` without `f32::clamp`'s `lo <= hi` assertion: the bundle check guarantees
+/// `lo < hi`, but the optimiser cannot see that, and the release firmware links with a panic
+/// handler that turns any reachable panic into a link error. Same bits as `clamp` for every
+/// input with `lo <= hi` (NaN stays NaN).
+#[inline]
+pub(crate) fn clamp_to(x: f32, lo: f32, hi: f32) -> f32 {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
 /// The two-softplus soft clamp of log σ into `[min, max]` (smooth, 1-Lipschitz, order as in the
 /// authors' code: upper bound first).
 #[inline]
@@ -53,7 +68,7 @@ pub fn squash(h: &Header, means: &[f32], net: NetId, out: &mut [f32]) -> Result<
             return Err(FilterError::NonFiniteOutput { net });
         }
         let a = lo + (libm::tanhf(*m) + 1.0) * 0.5 * (hi - lo);
-        *o = a.clamp(*lo, *hi);
+        *o = clamp_to(a, *lo, *hi);
     }
     Ok(())
 }

@@ -159,7 +159,7 @@ impl Bundle<'_> {
             .zip(h.act_low.iter())
             .zip(h.act_high.iter())
         {
-            *d = p.clamp(*lo, *hi);
+            *d = crate::certificate::clamp_to(*p, *lo, *hi);
         }
         let passes = |z: f32, thr: f32| z + h.margin <= thr; // false for NaN
 

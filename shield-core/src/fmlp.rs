@@ -40,7 +40,7 @@ impl<'a> F32Layer<'a> {
 
     fn rows(&self) -> impl Iterator<Item = (&'a [u8], f32)> {
         self.w
-            .chunks_exact(4 * self.n_in.max(1))
+            .chunks_exact(self.n_in.max(1).saturating_mul(4))
             .zip(self.b.chunks_exact(4).map(le_f32))
     }
 }
@@ -194,7 +194,9 @@ pub fn gemv_block<E: WeightElem, const B: usize>(
 ) {
     let n_tail = n_in.saturating_sub(j0);
     let x = x.get(..n_tail).unwrap_or(x);
-    let mut rows = w.chunks_exact(E::BYTES * n_in.max(1)).take(n_out);
+    let mut rows = w
+        .chunks_exact(n_in.max(1).saturating_mul(E::BYTES))
+        .take(n_out);
     let mut c = 0;
     while c + 4 <= n_out {
         let (Some(r0), Some(r1), Some(r2), Some(r3)) =

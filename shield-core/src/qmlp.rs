@@ -114,7 +114,8 @@ enum Staged {
 pub fn requant_clamp(acc: i32, q: i32, shift: i8, out_zero: i8, relu: bool, mode: Rounding) -> i8 {
     let lo = if relu { i32::from(out_zero) } else { -128 };
     let v = requantize(acc, q, shift, mode).saturating_add(i32::from(out_zero));
-    v.clamp(lo, 127) as i8
+    // max/min, not `clamp`: `clamp` asserts lo <= hi, a panic path the optimiser cannot remove.
+    v.max(lo).min(127) as i8
 }
 
 /// Quantize f32 inputs: `q = clamp(round(x / scale) + zero, -128, 127)` (round half away from
