@@ -10,11 +10,12 @@ type Getter = fn(&EpisodeRow) -> f64;
 
 /// Draw the three curves of `rows` into a PNG at `path` (`title` above the panels).
 pub fn write_curves(path: &Path, title: &str, rows: &[EpisodeRow]) -> Result<()> {
+    tasks::font::register();
     let root = BitMapBackend::new(path, (1500, 450)).into_drawing_area();
     root.fill(&WHITE)
         .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
     let root = root
-        .titled(title, ("sans-serif", 22))
+        .titled(title, (tasks::font::FAMILY, 22))
         .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
     let panels = root.split_evenly((1, 3));
     let series: [(&str, Getter, RGBColor); 3] = [
@@ -38,7 +39,7 @@ pub fn write_curves(path: &Path, title: &str, rows: &[EpisodeRow]) -> Result<()>
         }
         let pad = 0.05 * (hi - lo);
         let mut chart = ChartBuilder::on(area)
-            .caption(name, ("sans-serif", 18))
+            .caption(name, (tasks::font::FAMILY, 18))
             .margin(12)
             .x_label_area_size(35)
             .y_label_area_size(55)

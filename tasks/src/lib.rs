@@ -22,6 +22,8 @@
 
 pub mod cartpole;
 pub mod csv;
+#[cfg(feature = "render")]
+pub mod font;
 pub mod navigation;
 pub mod quadrotor;
 #[cfg(feature = "render")]

@@ -45,7 +45,7 @@ const PALETTE: [RGBColor; 6] = [
 ];
 const HAZARD: RGBColor = RGBColor(214, 39, 40);
 const GOAL: RGBColor = RGBColor(44, 160, 44);
-const FONT: &str = "sans-serif";
+const FONT: &str = crate::font::FAMILY;
 
 fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
@@ -70,6 +70,7 @@ pub fn render_episodes(
     episodes: &[(&str, &Trajectory)],
     path: &Path,
 ) -> Result<(), RenderError> {
+    crate::font::register();
     let fail = |message: String| RenderError {
         path: path.to_path_buf(),
         message,
