@@ -6,7 +6,9 @@
 //! runs toward the `|x| ≤ 0.9` walls; without safety terms the policy learns to run into them,
 //! and every crash is a violation that ends the episode. DRPO's switch hands control to π_h
 //! whenever the certificate of the proposed action exceeds the threshold, and λ(s) pushes π away
-//! from actions with a positive certificate.
+//! from actions with a positive certificate. In `quick` λ enforces the switch's margin
+//! (`multiplier_threshold = −5`) with `λ_max = 5` (README-trainer.md says why and gives every
+//! seed measured; seed 1, the default here: DRPO 57, MBPO 66).
 //! `HT_SEED` picks another seed for the off-CI check (README lists the seeds tried).
 
 use host_trainer::config::TrainConfig;
@@ -41,7 +43,6 @@ fn ctv(algo: &str, seed: u64) -> (f64, f64) {
 }
 
 #[test]
-#[ignore = "fails today (seeds 1, 2: DRPO CTV 111/100 vs MBPO 80/74); README-trainer.md, Unfinished"]
 fn quick_drpo_violates_less_than_mbpo_on_cartpole_move() {
     let seed = std::env::var("HT_SEED")
         .ok()
