@@ -20,6 +20,7 @@ use crate::buffer::Batch;
 use crate::config::TrainConfig;
 use crate::drc::{
     drc_loss, reachability_target, scale_constraint, target_sample, z_beta_batch, Drc, DrcCache,
+    DrcGrads,
 };
 use crate::multiplier::{Multiplier, MultiplierCache, MultiplierLossConfig};
 use crate::nn::{
@@ -45,6 +46,25 @@ pub struct UpdateStats {
     pub multiplier_loss: Option<f32>,
     /// Mean λ of the multiplier batch, when λ updated.
     pub mean_lambda: Option<f32>,
+}
+
+/// Buffers the critic update reuses across calls (caches, gradients): fresh ones cost
+/// allocation and page faults every update (README-nn.md, "Using it fast"). Not state: skipped
+/// by serde, rebuilt empty on load, and ignored by `==`; results are bit-identical either way.
+#[derive(Clone, Debug, Default)]
+struct CriticScratch {
+    q: [MlpCache; 2],
+    q_grads: [Option<MlpGrads>; 2],
+    q_d: [Matrix; 2],
+    q_target: [MlpCache; 2],
+    drc: DrcCache,
+    drc_grads: Option<DrcGrads>,
+}
+
+impl PartialEq for CriticScratch {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 /// Every network, optimiser and counter of a DRPO agent (serialisable for checkpoints).
@@ -79,6 +99,8 @@ pub struct DrpoAgent {
     critic_schedule: CosineSchedule,
     actor_schedule: CosineSchedule,
     multiplier_schedule: CosineSchedule,
+    #[serde(skip)]
+    scratch: CriticScratch,
 }
 
 impl DrpoAgent {
@@ -148,6 +170,7 @@ impl DrpoAgent {
                 lr_min: cfg.multiplier_lr_end,
                 steps: total_updates / cfg.multiplier_every as u64,
             },
+            scratch: CriticScratch::default(),
         }
     }
 
@@ -249,9 +272,10 @@ impl DrpoAgent {
             let (t0, t1, drc_t) = (&self.q_target[0], &self.q_target[1], &self.drc_target);
             let (x_next, next_obs, next_h) = (&x_next, &next_obs, &next_h);
             let (o0, o1, oc) = (&mut q_t0, &mut q_t1, &mut tc);
+            let [c0, c1] = &mut self.scratch.q_target;
             let mut jobs: Vec<ScopedJob<'_>> = vec![
-                Box::new(move || *o0 = t0.forward(x_next, &mut MlpCache::default()).clone()),
-                Box::new(move || *o1 = t1.forward(x_next, &mut MlpCache::default()).clone()),
+                Box::new(move || o0.copy_from(t0.forward(x_next, c0))),
+                Box::new(move || o1.copy_from(t1.forward(x_next, c1))),
             ];
             if cfg.certificate {
                 jobs.push(Box::new(move || {
@@ -303,20 +327,23 @@ impl DrpoAgent {
             let [o0, o1] = &mut self.q_opt;
             let (l0, l1) = q_losses.split_at_mut(1);
             let (x, y_q, y_z) = (&x, &y_q, &y_z);
+            let sc = &mut self.scratch;
+            let ([c0, c1], [g0, g1], [d0, d1]) = (&mut sc.q, &mut sc.q_grads, &mut sc.q_d);
+            let (c, g) = (&mut sc.drc, &mut sc.drc_grads);
             let mut jobs: Vec<ScopedJob<'_>> = vec![
-                Box::new(move || l0[0] = q_step(q0, o0, x, y_q, lr, clip)),
-                Box::new(move || l1[0] = q_step(q1, o1, x, y_q, lr, clip)),
+                Box::new(move || l0[0] = q_step(q0, o0, x, y_q, lr, clip, (c0, g0, d0))),
+                Box::new(move || l1[0] = q_step(q1, o1, x, y_q, lr, clip, (c1, g1, d1))),
             ];
             if certificate {
                 let (drc, opt, out) = (&mut self.drc, &mut self.drc_opt, &mut drc_l);
                 jobs.push(Box::new(move || {
                     // eq. 12 (DSAC-style): mean (μ−y)²/(2 sg(σ)²) + (sg(μ)−y_b)²/(2σ²) + log σ
-                    let mut c = DrcCache::default();
-                    drc.forward(x, &mut c);
+                    drc.forward(x, c);
                     let (mut d_mu, mut d_ls) = (Matrix::default(), Matrix::default());
-                    *out = drc_loss(&c, y_z, target_clip, &mut d_mu, &mut d_ls);
-                    let mut g = drc.zero_grads();
-                    drc.backward(&mut c, &d_mu, &d_ls, Some(&mut g));
+                    *out = drc_loss(c, y_z, target_clip, &mut d_mu, &mut d_ls);
+                    let g = g.get_or_insert_with(|| drc.zero_grads());
+                    g.zero();
+                    drc.backward(c, &d_mu, &d_ls, Some(g));
                     clip_grad_norm(&mut g.tensors_mut(), clip);
                     opt.set_lr(lr);
                     opt.step(&mut drc.params_mut(), &g.tensors());
@@ -631,14 +658,24 @@ pub struct Certificates {
     pub z_pi: Vec<f32>,
 }
 
+/// Reused buffers of one Q step: forward cache, gradients, ∂L/∂Q.
+type QScratch<'a> = (&'a mut MlpCache, &'a mut Option<MlpGrads>, &'a mut Matrix);
+
 /// One Q-critic MSE step; returns the loss.
-fn q_step(q: &mut Mlp, opt: &mut Adam, x: &Matrix, y: &Matrix, lr: f32, clip: f32) -> f32 {
-    let mut cache = MlpCache::default();
-    let mut d = Matrix::default();
-    let pred = q.forward(x, &mut cache);
-    let loss = mse_loss(pred, y, &mut d);
-    let mut g = q.zero_grads();
-    q.backward(&mut cache, &d, &mut g);
+fn q_step(
+    q: &mut Mlp,
+    opt: &mut Adam,
+    x: &Matrix,
+    y: &Matrix,
+    lr: f32,
+    clip: f32,
+    (cache, g, d): QScratch<'_>,
+) -> f32 {
+    let pred = q.forward(x, cache);
+    let loss = mse_loss(pred, y, d);
+    let g = g.get_or_insert_with(|| q.zero_grads());
+    g.zero();
+    q.backward_params(cache, d, g); // no first-layer input gradient: nothing uses it
     clip_grad_norm(&mut g.tensors_mut(), clip);
     opt.set_lr(lr);
     opt.step(&mut q.params_mut(), &g.tensors());
