@@ -13,5 +13,6 @@ pub mod model;
 pub mod multiplier;
 pub mod nn;
 pub mod plots;
+pub mod quantize;
 pub mod rollout;
 pub mod seeds;

@@ -29,6 +29,8 @@ enum Command {
     Eval(cli::train::EvalArgs),
     /// Write the f32 bundle of a run's current networks.
     Export(cli::train::ExportArgs),
+    /// Quantize an f32 bundle to int8 (per-channel weights, per-tensor activations).
+    Quantize(cli::quantize::QuantizeArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +41,7 @@ fn main() -> ExitCode {
         Command::Train(args) => cli::train::run_train(&args),
         Command::Eval(args) => cli::train::run_eval(&args),
         Command::Export(args) => cli::train::run_export(&args),
+        Command::Quantize(args) => cli::quantize::run_quantize(&args),
     };
     cli::exit_code(result)
 }

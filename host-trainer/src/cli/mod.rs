@@ -4,6 +4,7 @@
 
 use std::process::ExitCode;
 
+pub mod quantize;
 pub mod tasks;
 pub mod train;
 

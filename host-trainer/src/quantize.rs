@@ -1,0 +1,749 @@
+//! int8 export: turn an f32 bundle into an int8 bundle (TFLite-Micro / CMSIS-NN scheme, see
+//! `shared/reference/embedded.md`) with the same header semantics except `precision = Int8` and
+//! `rounding = Double`.
+//!
+//! - Weights: int8, symmetric (zero point 0), one scale per output channel `s_w,c = max|W_c|/127`.
+//! - Activations: int8, one scale and zero point per tensor, from the f32 range the tensor takes on
+//!   a fixed, seeded sample ([`observation_sample`]), widened by [`HEADROOM`].
+//! - Bias: i32 in units of `s_in·s_w,c`.
+//! - Requantizing layers: per channel `(q, shift) = quantize_multiplier(s_in·s_w,c / s_out)` (f64,
+//!   shield-core's own function, so host and device share one definition).
+//! - Final layers of the heads and policies dequantize with `scale[c] = s_in·s_w,c` (f32).
+//!
+//! "Without calibration": the margin δ of the f32 bundle is kept as it is; no data-fitted allowance
+//! for the quantization error is added. The sample only sets activation ranges.
+
+use std::fmt;
+
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shield_core::fmlp::{reference::dense_f32, F32Layer};
+use shield_core::{
+    encoded_len, quantize_multiplier, write_bundle, Bundle, BundleError, BundleParts, Drc, Header,
+    I8Output, Layer, NetId, Network, Precision, Rounding, Tensors, WriteError,
+};
+use tasks::{EpisodeMode, Policy, RandomPolicy, TaskId, ZeroPolicy};
+
+/// Observations in the default activation-range sample.
+pub const DEFAULT_SAMPLES: usize = 4096;
+/// Default seed of the sample.
+pub const DEFAULT_SEED: u64 = 0;
+/// Activation ranges are the sample's `[min(lo, 0), max(hi, 0)]` times this factor: states the
+/// sample did not visit (e.g. an aggressive controller pushing past the constraint) saturate
+/// less, at the cost of 20 % resolution.
+pub const HEADROOM: f32 = 1.25;
+/// Smallest activation range kept (a tensor constant on the sample gets this span, so its scale
+/// stays positive and its multipliers representable).
+pub const MIN_SPAN: f32 = 1e-3;
+/// The sample is spread over at least this many episodes (each contributes at most
+/// `ceil(samples / EPISODES)` consecutive states).
+pub const EPISODES: usize = 16;
+/// Smallest requantization multiplier `s_in·s_w,c / s_out` a channel gets (`2⁻³¹`; below `2⁻³²`
+/// `quantize_multiplier` returns 0 and the channel would output a constant, ignoring its bias).
+/// Channels under it have their weight scale raised (reported in [`LayerQuant::floored`]).
+pub const MIN_MULTIPLIER: f64 = 1.0 / 2_147_483_648.0;
+
+/// What to quantize against.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct QuantizeOptions {
+    /// Task whose plant generates the sample; `None`: the task named in the bundle header.
+    pub task: Option<TaskId>,
+    /// Observations in the sample.
+    pub samples: usize,
+    /// Seed of the sample (episode seeds, random-policy seeds, actions).
+    pub seed: u64,
+}
+
+impl Default for QuantizeOptions {
+    fn default() -> Self {
+        QuantizeOptions {
+            task: None,
+            samples: DEFAULT_SAMPLES,
+            seed: DEFAULT_SEED,
+        }
+    }
+}
+
+/// Why a bundle could not be quantized. Every variant names what to change.
+#[derive(Clone, Debug, PartialEq)]
+pub enum QuantizeError {
+    /// The input is not a valid bundle.
+    Parse(BundleError),
+    /// The input is already quantized (only f32 bundles are exported).
+    NotF32 {
+        /// Precision found in the header.
+        precision: Precision,
+    },
+    /// The header's task name is not a known task and no task was given.
+    UnknownTask {
+        /// Name in the header.
+        name: String,
+    },
+    /// The task's plant does not match the bundle's dimensions.
+    TaskMismatch {
+        /// Task used for the sample.
+        task: TaskId,
+        /// `"obs_dim"` or `"act_dim"`.
+        field: &'static str,
+        /// Value in the bundle.
+        bundle: usize,
+        /// Value of the task.
+        task_value: usize,
+    },
+    /// `samples == 0`.
+    NoSamples,
+    /// The f32 network produced NaN or ∞ on the sample.
+    NonFiniteActivation {
+        /// Network.
+        net: NetId,
+        /// Layer (0-based).
+        layer: usize,
+    },
+    /// `s_in·s_w,c / s_out >= 2³⁰`: not representable as `(q, shift)` with `shift <= 30` (huge
+    /// weights, or a huge bias that forced a large weight scale, next to a narrow output range).
+    MultiplierOverflow {
+        /// Network.
+        net: NetId,
+        /// Layer (0-based).
+        layer: usize,
+        /// Output channel.
+        channel: usize,
+        /// The real multiplier.
+        multiplier: f64,
+    },
+    /// `s_in·s_w,c` is zero or not finite in f32 (final dequantizing layer).
+    DequantScale {
+        /// Network.
+        net: NetId,
+        /// Layer (0-based).
+        layer: usize,
+        /// Output channel.
+        channel: usize,
+    },
+    /// The writer rejected the int8 parts (a bug in this exporter: report it).
+    Write(WriteError),
+}
+
+impl fmt::Display for QuantizeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        use QuantizeError as E;
+        match self {
+            E::Parse(e) => write!(f, "input bundle does not parse: {e}"),
+            E::NotF32 { precision } => write!(
+                f,
+                "input bundle is {precision:?}, not F32: quantize the f32 bundle the trainer exported"
+            ),
+            E::UnknownTask { name } => write!(
+                f,
+                "bundle task {name:?} is not a known task: pass --task to choose the plant that generates the sample"
+            ),
+            E::TaskMismatch { task, field, bundle, task_value } => write!(
+                f,
+                "task {task} has {field} = {task_value} but the bundle has {bundle}: pass the --task the bundle was trained on"
+            ),
+            E::NoSamples => write!(f, "--samples must be at least 1"),
+            E::NonFiniteActivation { net, layer } => write!(
+                f,
+                "{} layer {layer}: the f32 network gives NaN or infinity on the sample; the weights are unusable",
+                net.name()
+            ),
+            E::MultiplierOverflow { net, layer, channel, multiplier } => write!(
+                f,
+                "{} layer {layer} channel {channel}: multiplier {multiplier:e} >= 2^30 is not representable; the channel's weights or bias are huge next to the layer's output range on the sample (a larger or more varied --samples widens the range)",
+                net.name()
+            ),
+            E::DequantScale { net, layer, channel } => write!(
+                f,
+                "{} layer {layer} channel {channel}: dequantization scale s_in*s_w is zero or not finite in f32",
+                net.name()
+            ),
+            E::Write(e) => write!(f, "bundle writer rejected the int8 bundle (exporter bug): {e}"),
+        }
+    }
+}
+
+impl std::error::Error for QuantizeError {}
+
+/// Scale and zero point of one int8 tensor: `x ≈ scale·(q − zero)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TensorQuant {
+    /// Real value of one step.
+    pub scale: f32,
+    /// Integer that represents 0.0 exactly.
+    pub zero: i8,
+}
+
+impl TensorQuant {
+    /// Asymmetric parameters for `[lo, hi]`: 0 is included, the span widened by [`HEADROOM`] and
+    /// at least [`MIN_SPAN`], 256 levels from -128 to 127.
+    pub fn covering(lo: f32, hi: f32) -> TensorQuant {
+        let lo = lo.min(0.0) * HEADROOM;
+        let hi = hi.max(0.0) * HEADROOM;
+        let span = (hi - lo).max(MIN_SPAN);
+        let scale = span / 255.0;
+        // lo <= 0, so -lo/scale is in [0, 255] and the zero point in [-128, 127].
+        let zero = (-128.0 - f64::from(lo) / f64::from(scale))
+            .round()
+            .clamp(-128.0, 127.0) as i8;
+        TensorQuant { scale, zero }
+    }
+}
+
+/// The real-valued parameters behind one int8 layer (for error bounds and reports).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LayerQuant {
+    /// Input tensor.
+    pub input: TensorQuant,
+    /// Weight scale per output channel.
+    pub w_scales: Vec<f32>,
+    /// Channels whose weight scale was raised above `max|W_c|/127` (see [`MIN_MULTIPLIER`]):
+    /// near-dead channels whose weights are far below the layer's output resolution.
+    pub floored: Vec<usize>,
+    /// Output tensor (`None`: the layer dequantizes to f32).
+    pub output: Option<TensorQuant>,
+    /// f32 output range `[lo, hi]` seen on the sample (before [`HEADROOM`]).
+    pub range: (f32, f32),
+}
+
+/// The parameters of one network.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetQuant {
+    /// Which network.
+    pub net: NetId,
+    /// Per layer, input first.
+    pub layers: Vec<LayerQuant>,
+}
+
+/// The int8 bundle and how it was made.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Quantized {
+    /// The bundle bytes (validated by `write_bundle`).
+    pub bytes: Vec<u8>,
+    /// Parameters of trunk, μ head, log-σ head, shield policy and (if present) main policy.
+    pub nets: Vec<NetQuant>,
+    /// Task that generated the sample.
+    pub task: TaskId,
+    /// Observations in the sample.
+    pub samples: usize,
+}
+
+impl Quantized {
+    /// Parameters of network `net`.
+    pub fn net(&self, net: NetId) -> Option<&NetQuant> {
+        self.nets.iter().find(|n| n.net == net)
+    }
+}
+
+/// The activation-range sample: `samples` raw observations of `task` (Eval mode, so episodes do
+/// not stop at a violation) and one action per observation, uniform in `[act_low, act_high]`.
+///
+/// From `ChaCha8Rng::seed_from_u64(seed)`: episodes `e = 0, 1, …` each draw a reset seed, then
+/// even episodes follow a uniform random policy (its seed drawn next), odd ones the zero action;
+/// each contributes its states from the reset on, at most `ceil(samples / EPISODES)` of them,
+/// until `samples` are collected. Then one action per observation is drawn in order.
+pub fn observation_sample(
+    task: TaskId,
+    samples: usize,
+    seed: u64,
+    act_low: &[f32],
+    act_high: &[f32],
+) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut env = tasks::make(task, EpisodeMode::Eval);
+    let spec = env.spec().clone();
+    let per_episode = samples.div_ceil(EPISODES).max(1);
+    let mut obs = Vec::with_capacity(samples);
+    let mut e = 0usize;
+    while obs.len() < samples {
+        let reset_seed = rng.next_u64();
+        let mut policy: Box<dyn Policy> = if e.is_multiple_of(2) {
+            Box::new(RandomPolicy::new(
+                &spec.act_low,
+                &spec.act_high,
+                rng.next_u64(),
+            ))
+        } else {
+            Box::new(ZeroPolicy {
+                act_dim: spec.act_dim,
+            })
+        };
+        let mut o = env.reset(reset_seed);
+        for t in 0..per_episode.min(samples - obs.len()) {
+            obs.push(o.clone());
+            let Some(a) = policy.act(&o, t) else { break };
+            let step = env.step(&a);
+            if step.terminated || step.truncated {
+                break;
+            }
+            o = step.obs;
+        }
+        e += 1;
+    }
+    let acts = obs
+        .iter()
+        .map(|_| {
+            act_low
+                .iter()
+                .zip(act_high)
+                .map(|(&lo, &hi)| lo + (hi - lo) * rng.random::<f32>())
+                .collect()
+        })
+        .collect();
+    (obs, acts)
+}
+
+/// Quantize the f32 bundle `f32_bytes` (see the module docs for the scheme and the sample).
+///
+/// # Errors
+/// [`QuantizeError`]: bad or non-f32 input, unknown or mismatched task, a channel whose
+/// multiplier, bias or scale is not representable (named by network, layer and channel).
+pub fn quantize_bundle(
+    f32_bytes: &[u8],
+    opts: &QuantizeOptions,
+) -> Result<Quantized, QuantizeError> {
+    let bundle = Bundle::parse(f32_bytes).map_err(QuantizeError::Parse)?;
+    let h = bundle.header();
+    if h.precision != Precision::F32 {
+        return Err(QuantizeError::NotF32 {
+            precision: h.precision,
+        });
+    }
+    if opts.samples == 0 {
+        return Err(QuantizeError::NoSamples);
+    }
+    let task = match opts.task {
+        Some(t) => t,
+        None => h
+            .task
+            .parse::<TaskId>()
+            .map_err(|_| QuantizeError::UnknownTask {
+                name: h.task.to_string(),
+            })?,
+    };
+    let spec = tasks::spec(task);
+    for (field, b, t) in [
+        ("obs_dim", usize::from(h.obs_dim), spec.obs_dim),
+        ("act_dim", usize::from(h.act_dim), spec.act_dim),
+    ] {
+        if b != t {
+            return Err(QuantizeError::TaskMismatch {
+                task,
+                field,
+                bundle: b,
+                task_value: t,
+            });
+        }
+    }
+    let (obs, acts) = observation_sample(task, opts.samples, opts.seed, &h.act_low, &h.act_high);
+    let norm: Vec<Vec<f32>> = obs.iter().map(|o| normalise(h, o)).collect();
+    let trunk_in: Vec<Vec<f32>> = norm
+        .iter()
+        .zip(&acts)
+        .map(|(n, a)| n.iter().chain(a).copied().collect())
+        .collect();
+    let p = bundle.parts();
+    let trunk = quantize_net(&p.drc.trunk, NetId::Trunk, &trunk_in, None, false)?;
+    let feed = Some(trunk.out);
+    let mu = quantize_net(&p.drc.mu, NetId::MuHead, &trunk.outputs, feed, true)?;
+    let log_sigma = quantize_net(
+        &p.drc.log_sigma,
+        NetId::LogSigmaHead,
+        &trunk.outputs,
+        feed,
+        true,
+    )?;
+    let shield = quantize_net(&p.shield, NetId::Shield, &norm, None, true)?;
+    let main = p
+        .main
+        .as_ref()
+        .map(|m| quantize_net(m, NetId::Main, &norm, None, true))
+        .transpose()?;
+    let header = Header {
+        precision: Precision::Int8,
+        rounding: Rounding::Double,
+        ..h.clone()
+    };
+    let parts = BundleParts {
+        header,
+        drc: Drc {
+            trunk: trunk.net.view(),
+            mu: mu.net.view(),
+            log_sigma: log_sigma.net.view(),
+        },
+        shield: shield.net.view(),
+        main: main.as_ref().map(|m| m.net.view()),
+    };
+    let mut bytes = vec![0u8; encoded_len(&parts)];
+    let n = write_bundle(&parts, &mut bytes).map_err(QuantizeError::Write)?;
+    bytes.truncate(n);
+    drop(parts); // heapless::Vec has drop glue: end the borrow of the owned layers here
+    let mut nets = vec![trunk.meta, mu.meta, log_sigma.meta, shield.meta];
+    nets.extend(main.map(|m| m.meta));
+    Ok(Quantized {
+        bytes,
+        nets,
+        task,
+        samples: obs.len(),
+    })
+}
+
+/// `(obs − mean) / std` in f32, the operation shield-core applies before every network.
+pub fn normalise(h: &Header, obs: &[f32]) -> Vec<f32> {
+    obs.iter()
+        .zip(h.obs_mean.iter().zip(h.obs_std.iter()))
+        .map(|(o, (m, s))| (o - m) / s)
+        .collect()
+}
+
+/// Every layer's f32 outputs of `net` on input `x` (shield-core's reference kernel, so the same
+/// bits the f32 bundle computes). f32 layers only: int8 layers give an empty output.
+pub fn f32_layer_outputs(net: &Network<'_>, x: &[f32]) -> Vec<Vec<f32>> {
+    let mut outs: Vec<Vec<f32>> = Vec::with_capacity(net.layers.len());
+    for layer in &net.layers {
+        let Some(l) = F32Layer::of(layer) else {
+            outs.push(Vec::new());
+            continue;
+        };
+        let mut y = vec![0.0f32; l.n_out];
+        dense_f32(&l, outs.last().map_or(x, Vec::as_slice), &mut y);
+        outs.push(y);
+    }
+    outs
+}
+
+/// An owned int8 layer (bundle byte encoding), borrowed by [`OwnedNet::view`] for the writer.
+struct OwnedLayer {
+    n_in: u16,
+    n_out: u16,
+    relu: bool,
+    w: Vec<u8>,
+    b: Vec<u8>,
+    in_zero: i8,
+    stage: OwnedStage,
+}
+
+enum OwnedStage {
+    Requant {
+        q: Vec<u8>,
+        shift: Vec<u8>,
+        out_zero: i8,
+    },
+    Dequant {
+        scale: Vec<u8>,
+    },
+}
+
+struct OwnedNet {
+    input: TensorQuant,
+    layers: Vec<OwnedLayer>,
+}
+
+impl OwnedNet {
+    fn view(&self) -> Network<'_> {
+        let mut layers = heapless::Vec::new();
+        for l in &self.layers {
+            let output = match &l.stage {
+                OwnedStage::Requant { q, shift, out_zero } => I8Output::Requant {
+                    multiplier: q,
+                    shift,
+                    out_zero: *out_zero,
+                },
+                OwnedStage::Dequant { scale } => I8Output::Dequant { scale },
+            };
+            // The source network had at most MAX_LAYERS layers, so this never overflows.
+            let _ = layers.push(Layer {
+                n_in: l.n_in,
+                n_out: l.n_out,
+                relu: l.relu,
+                tensors: Tensors::I8 {
+                    weights: &l.w,
+                    bias: &l.b,
+                    in_zero: l.in_zero,
+                    output,
+                },
+            });
+        }
+        Network {
+            input_scale: self.input.scale,
+            input_zero: self.input.zero,
+            layers,
+        }
+    }
+}
+
+struct NetResult {
+    net: OwnedNet,
+    meta: NetQuant,
+    /// Output tensor of the last requantizing layer (the trunk's feeds the heads).
+    out: TensorQuant,
+    /// f32 outputs of the last layer on the sample (inputs of the networks fed by this one).
+    outputs: Vec<Vec<f32>>,
+}
+
+fn range<'a>(xs: impl IntoIterator<Item = &'a Vec<f32>>) -> (f32, f32) {
+    xs.into_iter()
+        .flatten()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        })
+}
+
+/// Quantize one f32 network against its f32 activations on `inputs`. `input`: the tensor
+/// parameters of its input when another network produces it (heads), else from the inputs' range.
+fn quantize_net(
+    net: &Network<'_>,
+    id: NetId,
+    inputs: &[Vec<f32>],
+    input: Option<TensorQuant>,
+    dequant_last: bool,
+) -> Result<NetResult, QuantizeError> {
+    let input = input.unwrap_or_else(|| {
+        let (lo, hi) = range(inputs);
+        TensorQuant::covering(lo, hi)
+    });
+    let acts: Vec<Vec<Vec<f32>>> = inputs.iter().map(|x| f32_layer_outputs(net, x)).collect();
+    let count = net.layers.len();
+    let mut cur = input;
+    let mut layers = Vec::with_capacity(count);
+    let mut metas = Vec::with_capacity(count);
+    for (li, layer) in net.layers.iter().enumerate() {
+        // The parser guarantees every layer of an F32 bundle has f32 tensors.
+        let Some(l) = F32Layer::of(layer) else {
+            return Err(QuantizeError::NotF32 {
+                precision: Precision::Int8,
+            });
+        };
+        let (lo, hi) = range(acts.iter().map(|a| &a[li]));
+        if !(lo.is_finite() && hi.is_finite()) {
+            return Err(QuantizeError::NonFiniteActivation { net: id, layer: li });
+        }
+        let last = li + 1 == count;
+        let output = (!(last && dequant_last))
+            .then(|| TensorQuant::covering(if l.relu { 0.0 } else { lo }, hi));
+        let qw = quantize_weights(&l, cur, output);
+        let stage = match output {
+            None => {
+                let mut scale = Vec::with_capacity(4 * l.n_out);
+                for (c, sw) in qw.scales.iter().enumerate() {
+                    let s = cur.scale * sw;
+                    if !(s.is_finite() && s > 0.0) {
+                        return Err(QuantizeError::DequantScale {
+                            net: id,
+                            layer: li,
+                            channel: c,
+                        });
+                    }
+                    scale.extend(s.to_le_bytes());
+                }
+                OwnedStage::Dequant { scale }
+            }
+            Some(out) => {
+                let (q, shift) = multipliers(cur, &qw.scales, out, id, li)?;
+                OwnedStage::Requant {
+                    q,
+                    shift,
+                    out_zero: out.zero,
+                }
+            }
+        };
+        let QuantWeights {
+            w,
+            b,
+            scales: w_scales,
+            floored,
+        } = qw;
+        layers.push(OwnedLayer {
+            n_in: layer.n_in,
+            n_out: layer.n_out,
+            relu: layer.relu,
+            w,
+            b,
+            in_zero: cur.zero,
+            stage,
+        });
+        metas.push(LayerQuant {
+            input: cur,
+            w_scales,
+            floored,
+            output,
+            range: (lo, hi),
+        });
+        cur = output.unwrap_or(cur);
+    }
+    let outputs = acts
+        .into_iter()
+        .map(|mut a| a.pop().unwrap_or_default())
+        .collect();
+    Ok(NetResult {
+        net: OwnedNet { input, layers },
+        meta: NetQuant {
+            net: id,
+            layers: metas,
+        },
+        out: cur,
+        outputs,
+    })
+}
+
+/// One layer's int8 weights and i32 bias (bundle bytes) and the weight scale per channel.
+struct QuantWeights {
+    w: Vec<u8>,
+    b: Vec<u8>,
+    scales: Vec<f32>,
+    floored: Vec<usize>,
+}
+
+/// Per-channel symmetric int8 weights and i32 bias at `s_in·s_w,c`.
+///
+/// `s_w,c = max|W_c|/127`, raised where needed so that (a) the requantization multiplier is at
+/// least [`MIN_MULTIPLIER`] (`out` given) and (b) the bias fits the accumulator bound
+/// `n·127·255 + |bias| < 2³¹`. Both only bite on channels whose weights are negligible next to the
+/// output resolution; raising the scale costs at most `s_w/2` per weight, which is then below
+/// `MIN_MULTIPLIER·s_out/s_in`, i.e. far under one output LSB per input LSB.
+fn quantize_weights(
+    l: &F32Layer<'_>,
+    input: TensorQuant,
+    out: Option<TensorQuant>,
+) -> QuantWeights {
+    let mut w = Vec::with_capacity(l.n_in * l.n_out);
+    let mut b = Vec::with_capacity(4 * l.n_out);
+    let mut scales = Vec::with_capacity(l.n_out);
+    let mut floored = Vec::new();
+    // Largest |bias| the parser accepts for this width: n·127·255 + |bias| < 2³¹.
+    let limit = ((1i64 << 31) - 1 - (l.n_in as i64) * 127 * 255) as f64;
+    let s_in = f64::from(input.scale);
+    let f32s = |bytes: &[u8]| -> Vec<f32> {
+        bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    };
+    let weights = f32s(l.w);
+    let bias = f32s(l.b);
+    // Slack so that rounding the raised scale to f32 never lands below the floor.
+    let up = 1.0 + 1e-6;
+    for (c, (row, &bc)) in weights.chunks_exact(l.n_in).zip(&bias).enumerate() {
+        let max_abs = row.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        // An all-zero row is exact at any scale; 1.0 keeps the multiplier ordinary.
+        let natural = if max_abs > 0.0 { max_abs / 127.0 } else { 1.0 };
+        let floor_m = out.map_or(0.0, |o| MIN_MULTIPLIER * f64::from(o.scale) / s_in);
+        let floor_b = f64::from(bc.abs()) / (s_in * limit);
+        let floor = floor_m.max(floor_b) * up;
+        let sw = if f64::from(natural) < floor {
+            floored.push(c);
+            floor as f32
+        } else {
+            natural
+        };
+        scales.push(sw);
+        let sw64 = f64::from(sw);
+        w.extend(row.iter().map(|&v| {
+            let q = (f64::from(v) / sw64).round().clamp(-127.0, 127.0);
+            (q as i8) as u8
+        }));
+        // |bc| / (s_in·sw) <= limit / up by the floor, so this fits the accumulator bound.
+        let bq = (f64::from(bc) / (s_in * sw64)).round();
+        b.extend((bq as i32).to_le_bytes());
+    }
+    QuantWeights {
+        w,
+        b,
+        scales,
+        floored,
+    }
+}
+
+/// Per-channel `(q, shift)` of `s_in·s_w,c / s_out` as bundle bytes.
+fn multipliers(
+    input: TensorQuant,
+    w_scales: &[f32],
+    out: TensorQuant,
+    net: NetId,
+    layer: usize,
+) -> Result<(Vec<u8>, Vec<u8>), QuantizeError> {
+    let mut q = Vec::with_capacity(4 * w_scales.len());
+    let mut shift = Vec::with_capacity(w_scales.len());
+    for (c, &sw) in w_scales.iter().enumerate() {
+        let m = f64::from(input.scale) * f64::from(sw) / f64::from(out.scale);
+        if m >= f64::from(1u32 << 30) {
+            return Err(QuantizeError::MultiplierOverflow {
+                net,
+                layer,
+                channel: c,
+                multiplier: m,
+            });
+        }
+        // m >= MIN_MULTIPLIER (the weight-scale floor), so q > 0 and shift >= -30.
+        let (qm, s) = quantize_multiplier(m);
+        q.extend(qm.to_le_bytes());
+        shift.push(s as u8);
+    }
+    Ok((q, shift))
+}
+
+/// How often an int8 bundle decides as its f32 original on held-out states (Eval-mode `filter`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Agreement {
+    /// States compared.
+    pub states: usize,
+    /// Both intervene or both execute the proposed action (the `k = 1` test).
+    pub same_branch: usize,
+    /// Same `k` from the line search.
+    pub same_k: usize,
+    /// States whose f32 certificate clears the threshold by more than the int8 certificate error
+    /// there, `|Z_f32(a) + δ − thr| > |Z_i8(a) − Z_f32(a)|`: on these the branch cannot differ.
+    pub clear: usize,
+    /// Of the clear states, those whose branch differs anyway (0 unless a decision is inconsistent
+    /// with its certificate).
+    pub clear_but_different: usize,
+    /// Largest `|Z_i8 − Z_f32|` of the proposed action.
+    pub max_dz: f32,
+    /// Largest difference of an executed action component.
+    pub max_da: f32,
+}
+
+/// Compare `int8` against `f32` on `states` held-out states: observations from
+/// [`observation_sample`]`(task, states, seed, ..)`, actions uniform in the bounds from
+/// `ChaCha8Rng::seed_from_u64(seed ^ 0xA11CE)`, both bundles' Eval-mode `filter`.
+///
+/// # Errors
+/// A filter error of either bundle (e.g. wrong dimensions for `task`).
+pub fn agreement(
+    f32: &Bundle<'_>,
+    int8: &Bundle<'_>,
+    task: TaskId,
+    states: usize,
+    seed: u64,
+) -> Result<Agreement, shield_core::FilterError> {
+    let h = f32.header();
+    let (obs, _) = observation_sample(task, states, seed, &h.act_low, &h.act_high);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xA11CE);
+    let mut r = Agreement {
+        states: obs.len(),
+        ..Agreement::default()
+    };
+    for o in &obs {
+        let a: Vec<f32> = h
+            .act_low
+            .iter()
+            .zip(h.act_high.iter())
+            .map(|(&lo, &hi)| lo + (hi - lo) * rng.random::<f32>())
+            .collect();
+        let (zf, zq) = (f32.z_beta(o, &a)?, int8.z_beta(o, &a)?);
+        let df = f32.filter(o, &a, shield_core::Mode::Eval)?;
+        let dq = int8.filter(o, &a, shield_core::Mode::Eval)?;
+        let dz = (zq - zf).abs();
+        let same = df.intervened == dq.intervened;
+        r.same_branch += usize::from(same);
+        r.same_k += usize::from(df.k == dq.k);
+        if (zf + h.margin - h.eval_threshold).abs() > dz {
+            r.clear += 1;
+            r.clear_but_different += usize::from(!same);
+        }
+        r.max_dz = r.max_dz.max(dz);
+        for (x, y) in df.action().iter().zip(dq.action()) {
+            r.max_da = r.max_da.max((x - y).abs());
+        }
+    }
+    Ok(r)
+}
