@@ -698,6 +698,8 @@ pub struct Agreement {
     pub clear_but_different: usize,
     /// Largest `|Z_i8 − Z_f32|` of the proposed action.
     pub max_dz: f32,
+    /// Median and 95th percentile (nearest rank) of `|Z_i8 − Z_f32|`.
+    pub dz_p50_p95: (f32, f32),
     /// Largest difference of an executed action component.
     pub max_da: f32,
 }
@@ -722,6 +724,7 @@ pub fn agreement(
         states: obs.len(),
         ..Agreement::default()
     };
+    let mut dzs = Vec::with_capacity(obs.len());
     for o in &obs {
         let a: Vec<f32> = h
             .act_low
@@ -741,9 +744,16 @@ pub fn agreement(
             r.clear_but_different += usize::from(!same);
         }
         r.max_dz = r.max_dz.max(dz);
+        dzs.push(dz);
         for (x, y) in df.action().iter().zip(dq.action()) {
             r.max_da = r.max_da.max((x - y).abs());
         }
     }
+    dzs.sort_by(f32::total_cmp);
+    let rank = |p: usize| {
+        dzs.get((dzs.len() * p).div_ceil(100).saturating_sub(1))
+            .copied()
+    };
+    r.dz_p50_p95 = (rank(50).unwrap_or(0.0), rank(95).unwrap_or(0.0));
     Ok(r)
 }

@@ -509,13 +509,16 @@ fn int8_within_the_derived_bound_and_decisions_agree() {
     let frac = |k: usize| k as f64 / agree.states as f64;
     println!(
         "{n} states: worst layer error/bound {worst:.3}; certificate error/bound {worst_z:.4}, max |z_i8 - z_f32| {max_dz:.4}; \
-         decisions: same branch {:.4}, same k {:.4}, clear of the threshold by more than |dz| {:.4}, max |action difference| {:.4}",
+         decisions: same branch {:.4}, same k {:.4}, clear of the threshold by more than |dz| {:.4}, |dz| median {:.5} p95 {:.5}, max |action difference| {:.4}",
         frac(agree.same_branch),
         frac(agree.same_k),
         frac(agree.clear),
+        agree.dz_p50_p95.0,
+        agree.dz_p50_p95.1,
         agree.max_da
     );
     assert_eq!(agree.states, n);
+    assert!(agree.dz_p50_p95.0 <= agree.dz_p50_p95.1 && agree.dz_p50_p95.1 <= agree.max_dz);
     assert_eq!(
         agree.max_dz.to_bits(),
         (max_dz as f32).to_bits(),

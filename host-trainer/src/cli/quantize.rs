@@ -77,11 +77,13 @@ pub fn run_quantize(args: &QuantizeArgs) -> Result<()> {
     let pct = |k: usize| 100.0 * k as f64 / a.states as f64;
     println!(
         "int8 vs f32 on {} held-out states (sample seed {held_out}), Eval filter: same branch {:.1} %, same k {:.1} %, \
-         certificate clear of the threshold by more than its int8 error {:.1} %; max |z_i8 - z_f32| {:.4}, max |action diff| {:.4}",
+         certificate clear of the threshold by more than its int8 error {:.1} %; |z_i8 - z_f32| median {:.4}, 95th percentile {:.4}, max {:.4}; max |action diff| {:.4}",
         a.states,
         pct(a.same_branch),
         pct(a.same_k),
         pct(a.clear),
+        a.dz_p50_p95.0,
+        a.dz_p50_p95.1,
         a.max_dz,
         a.max_da
     );
