@@ -92,9 +92,12 @@ impl Bundle<'_> {
         }
     }
 
-    /// Policy pre-tanh means of `net` at the normalised observation (reference kernels).
     /// Policy pre-tanh means of `net` at the normalised observation: reference kernels
     /// (`fast = false`, the spec) or the fast kernels with a block of one (same bits).
+    ///
+    /// Never inlined: its block buffers then occupy the stack only during the call, not for the
+    /// whole of the caller (RAM on the Cortex-M4; a call per policy evaluation costs nothing).
+    #[inline(never)]
     pub(crate) fn policy_means(
         &self,
         net: &Network<'_>,
@@ -107,7 +110,8 @@ impl Bundle<'_> {
         match (self.parts.header.precision, fast) {
             (Precision::F32, false) => copy(&mut out, &f32_net(net, x, None)),
             (_, true) => {
-                let mut xb: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
+                // The input is the observation only: MAX_OBS rows, not MAX_WIDTH.
+                let mut xb = [[0.0f32; 1]; MAX_OBS];
                 for (d, v) in xb.iter_mut().zip(x) {
                     *d = match self.parts.header.precision {
                         Precision::F32 => [*v],
@@ -197,6 +201,14 @@ impl Bundle<'_> {
     }
 
     /// `(μ, raw log σ)` for `acts.len() <= BLOCK` candidates with the blocked kernels.
+    ///
+    /// RAM: two `MAX_WIDTH` block buffers (the trunk's ping-pong, then the trunk output and the
+    /// heads' hidden layer) plus small ones for the action tail and the head outputs. A head of
+    /// three or more layers needs a third wide buffer: it borrows the trunk output's, and the
+    /// trunk is then recomputed for the next head (same bits; the paper's heads have one layer).
+    /// Never inlined, like [`Bundle::policy_means`]: the buffers must not add to the caller's
+    /// frame (the filter calls this for one and for `BLOCK` lanes).
+    #[inline(never)]
     pub(crate) fn drc_block<const B: usize>(
         &self,
         prep: &Prepared,
@@ -210,7 +222,7 @@ impl Bundle<'_> {
         let nb = acts.len().min(B);
         // The block input: the action tail of the first layer's input, per candidate (int8:
         // quantized and centred at the input zero point).
-        let mut x: fmlp::Block<B> = [[0.0; B]; MAX_WIDTH];
+        let mut x = [[0.0f32; B]; MAX_ACT];
         for (j, xj) in x.iter_mut().take(act_dim).enumerate() {
             for (v, a) in xj.iter_mut().zip(acts.iter().take(nb)) {
                 let aj = a.get(j).copied().unwrap_or(0.0);
@@ -227,17 +239,20 @@ impl Bundle<'_> {
         let mode = self.mode();
         let mut t0: fmlp::Block<B> = [[0.0; B]; MAX_WIDTH];
         let mut t1: fmlp::Block<B> = [[0.0; B]; MAX_WIDTH];
-        let in_t0 = block_net(trunk, mode, start, &x, &mut t0, &mut t1, nb);
-        let (t, spare) = if in_t0 {
-            (&t0, &mut t1)
-        } else {
-            (&t1, &mut t0)
-        };
-        // The trunk input buffer and the spare trunk buffer are the heads' scratch (RAM).
+        let mut out = [[0.0f32; B]; MAX_OUT];
+        let mut in_t0 = block_net(trunk, mode, start, &x, &mut t0, &mut t1, nb);
+        let mut kept = true;
         for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
-            let in_spare = block_net(net, mode, BlockStart::Bias, t, spare, &mut x, nb);
-            let res = if in_spare { &*spare } else { &x };
-            for (r, row) in res.iter().take(MAX_OUT).enumerate() {
+            if !kept {
+                in_t0 = block_net(trunk, mode, start, &x, &mut t0, &mut t1, nb);
+            }
+            let (t, spare) = if in_t0 {
+                (&mut t0, &mut t1)
+            } else {
+                (&mut t1, &mut t0)
+            };
+            kept = head_block(net, mode, t, spare, &mut out, nb);
+            for (r, row) in out.iter().enumerate() {
                 for (lane, d) in row.iter().zip(dst.iter_mut()) {
                     if let Some(o) = d.get_mut(r) {
                         *o = *lane;
@@ -246,6 +261,36 @@ impl Bundle<'_> {
             }
         }
     }
+}
+
+/// A DRC head over a block: its input `t` (the trunk output), hidden layers in `spare` (and,
+/// from the third layer on, in `t`), the last layer (at most `MAX_OUT` outputs) in `out`.
+/// Returns whether `t` still holds the trunk output.
+fn head_block<const B: usize>(
+    net: &Network<'_>,
+    mode: Rounding,
+    t: &mut [[f32; B]],
+    spare: &mut [[f32; B]],
+    out: &mut [[f32; B]],
+    lanes: usize,
+) -> bool {
+    let n = net.layers.len();
+    let mut in_t = true;
+    let mut kept = true;
+    for (i, layer) in net.layers.iter().enumerate() {
+        let (src, dst): (&[[f32; B]], &mut [[f32; B]]) = match (in_t, i + 1 == n) {
+            (true, true) => (&*t, &mut *out),
+            (false, true) => (&*spare, &mut *out),
+            (true, false) => (&*t, &mut *spare),
+            (false, false) => {
+                kept = false;
+                (&*spare, &mut *t)
+            }
+        };
+        layer_block(layer, mode, BlockStart::Bias, src, dst, lanes);
+        in_t = !in_t;
+    }
+    kept
 }
 
 /// Quantize one input and centre it at the zero point, as the int8 block kernels take it.
@@ -264,11 +309,12 @@ enum BlockStart<'s> {
 
 /// Blocked forward through all layers of `net` (either precision). Input in `x`; returns `true`
 /// if the output is in `t0`, `false` if in `t1`.
+#[inline(always)]
 fn block_net<const B: usize>(
     net: &Network<'_>,
     mode: Rounding,
     start: BlockStart<'_>,
-    x: &fmlp::Block<B>,
+    x: &[[f32; B]],
     t0: &mut fmlp::Block<B>,
     t1: &mut fmlp::Block<B>,
     lanes: usize,
@@ -277,26 +323,39 @@ fn block_net<const B: usize>(
     for (i, layer) in net.layers.iter().enumerate() {
         let s = if i == 0 { start } else { BlockStart::Bias };
         let (src, dst): (&[[f32; B]], &mut [[f32; B]]) = match (i, in_t0) {
-            (0, _) => (x.as_slice(), t0.as_mut_slice()),
+            (0, _) => (x, t0.as_mut_slice()),
             (_, true) => (t0.as_slice(), t1.as_mut_slice()),
             (_, false) => (t1.as_slice(), t0.as_mut_slice()),
         };
-        if let Some(l) = F32Layer::of(layer) {
-            let fs = match s {
-                BlockStart::F(f) => f,
-                _ => fmlp::Start::Bias,
-            };
-            fmlp::dense_f32_block(&l, fs, src, dst);
-        } else if let Some(l) = I8Layer::of(layer) {
-            let qs = match s {
-                BlockStart::Q(q) => q,
-                _ => qmlp::Start::Bias,
-            };
-            qmlp::dense_i8_block(&l, mode, qs, src, dst, lanes);
-        }
+        layer_block(layer, mode, s, src, dst, lanes);
         in_t0 = i == 0 || !in_t0;
     }
     in_t0
+}
+
+/// One blocked layer of either precision, `src` → `dst`.
+#[inline]
+fn layer_block<const B: usize>(
+    layer: &crate::bundle::Layer<'_>,
+    mode: Rounding,
+    start: BlockStart<'_>,
+    src: &[[f32; B]],
+    dst: &mut [[f32; B]],
+    lanes: usize,
+) {
+    if let Some(l) = F32Layer::of(layer) {
+        let fs = match start {
+            BlockStart::F(f) => f,
+            _ => fmlp::Start::Bias,
+        };
+        fmlp::dense_f32_block(&l, fs, src, dst);
+    } else if let Some(l) = I8Layer::of(layer) {
+        let qs = match start {
+            BlockStart::Q(q) => q,
+            _ => qmlp::Start::Bias,
+        };
+        qmlp::dense_i8_block(&l, mode, qs, src, dst, lanes);
+    }
 }
 
 fn copy(dst: &mut [f32; MAX_OUT], src: &[f32]) {

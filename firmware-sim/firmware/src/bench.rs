@@ -179,6 +179,10 @@ fn seeded_input(
 
 /// Run `job` on `bundle` (`inputs`: the explicit input bytes of an explicit job); `counter()`
 /// returns a running instruction count; `sink` gets each record.
+///
+/// Never inlined, so its locals (the firmware state, one record) are not merged into the
+/// caller's frame (the Cortex-M4 entry point, which lives for the whole run).
+#[inline(never)]
 pub fn run(
     bundle: &Bundle<'_>,
     job: &Job,
@@ -238,18 +242,29 @@ pub fn run(
         let t = counter();
         let cmd = firmware.step(&input, source);
         let insns_step = counter().saturating_sub(t);
-        sink(&Record {
-            index,
-            z_beta,
-            decision,
-            insns_z_beta,
-            insns_filter,
-            insns_main,
-            step_action: cmd.action,
-            step_source: cmd.source,
-            insns_step,
-        });
+        emit(
+            sink,
+            &Record {
+                index,
+                z_beta,
+                decision,
+                insns_z_beta,
+                insns_filter,
+                insns_main,
+                step_action: cmd.action,
+                step_source: cmd.source,
+                insns_step,
+            },
+        );
     }
+}
+
+/// Hand a record to the sink. Never inlined: the sink (on the Cortex-M4, a line formatter with
+/// its own buffers) then gets its own stack frame instead of enlarging `run`'s, which stays
+/// allocated under every filter call.
+#[inline(never)]
+fn emit(sink: &mut dyn FnMut(&Record), record: &Record) {
+    sink(record);
 }
 
 #[cfg(test)]

@@ -103,46 +103,81 @@ pub fn check_slot<'a, T, E>(
     kind: PayloadKind,
     check: &impl Fn(&'a [u8]) -> Result<T, E>,
 ) -> Result<(u32, T), SlotError<E>> {
+    let (sequence, payload) = image_payload(slot, kind)?;
+    let value = check(payload).map_err(SlotError::Payload)?;
+    Ok((sequence, value))
+}
+
+/// The image checks of [`check_slot`]: the update counter and the payload of a valid image of
+/// the expected kind.
+fn image_payload<E>(slot: &[u8], kind: PayloadKind) -> Result<(u32, &[u8]), SlotError<E>> {
     let (header, payload) = image::verify(slot).map_err(SlotError::Image)?;
     if header.kind != kind {
         return Err(SlotError::WrongKind { found: header.kind });
     }
-    let value = check(payload).map_err(SlotError::Payload)?;
-    Ok((header.sequence, value))
+    Ok((header.sequence, payload))
 }
 
 /// Boot from two slots: returns the report and the checked payload of the chosen slot.
+///
+/// Each slot is checked and its payload dropped at once; the chosen slot is then checked again
+/// to produce the payload. The second check costs one more verification at boot, but only one
+/// checked payload (a `Bundle`, ~1.8 kB on the Cortex-M4) is ever on the stack, not three. The
+/// check is deterministic on the same bytes; should the chosen slot fail it anyway (flash
+/// changed underneath), boot stays in safe-stop rather than run something unchecked.
+/// Never inlined, so that stack is released before the caller runs the control loop.
+#[inline(never)]
 pub fn boot<'a, T, E: Copy>(
     slot_a: &'a [u8],
     slot_b: &'a [u8],
     kind: PayloadKind,
     check: impl Fn(&'a [u8]) -> Result<T, E>,
 ) -> (BootReport<E>, Option<T>) {
-    let ra = check_slot(slot_a, kind, &check);
-    let rb = check_slot(slot_b, kind, &check);
-    let (a, b) = (status_of(&ra), status_of(&rb));
-    let (chosen, value) = match (ra, rb) {
-        (Ok((sa, va)), Ok((sb, vb))) => {
-            if sb > sa {
-                (Some(Slot::B), Some(vb))
-            } else {
-                (Some(Slot::A), Some(va))
-            }
+    let a = slot_status(slot_a, kind, &check);
+    let b = slot_status(slot_b, kind, &check);
+    let chosen = match (a, b) {
+        (SlotStatus::Valid { sequence: sa }, SlotStatus::Valid { sequence: sb }) => {
+            Some(if sb > sa { Slot::B } else { Slot::A })
         }
-        (Ok((_, va)), Err(_)) => (Some(Slot::A), Some(va)),
-        (Err(_), Ok((_, vb))) => (Some(Slot::B), Some(vb)),
-        (Err(_), Err(_)) => (None, None),
+        (SlotStatus::Valid { .. }, SlotStatus::Invalid(_)) => Some(Slot::A),
+        (SlotStatus::Invalid(_), SlotStatus::Valid { .. }) => Some(Slot::B),
+        (SlotStatus::Invalid(_), SlotStatus::Invalid(_)) => None,
     };
+    let value = match chosen {
+        Some(Slot::A) => checked_payload(slot_a, kind, &check),
+        Some(Slot::B) => checked_payload(slot_b, kind, &check),
+        None => None,
+    };
+    let chosen = chosen.filter(|_| value.is_some());
     (BootReport { a, b, chosen }, value)
 }
 
-fn status_of<T, E: Copy>(r: &Result<(u32, T), SlotError<E>>) -> SlotStatus<E> {
-    match r {
-        Ok((sequence, _)) => SlotStatus::Valid {
-            sequence: *sequence,
-        },
-        Err(e) => SlotStatus::Invalid(*e),
+/// Check one slot and keep only its status: the checked payload is dropped here, so it never
+/// shares the stack with the one [`boot`] returns (nor is it copied into a `Result<(u32, T), _>`
+/// on top of the check's own result).
+#[inline(never)]
+fn slot_status<'a, T, E: Copy>(
+    slot: &'a [u8],
+    kind: PayloadKind,
+    check: &impl Fn(&'a [u8]) -> Result<T, E>,
+) -> SlotStatus<E> {
+    let checked = image_payload(slot, kind).and_then(|(sequence, payload)| {
+        check(payload).map(|_| sequence).map_err(SlotError::Payload)
+    });
+    match checked {
+        Ok(sequence) => SlotStatus::Valid { sequence },
+        Err(e) => SlotStatus::Invalid(e),
     }
+}
+
+/// The checked payload of the chosen slot (`None` if it fails after all).
+#[inline(never)]
+fn checked_payload<'a, T, E>(
+    slot: &'a [u8],
+    kind: PayloadKind,
+    check: &impl Fn(&'a [u8]) -> Result<T, E>,
+) -> Option<T> {
+    check_slot(slot, kind, check).ok().map(|(_, v)| v)
 }
 
 #[cfg(test)]

@@ -318,7 +318,12 @@ impl<'b, 'a> Firmware<'b, 'a> {
                 faults.insert(kind);
                 self.unusable_response(faults)
             }
-            Ok(obs) => self.usable_step(&obs, main, faults),
+            // The checked observation is read in place from `last_good` (no 256-byte copy on
+            // the stack under the filter's buffers).
+            Ok(()) => match &self.last_good {
+                Some(obs) => self.usable_step(obs, main, faults),
+                None => self.safe_default(faults),
+            },
         };
         self.counters.add(command.faults);
         self.last_command = Some(command.action);
@@ -337,8 +342,9 @@ impl<'b, 'a> Firmware<'b, 'a> {
             })
     }
 
-    /// Usable observation copied into a fixed buffer, or the fault that makes it unusable.
-    fn check_observation(&mut self, input: &StepInput<'_>) -> Result<[f32; MAX_OBS], FaultKind> {
+    /// Check the frame: a usable observation is stored in `last_good`, else the fault that makes
+    /// it unusable.
+    fn check_observation(&mut self, input: &StepInput<'_>) -> Result<(), FaultKind> {
         let frame = input.frame;
         if frame.obs.len() != self.obs_dim {
             return Err(FaultKind::WrongLength);
@@ -372,7 +378,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
             return Err(FaultKind::Stuck);
         }
         self.last_good = Some(obs);
-        Ok(obs)
+        Ok(())
     }
 
     fn safe_default(&self, faults: FaultSet) -> Command {
@@ -387,8 +393,8 @@ impl<'b, 'a> Firmware<'b, 'a> {
     }
 
     fn unusable_response(&self, faults: FaultSet) -> Command {
-        match (self.cfg.unusable, self.last_good) {
-            (Unusable::ShieldOnLastGood, Some(obs)) => self.shield_response(&obs, faults, None),
+        match (self.cfg.unusable, &self.last_good) {
+            (Unusable::ShieldOnLastGood, Some(obs)) => self.shield_response(obs, faults, None),
             _ => self.safe_default(faults),
         }
     }

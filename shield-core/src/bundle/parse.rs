@@ -59,6 +59,7 @@ impl<'a> Bundle<'a> {
     /// One [`crate::BundleError`] variant per failed check, in this order: framing (size, magic,
     /// version, length, CRC), decode, header, then each network (trunk, μ head, log-σ head,
     /// shield, main) layer by layer.
+    #[inline(never)]
     pub fn parse(bytes: &'a [u8]) -> Result<Bundle<'a>, E> {
         let total = bundle_len(bytes)?;
         if total > bytes.len() {
@@ -86,15 +87,22 @@ impl<'a> Bundle<'a> {
             return Err(E::CrcMismatch { stored, computed });
         }
         let body = content.get(PREAMBLE_LEN..).ok_or(E::TooShort { len: 0 })?;
-        let (parts, rest): (BundleParts<'a>, &[u8]) =
-            postcard::take_from_bytes(body).map_err(|e| E::Decode { kind: e.into() })?;
-        if !rest.is_empty() {
-            return Err(E::UnusedBody {
+        // Checked by reference, moved once: each move of the ~1.8 kB parts is a stack copy on
+        // the device, and boot runs this nested in its callers' frames.
+        let decoded: Result<(BundleParts<'a>, &[u8]), postcard::Error> =
+            postcard::take_from_bytes(body);
+        let checked = match &decoded {
+            Err(_) => Ok(()),
+            Ok((_, rest)) if !rest.is_empty() => Err(E::UnusedBody {
                 extra: sat_u32(rest.len()),
-            });
+            }),
+            Ok((parts, _)) => validate(parts),
+        };
+        match (decoded, checked) {
+            (Err(e), _) => Err(E::Decode { kind: e.into() }),
+            (Ok(_), Err(e)) => Err(e),
+            (Ok((parts, _)), Ok(())) => Ok(Bundle { parts, crc: stored }),
         }
-        validate(&parts)?;
-        Ok(Bundle { parts, crc: stored })
     }
 }
 
