@@ -424,12 +424,23 @@ fn input(net: &Network<'_>, x: &[f32]) -> (Vec<i8>, Vec<f64>) {
 
 #[test]
 fn int8_within_the_derived_bound_and_decisions_agree() {
-    let fb = f32_bundle();
-    let q = quantize_bundle(&fb, &opts(1)).unwrap();
-    let (bf, bq) = (
-        Bundle::parse(&fb).unwrap(),
-        Bundle::parse(&q.bytes).unwrap(),
-    );
+    check_bundle("synthetic", &f32_bundle(), &opts(1));
+}
+
+#[test]
+fn shipped_bundle_within_the_derived_bound_and_decisions_agree() {
+    // The committed Cartpole-Move bundle (trained weights, many dead channels with raised scales),
+    // with the CLI's default options.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/cartpole-move.bin");
+    let fb = std::fs::read(path).expect("weights/cartpole-move.bin is committed");
+    check_bundle("shipped cartpole-move", &fb, &QuantizeOptions::default());
+}
+
+/// Quantize `fb`, then on 1000 held-out states check every layer's `E_c`, the certificate bound
+/// and the decision rule of the module docs; print the figures.
+fn check_bundle(name: &str, fb: &[u8], opts: &QuantizeOptions) {
+    let q = quantize_bundle(fb, opts).unwrap();
+    let (bf, bq) = (Bundle::parse(fb).unwrap(), Bundle::parse(&q.bytes).unwrap());
     let h = bf.header().clone();
     let (pf, pq) = (bf.parts(), bq.parts());
     let meta = |id| q.net(id).unwrap();
@@ -508,7 +519,7 @@ fn int8_within_the_derived_bound_and_decisions_agree() {
     let agree = agreement(&bf, &bq, TaskId::CartpoleMove, n, 4242).unwrap();
     let frac = |k: usize| k as f64 / agree.states as f64;
     println!(
-        "{n} states: worst layer error/bound {worst:.3}; certificate error/bound {worst_z:.4}, max |z_i8 - z_f32| {max_dz:.4}; \
+        "{name}, {n} states: worst layer error/bound {worst:.3}; certificate error/bound {worst_z:.4}, max |z_i8 - z_f32| {max_dz:.4}; \
          decisions: same branch {:.4}, same k {:.4}, clear of the threshold by more than |dz| {:.4}, |dz| median {:.5} p95 {:.5}, max |action difference| {:.4}",
         frac(agree.same_branch),
         frac(agree.same_k),
