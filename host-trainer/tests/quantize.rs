@@ -519,7 +519,7 @@ fn check_bundle(name: &str, fb: &[u8], opts: &QuantizeOptions) {
     let agree = agreement(&bf, &bq, TaskId::CartpoleMove, n, 4242).unwrap();
     let frac = |k: usize| k as f64 / agree.states as f64;
     println!(
-        "{name}, {n} states: worst layer error/bound {worst:.3}; certificate error/bound {worst_z:.4}, max |z_i8 - z_f32| {max_dz:.4}; \
+        "{name}, {n} states: worst layer error/bound {worst:.3}; certificate error/bound {worst_z:.2e}, max |z_i8 - z_f32| {max_dz:.4}; \
          decisions: same branch {:.4}, same k {:.4}, clear of the threshold by more than |dz| {:.4}, |dz| median {:.5} p95 {:.5}, max |action difference| {:.4}",
         frac(agree.same_branch),
         frac(agree.same_k),
