@@ -308,7 +308,9 @@ enum BlockStart<'s> {
 }
 
 /// Blocked forward through all layers of `net` (either precision). Input in `x`; returns `true`
-/// if the output is in `t0`, `false` if in `t1`.
+/// if the output is in `t0`, `false` if in `t1`. Always inlined: it is called twice in
+/// `drc_block` (the trunk, and again after a deep head), and as a call the int8 Eval worst
+/// case took 5 % longer on the host.
 #[inline(always)]
 fn block_net<const B: usize>(
     net: &Network<'_>,
