@@ -392,8 +392,21 @@ pub fn write_slots(path: &Path, bundle: &[u8], corrupt_b: bool) -> anyhow::Resul
     std::fs::write(path, flash.bytes()).with_context(|| format!("{}", path.display()))
 }
 
+/// A file in the temp directory for a job called `name`. Names are labels chosen by callers
+/// (a bundle's path, say), so anything but ASCII letters, digits, `.` and `-` becomes `_`: the
+/// result is always one file name, never a path into a directory that does not exist.
 fn tmp_path(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("firmware-sim-m4-{}-{name}", std::process::id()))
+    let file: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '.' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    std::env::temp_dir().join(format!("firmware-sim-m4-{}-{file}", std::process::id()))
 }
 
 /// Run `job` image `kind`/`payload` on the firmware with `bundle` in slot a; returns the records.
@@ -493,5 +506,20 @@ pub fn build_for_measuring(workspace: &Path) -> anyhow::Result<(PathBuf, Option<
             let elf = build(workspace, &["find-panics"])?;
             Ok((elf, Some(why)))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn temp_file_names_never_contain_a_separator() {
+        let p = super::tmp_path("weights/cartpole-move.bin-slots.img");
+        assert_eq!(p.parent(), Some(std::env::temp_dir().as_path()));
+        assert!(p
+            .file_name()
+            .unwrap()
+            .to_str()
+            .unwrap()
+            .ends_with("weights_cartpole-move.bin-slots.img"));
     }
 }
