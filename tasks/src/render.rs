@@ -206,13 +206,7 @@ where
                 });
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .label_font((FONT, 15))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.4))
-            .draw()?;
+        legend_box(&mut chart, SeriesLabelPosition::LowerLeft)?;
     }
     Ok(())
 }
@@ -294,9 +288,21 @@ where
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 22, y)], c.stroke_width(3)));
         endpoints(&mut chart, &path, c)?;
     }
+    legend_box(&mut chart, SeriesLabelPosition::UpperRight)?;
+    Ok(())
+}
+
+/// The legend every picture uses, in one style: labels in a light box at `position`.
+fn legend_box<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Drawn
+where
+    DB::ErrorType: 'static,
+{
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(position)
         .label_font((FONT, 15))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK.mix(0.4))
@@ -449,12 +455,6 @@ where
         chart.draw_series(violations)?;
         endpoints(&mut chart, &path, c)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .label_font((FONT, 15))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .draw()?;
+    legend_box(&mut chart, SeriesLabelPosition::LowerLeft)?;
     Ok(())
 }
