@@ -1,26 +1,9 @@
 //! The int8 exporter on a synthetic f32 bundle (`firmware_sim::synthetic`, cartpole-move shapes,
 //! hidden 64, thresholds at the median certificate so both filter branches occur).
 //!
-//! # The per-layer bound checked here
-//! For an int8 layer with f32 weights `W`, bias `b`, f32 reference input `x`, int8 input `q`
-//! (dequantized `x̂ = s_in·(q − z_in)`) and input error bound `e_j ≥ |x_j − x̂_j|`, the int8
-//! output (dequantized: `s_out·(q_out − z_out)`, or the f32 `acc·s_in·s_w,c` of a final layer) is
-//! within `E_c` of the f32 output `y_c = act(W_c·x + b_c)`:
-//!
-//! ```text
-//! E_c = Σ_j |W_cj|·e_j            input error (act and the int8 clamp are 1-Lipschitz)
-//!     + (s_w,c/2)·Σ_j |x̂_j|       weight rounding: |Ŵ − W| ≤ s_w/2 (also for raised scales)
-//!     + s_in·s_w,c/2              bias rounding
-//!     + s_out                     srdhm + rdbpot each round by ≤ 1/2 LSB (requantizing layers)
-//!     + 2⁻³⁰·A_c                  multiplier: |q − m·2³¹⁻ˢʰⁱᶠᵗ| ≤ 1/2, q ≥ 2³⁰ → relative 2⁻³¹,
-//!                                 doubled for the f32 scale products; A_c ≥ |pre-activation|
-//!     + dist(y_c, [lo_c, hi_c])   saturation at the int8 range (states outside the sample)
-//!     + (n + 4)·2⁻²⁴·A_c          f32 rounding of the reference sum and of `acc as f32 · scale`
-//! ```
-//! with `A_c = Σ_j (|W_cj| + s_w,c)·|x̂_j| + |b_c| + s_in·s_w,c`, starting from the input rounding
-//! `e_j = |x_j − x̂_j| ≤ s_in/2`. Certificate: `|Z_i8 − Z_f32| ≤ max_r (E_μ,r +
-//! |Φ⁻¹(β)|·σ̂_r·e^{E_l,r}·E_l,r) + 10⁻⁴·(1 + |Z_f32|)` (soft clamp and max are 1-Lipschitz,
-//! `|eᵃ − eᵇ| ≤ e^{max(a, b)}·|a − b|`; the last term covers `expf`/`log1pf` in f32).
+//! # The bound
+//! Every layer's `E_c` and the certificate bound are derived in `shield_core::error_bound`
+//! (shared with shield-core's own int8-against-f32 test) and checked on every state.
 //!
 //! # Decisions
 //! Where the f32 certificate of the proposed action is farther than that bound from the
@@ -38,12 +21,12 @@ use host_trainer::quantize::{
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use shield_core::certificate::{combine, soft_clamp};
+use shield_core::certificate::combine;
 use shield_core::fmlp::F32Layer;
 use shield_core::qmlp::{self, I8Layer, Out};
 use shield_core::{
-    encoded_len, write_bundle, Bundle, BundleParts, Header, NetId, Network, Precision, Rounding,
-    Tensors,
+    encoded_len, error_bound, write_bundle, Bundle, BundleParts, Header, NetId, Network, Precision,
+    Rounding, Tensors,
 };
 use tasks::TaskId;
 
@@ -334,7 +317,6 @@ fn check_net(
             .iter()
             .map(|&v| s_in * (f64::from(v) - f64::from(m.input.zero)))
             .collect();
-        let sum_abs: f64 = xhat.iter().map(|v| v.abs()).sum();
         let mut yq = vec![0i8; l.n_out];
         let mut yf = vec![0f32; l.n_out];
         let deq: Vec<f32> = match m.output {
@@ -351,41 +333,19 @@ fn check_net(
         };
         let mut e_out = vec![0.0; l.n_out];
         for c in 0..l.n_out {
-            let row = &w[c * l.n_in..(c + 1) * l.n_in];
-            let sw = f64::from(m.w_scales[c]);
-            let prop: f64 = row
-                .iter()
-                .zip(&e)
-                .map(|(w, ej)| f64::from(w.abs()) * ej)
-                .sum();
-            let a_c: f64 = row
-                .iter()
-                .zip(&xhat)
-                .map(|(w, x)| (f64::from(w.abs()) + sw) * x.abs())
-                .sum::<f64>()
-                + f64::from(b[c].abs())
-                + s_in * sw;
-            let y = f64::from(ys[li][c]);
-            let (lsb, sat) = match m.output {
-                Some(o) => {
-                    let s_out = f64::from(o.scale);
-                    let hi = s_out * (127.0 - f64::from(o.zero));
-                    let lo = if l.relu {
-                        0.0
-                    } else {
-                        s_out * (-128.0 - f64::from(o.zero))
-                    };
-                    (s_out, (y - hi).max(0.0) + (lo - y).max(0.0))
-                }
-                None => (0.0, 0.0),
+            let ch = error_bound::Channel {
+                w: &w[c * l.n_in..(c + 1) * l.n_in],
+                b: b[c],
+                w_scale: m.w_scales[c],
+                in_scale: m.input.scale,
+                output: m.output.map(|o| error_bound::OutputQuant {
+                    scale: o.scale,
+                    zero: i32::from(o.zero),
+                }),
+                relu: l.relu,
             };
-            e_out[c] = prop
-                + 0.5 * sw * sum_abs
-                + 0.5 * s_in * sw
-                + lsb
-                + 2f64.powi(-30) * a_c
-                + sat
-                + (l.n_in as f64 + 4.0) * 2f64.powi(-24) * a_c;
+            let y = f64::from(ys[li][c]);
+            e_out[c] = error_bound::channel(&ch, &xhat, &e, y);
             let err = (f64::from(deq[c]) - y).abs();
             assert!(
                 err <= e_out[c],
@@ -490,13 +450,7 @@ fn check_bundle(name: &str, fb: &[u8], opts: &QuantizeOptions) {
             "the layer-by-layer int8 pass is what the bundle computes"
         );
         let zf = bf.z_beta(o, &a).unwrap();
-        let mut bound = 0.0f64;
-        for r in 0..usize::from(h.rows) {
-            let sigma = f64::from(soft_clamp(ls.out[r], h.log_std_min, h.log_std_max)).exp();
-            let el = ls.err[r];
-            bound = bound.max(mu.err[r] + f64::from(h.phi_inv_beta.abs()) * sigma * el.exp() * el);
-        }
-        bound += 1e-4 * (1.0 + f64::from(zf.abs()));
+        let bound = error_bound::z_beta(&h, &mu.err, &ls.err, &ls.out, zf);
         let dz = f64::from((zq - zf).abs());
         assert!(
             dz <= bound,

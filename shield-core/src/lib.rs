@@ -40,6 +40,7 @@ pub mod bundle;
 pub mod certificate;
 pub mod crc;
 pub mod error;
+pub mod error_bound;
 pub mod filter;
 pub mod fmlp;
 mod forward;

@@ -1,25 +1,8 @@
 //! int8 against f32 on the same generated networks: the error stays within a derived bound.
 //!
-//! # The bound
-//! Per int8 layer, with f32 weights `W`, bias `b`, the f32 reference input `x`, the int8 input
-//! dequantized `x̂ = s_in·(q − z_in)` and a bound `e_j ≥ |x_j − x̂_j|` on the input error, the
-//! dequantized output `ŷ_c` (requantizing layers `s_out·(q_out − z_out)`, the last layer of a head
-//! or policy `acc·s_in·s_w,c`) satisfies `|ŷ_c − y_c| ≤ E_c` with `y_c = act(W_c·x + b_c)`:
-//!
-//! ```text
-//! E_c = Σ_j |W_cj|·e_j               input error (ReLU and clamp are 1-Lipschitz)
-//!     + (s_w,c / 2)·Σ_j |x̂_j|        weight rounding, |W − Ŵ| ≤ s_w/2 per channel
-//!     + s_in·s_w,c / 2               bias rounding
-//!     + s_out                        double rounding ≤ 1 output LSB (requantizing layers)
-//!     + 2⁻³⁰·A_c                     multiplier rounding, q ≥ 2³⁰, A_c ≥ |accumulator| (real)
-//!     + dist(y_c, [lo, hi])          saturation outside the int8 range (0 with calibrated inputs)
-//! ```
-//! starting from `e_j = |x_j − x̂_j|` at the network input (input rounding ≤ s_in/2). For the
-//! certificate, with `E_μ,r` and `E_l,r` from the heads and `σ̂_r` the int8 σ:
-//! `|Z_int8 − Z_f32| ≤ max_r (E_μ,r + |Φ⁻¹(β)|·σ̂_r·e^{E_l,r}·E_l,r) + 10⁻⁴·(1 + |Z|)`
-//! (soft clamp 1-Lipschitz, `|eᵃ − eᵇ| ≤ e^{max(a,b)}·|a − b|`, max over rows 1-Lipschitz; the last
-//! term covers f32 rounding in the reference). Actions: `|Δa_i| ≤ (high_i − low_i)/2·E_m,i`
-//! (tanh is 1-Lipschitz). The test checks every layer's `E_c` and both end results.
+//! The bound is derived in `shield_core::error_bound` (shared with the quantizer's tests): every
+//! layer's `E_c`, the certificate and the actions (`|Δa_i| ≤ (high_i − low_i)/2·E_m,i`, tanh is
+//! 1-Lipschitz) are checked.
 
 #![allow(clippy::too_many_arguments, clippy::needless_range_loop)] // index-heavy maths mirrors the derivation
 
@@ -29,7 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use shield_core::certificate::{combine, squash};
 use shield_core::qmlp::{self, I8Layer, Out};
-use shield_core::{Bundle, NetId, Network, Rounding};
+use shield_core::{error_bound, Bundle, NetId, Network, Rounding};
 use support::{FNet, OwnedNet, Spec, Synth};
 
 struct Run {
@@ -66,7 +49,6 @@ fn run(
             .iter()
             .map(|&v| s_in * (f64::from(v) - z_in))
             .collect();
-        let sum_abs: f64 = xhat.iter().map(|v| v.abs()).sum();
         let mut yq = vec![0i8; l.n_out];
         let mut yf = vec![0f32; l.n_out];
         let deq: Vec<f64> = match m.output {
@@ -83,41 +65,19 @@ fn run(
         };
         let mut e_out = vec![0.0; l.n_out];
         for c in 0..l.n_out {
-            let row = &fl.w[c * fl.n_in..(c + 1) * fl.n_in];
-            let sw = f64::from(m.w_scales[c]);
-            let prop: f64 = row
-                .iter()
-                .zip(&e)
-                .map(|(w, ej)| f64::from(w.abs()) * ej)
-                .sum();
-            let acc_abs: f64 = row
-                .iter()
-                .zip(&xhat)
-                .map(|(w, x)| (f64::from(w.abs()) + sw) * x.abs())
-                .sum::<f64>()
-                + f64::from(fl.b[c].abs())
-                + s_in * sw;
-            let y = f64::from(ys[li][c]);
-            let (requant, sat) = match m.output {
-                Some(o) => {
-                    let s_out = f64::from(o.scale);
-                    let hi = s_out * (127.0 - f64::from(o.zero));
-                    let lo = if fl.relu {
-                        0.0
-                    } else {
-                        s_out * (-128.0 - f64::from(o.zero))
-                    };
-                    (s_out, (y - hi).max(0.0) + (lo - y).max(0.0))
-                }
-                None => (0.0, 0.0),
+            let ch = error_bound::Channel {
+                w: &fl.w[c * fl.n_in..(c + 1) * fl.n_in],
+                b: fl.b[c],
+                w_scale: m.w_scales[c],
+                in_scale: m.input.scale,
+                output: m.output.map(|o| error_bound::OutputQuant {
+                    scale: o.scale,
+                    zero: i32::from(o.zero),
+                }),
+                relu: fl.relu,
             };
-            e_out[c] = prop
-                + 0.5 * sw * sum_abs
-                + 0.5 * s_in * sw
-                + requant
-                + acc_abs * 2f64.powi(-30)
-                + sat
-                + 1e-6 * (1.0 + y.abs()); // f32 scale products and the f32 reference's own rounding
+            let y = f64::from(ys[li][c]);
+            e_out[c] = error_bound::channel(&ch, &xhat, &e, y);
             let err = (deq[c] - y).abs();
             assert!(
                 err <= e_out[c],
@@ -196,15 +156,7 @@ fn check(spec: &Spec, inputs: usize) -> (f64, f64, f64) {
         // The layer-by-layer composition is exactly what the crate computes.
         assert_eq!(combine(&h, &mu_q, &ls_q).to_bits(), zq.to_bits());
         let zf = bf.z_beta(&obs, &act).unwrap();
-        let mut bound = 0.0f64;
-        for r in 0..usize::from(h.rows) {
-            let l = shield_core::certificate::soft_clamp(ls_q[r], h.log_std_min, h.log_std_max);
-            let sigma = f64::from(l).exp();
-            let el = ls.err[r];
-            let e_sigma = (sigma * el.exp() * el).min(f64::from(h.log_std_max).exp() * el);
-            bound = bound.max(mu.err[r] + f64::from(h.phi_inv_beta.abs()) * e_sigma);
-        }
-        bound += 1e-4 * (1.0 + f64::from(zf.abs()));
+        let bound = error_bound::z_beta(&h, &mu.err, &ls.err, &ls_q, zf);
         let dz = f64::from((zq - zf).abs());
         assert!(
             dz <= bound,
