@@ -134,7 +134,7 @@ fn per_update() {
         agent.update_actor_and_shield(&batch, &mut rng, &pool);
     });
     time("multiplier update (own certificates)", 100, &mut || {
-        agent.update_multiplier(&batch, None, &mut rng);
+        agent.update_multiplier(&batch, None, &mut rng, &pool);
     });
 }
 

@@ -213,7 +213,7 @@ impl DrpoAgent {
                 .updates
                 .is_multiple_of(self.cfg.multiplier_every as u64)
         {
-            let (l, mean) = self.update_multiplier(batch, shared, rng);
+            let (l, mean) = self.update_multiplier(batch, shared, rng, pool);
             stats.multiplier_loss = Some(l);
             stats.mean_lambda = Some(mean);
         }
@@ -273,15 +273,16 @@ impl DrpoAgent {
             let (x_next, next_obs, next_h) = (&x_next, &next_obs, &next_h);
             let (o0, o1, oc) = (&mut q_t0, &mut q_t1, &mut tc);
             let [c0, c1] = &mut self.scratch.q_target;
-            let mut jobs: Vec<ScopedJob<'_>> = vec![
-                Box::new(move || o0.copy_from(t0.forward(x_next, c0))),
-                Box::new(move || o1.copy_from(t1.forward(x_next, c1))),
-            ];
+            // The DRC (trunk + two heads, ≈ 2.8× a Q network's MACs) is queued first, so one
+            // thread runs it while the other runs both Q's: 0.93 instead of 1.26 Q-update units.
+            let mut jobs: Vec<ScopedJob<'_>> = Vec::with_capacity(3);
             if cfg.certificate {
                 jobs.push(Box::new(move || {
                     drc_t.forward(&critic_input(next_obs, &next_h.action), oc)
                 }));
             }
+            jobs.push(Box::new(move || o0.copy_from(t0.forward(x_next, c0))));
+            jobs.push(Box::new(move || o1.copy_from(t1.forward(x_next, c1))));
             pool.run(jobs);
         }
 
@@ -330,10 +331,10 @@ impl DrpoAgent {
             let sc = &mut self.scratch;
             let ([c0, c1], [g0, g1], [d0, d1]) = (&mut sc.q, &mut sc.q_grads, &mut sc.q_d);
             let (c, g) = (&mut sc.drc, &mut sc.drc_grads);
-            let mut jobs: Vec<ScopedJob<'_>> = vec![
-                Box::new(move || l0[0] = q_step(q0, o0, x, y_q, lr, clip, (c0, g0, d0))),
-                Box::new(move || l1[0] = q_step(q1, o1, x, y_q, lr, clip, (c1, g1, d1))),
-            ];
+            // DRC first for the same reason as the targets: (DRC ‖ Q1 then Q2) takes 2.8 units
+            // where (Q1 ‖ Q2, then DRC alone) took 3.8. Each job is the same whole-network update
+            // either way, so the numbers do not change.
+            let mut jobs: Vec<ScopedJob<'_>> = Vec::with_capacity(3);
             if certificate {
                 let (drc, opt, out) = (&mut self.drc, &mut self.drc_opt, &mut drc_l);
                 jobs.push(Box::new(move || {
@@ -349,6 +350,12 @@ impl DrpoAgent {
                     opt.step(&mut drc.params_mut(), &g.tensors());
                 }));
             }
+            jobs.push(Box::new(move || {
+                l0[0] = q_step(q0, o0, x, y_q, lr, clip, (c0, g0, d0))
+            }));
+            jobs.push(Box::new(move || {
+                l1[0] = q_step(q1, o1, x, y_q, lr, clip, (c1, g1, d1))
+            }));
             pool.run(jobs);
         }
         UpdateStats {
@@ -545,12 +552,13 @@ impl DrpoAgent {
         batch: &Batch,
         shared: Option<Certificates>,
         rng: &mut Rng,
+        pool: &Pool,
     ) -> (f32, f32) {
         let n = batch.n;
         let obs = Matrix::from_vec(n, self.obs_dim, batch.obs.clone());
         let certs = match shared {
             Some(c) => c,
-            None => self.certificates(&obs, rng),
+            None => self.certificates(&obs, rng, pool),
         };
         let cfg = MultiplierLossConfig {
             lambda_max: self.cfg.lambda_max,
@@ -573,16 +581,23 @@ impl DrpoAgent {
         (loss, mean as f32)
     }
 
-    /// `Z_h = Z_β(s, a_h ~ π_h)` and `Z_π = Z_β(s, a ~ π)` for a batch.
-    fn certificates(&self, obs: &Matrix, rng: &mut Rng) -> Certificates {
-        let mut s = PolicySample::default();
-        let (mut c, mut d1, mut d2) = (DrcCache::default(), Matrix::default(), Matrix::default());
-        self.shield_policy.sample(obs, rng, &mut s);
-        self.drc.forward(&critic_input(obs, &s.action), &mut c);
-        let z_h = z_beta_batch(&c, self.cfg.phi_inv_beta, None, &mut d1, &mut d2);
-        self.actor.sample(obs, rng, &mut s);
-        self.drc.forward(&critic_input(obs, &s.action), &mut c);
-        let z_pi = z_beta_batch(&c, self.cfg.phi_inv_beta, None, &mut d1, &mut d2);
+    /// `Z_h = Z_β(s, a_h ~ π_h)` and `Z_π = Z_β(s, a ~ π)` for a batch, side by side. The noise is
+    /// drawn first, π_h's then π's, the order of two successive `sample` calls.
+    fn certificates(&self, obs: &Matrix, rng: &mut Rng, pool: &Pool) -> Certificates {
+        let len = obs.rows() * self.act_dim;
+        let eps_h: Vec<f32> = (0..len).map(|_| standard_normal(rng)).collect();
+        let eps_pi: Vec<f32> = (0..len).map(|_| standard_normal(rng)).collect();
+        let (drc, phi) = (&self.drc, self.cfg.phi_inv_beta);
+        let z = |policy: &SquashedGaussian, eps: &[f32]| {
+            let mut s = PolicySample::default();
+            let (mut c, mut d1, mut d2) =
+                (DrcCache::default(), Matrix::default(), Matrix::default());
+            policy.sample_with(obs, eps, &mut s);
+            drc.forward(&critic_input(obs, &s.action), &mut c);
+            z_beta_batch(&c, phi, None, &mut d1, &mut d2)
+        };
+        let (shield, actor) = (&self.shield_policy, &self.actor);
+        let (z_h, z_pi) = pool.join(|| z(shield, &eps_h), || z(actor, &eps_pi));
         Certificates { z_h, z_pi }
     }
 
