@@ -14,5 +14,6 @@ pub mod multiplier;
 pub mod nn;
 pub mod plots;
 pub mod quantize;
+pub mod report;
 pub mod rollout;
 pub mod seeds;

@@ -31,6 +31,8 @@ enum Command {
     Export(cli::train::ExportArgs),
     /// Quantize an f32 bundle to int8 (per-channel weights, per-tensor activations).
     Quantize(cli::quantize::QuantizeArgs),
+    /// Summarise a run directory: ER, ECV, CTV, wall time, steps/s at the start and the end.
+    Report(cli::report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +44,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => cli::train::run_eval(&args),
         Command::Export(args) => cli::train::run_export(&args),
         Command::Quantize(args) => cli::quantize::run_quantize(&args),
+        Command::Report(args) => cli::report::run_report(&args),
     };
     cli::exit_code(result)
 }

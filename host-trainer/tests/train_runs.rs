@@ -91,6 +91,15 @@ fn same_seed_same_metrics_and_killed_then_resumed_equals_uninterrupted() {
         TrainConfig::from_toml(&std::fs::read_to_string(a.join("config.toml")).unwrap()).unwrap();
     assert_eq!(cfg.target_entropy, Some(-1.0));
     assert!(a.join("curves.png").exists() && a.join("summary.json").exists());
+    // `host-trainer report` reads the run back: the same rows, the same totals as summary.json
+    let rep = host_trainer::report::report_dir(&a).unwrap();
+    assert_eq!(
+        (rep.episodes, rep.env_steps, rep.ctv, rep.final_eval_er),
+        (3, rows_a[2].env_steps, sa.ctv, sa.final_eval_er)
+    );
+    assert_eq!(rep.eta_s, None, "a finished run has nothing left");
+    let e = host_trainer::report::report_dir(&a.join("missing")).unwrap_err();
+    assert!(format!("{e:#}").contains("is this a run directory?"));
     // a second fresh run into a used directory is refused
     let e = train(tiny(&[]), &a, &TrainOptions::default(), &mut |_, _| {}).unwrap_err();
     assert!(format!("{e:#}").contains("--resume"));

@@ -5,6 +5,7 @@
 use std::process::ExitCode;
 
 pub mod quantize;
+pub mod report;
 pub mod tasks;
 pub mod train;
 
