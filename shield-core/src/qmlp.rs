@@ -2,9 +2,9 @@
 //! activations with a zero point, i32 bias and accumulator, integer requantization.
 //!
 //! [`reference::dense_i8`] is the specification. The fast kernel [`dense_i8_block`] evaluates a
-//! block of candidates: each weight row is dotted with each candidate's contiguous centred input,
-//! a reduction over `j` the compiler vectorises; integer addition is associative and the
-//! accumulator bound checked at parse rules out overflow, so it equals the reference bit for bit.
+//! block of candidates, two channels by `B` candidates of i32 accumulators at a time; integer
+//! addition is associative and the accumulator bound checked at parse rules out overflow, so it
+//! equals the reference bit for bit.
 
 use crate::bundle::parse::{le_f32, le_i32};
 use crate::bundle::{I8Output, Layer, Tensors, MAX_WIDTH};
@@ -214,16 +214,51 @@ pub enum Start<'s> {
     Partial(&'s [i32], usize),
 }
 
-/// Fast int8 kernel for a block of `B` candidates.
+/// The two bit-identical inner loops of [`dense_i8_block`]; each is the faster one on one ISA.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum I8Kernel {
+    /// One i16 row per candidate and a dot product per (channel, candidate), a reduction over
+    /// `j` that x86-64 vectorises (`pmaddwd`): 588 µs for the paper-size worst case, where
+    /// [`I8Kernel::Pairs`] takes 722 µs.
+    Dot,
+    /// Inputs kept `[j][b]`; two channels by `B` candidates of i32 accumulators at a time, each
+    /// weight loaded once per block and each input once per channel pair: on the Cortex-M4 (no
+    /// SMLAD without intrinsics) 2 loads per 4 multiply-accumulates, 2.5 instructions per MAC
+    /// where [`I8Kernel::Dot`] takes about 5 (worst control step 1.26 M → 0.91 M instructions).
+    Pairs,
+}
+
+/// The kernel [`dense_i8_block`] uses on this target.
+#[cfg(target_pointer_width = "64")]
+pub const I8_KERNEL: I8Kernel = I8Kernel::Dot;
+/// The kernel [`dense_i8_block`] uses on this target.
+#[cfg(not(target_pointer_width = "64"))]
+pub const I8_KERNEL: I8Kernel = I8Kernel::Pairs;
+
+/// Fast int8 kernel for a block of `B` candidates ([`I8_KERNEL`] of this target).
 ///
 /// Input `x[j][b]` holds candidate `b`'s centred activation `x_j − in_zero` (an integer in
-/// `[-255, 255]`, stored as f32 in the layout shared with the f32 kernels). It is transposed to
-/// one i16 row per candidate; `Σ w·(x − z)` is an i32 dot product per (channel, candidate), the
-/// bias (or first-layer partial) is added and the same output stage runs. Output `y[c][b]`: requantizing layers write the centred int8
-/// output `q − out_zero` (the next layer's input, whose zero point parse checked equal), the
-/// dequantizing last layer writes the f32 value. Only the first `lanes` candidates get an output
-/// stage (the rest of a partly filled block is left untouched).
+/// `[-255, 255]`, stored as f32 in the layout shared with the f32 kernels). It is converted once
+/// to i16, `Σ w·(x − z)` is accumulated in i32 per (channel, candidate), the bias (or first-layer
+/// partial) is added and the same output stage runs. Output `y[c][b]`: requantizing layers write
+/// the centred int8 output `q − out_zero` (the next layer's input, whose zero point parse checked
+/// equal), the dequantizing last layer writes the f32 value. Only the first `lanes` candidates
+/// get an output stage (the rest of a partly filled block is left untouched).
 pub fn dense_i8_block<const B: usize>(
+    l: &I8Layer<'_>,
+    mode: Rounding,
+    start: Start<'_>,
+    x: &[[f32; B]],
+    y: &mut [[f32; B]],
+    lanes: usize,
+) {
+    dense_i8_block_with(I8_KERNEL, l, mode, start, x, y, lanes);
+}
+
+/// [`dense_i8_block`] with a chosen inner loop (both give the same bits: integer sums are exact
+/// in any order, and the accumulator bound checked at parse rules out overflow).
+pub fn dense_i8_block_with<const B: usize>(
+    kernel: I8Kernel,
     l: &I8Layer<'_>,
     mode: Rounding,
     start: Start<'_>,
@@ -239,9 +274,38 @@ pub fn dense_i8_block<const B: usize>(
         I8Output::Requant { out_zero, .. } => i32::from(*out_zero),
         I8Output::Dequant { .. } => 0,
     };
-    // Transpose the block to one contiguous i16 row per candidate (centred values in
-    // [-255, 255], exact), so each weight row meets each candidate in one dot product that the
-    // compiler vectorises over `j` (integer sums: any order is exact).
+    let lanes = lanes.min(B);
+    let init = |c: usize, bias: i32| match partial {
+        Some(p) => p.get(c).copied().unwrap_or(0),
+        None => bias,
+    };
+    let mut emit = |c: usize, acc: [i32; B]| {
+        let stage = l.channel_stage(c);
+        if let Some(out) = y.get_mut(c) {
+            for (o, a) in out.iter_mut().zip(acc).take(lanes) {
+                *o = match stage.apply(a, l.relu, mode) {
+                    Staged::Int8(v) => (i32::from(v) - out_zero) as f32,
+                    Staged::Float(v) => v,
+                };
+            }
+        }
+    };
+    match kernel {
+        I8Kernel::Dot => acc_dot(l, j0, x, lanes, init, &mut emit),
+        I8Kernel::Pairs => acc_pairs(l, j0, x, init, &mut emit),
+    }
+}
+
+/// [`I8Kernel::Dot`]: transpose the block to one contiguous i16 row per candidate, then one dot
+/// product per (channel, candidate).
+fn acc_dot<const B: usize>(
+    l: &I8Layer<'_>,
+    j0: usize,
+    x: &[[f32; B]],
+    lanes: usize,
+    init: impl Fn(usize, i32) -> i32,
+    emit: &mut impl FnMut(usize, [i32; B]),
+) {
     let n_tail = l.n_in.saturating_sub(j0);
     let mut xt = [[0i16; MAX_WIDTH]; B];
     for (j, xj) in x.iter().take(n_tail).enumerate() {
@@ -251,22 +315,15 @@ pub fn dense_i8_block<const B: usize>(
             }
         }
     }
-    let xt = xt.get(..lanes.min(B)).unwrap_or(&[]);
+    let xt = xt.get(..lanes).unwrap_or(&[]);
     for (c, (row, bias)) in l.rows().enumerate() {
         let row = row.get(j0..).unwrap_or(&[]);
-        let i0 = match partial {
-            Some(p) => p.get(c).copied().unwrap_or(0),
-            None => bias,
-        };
-        let stage = l.channel_stage(c);
-        let Some(out) = y.get_mut(c) else { break };
-        for (o, xb) in out.iter_mut().zip(xt) {
-            let a = i0.wrapping_add(dot(row, xb.get(..n_tail).unwrap_or(xb)));
-            *o = match stage.apply(a, l.relu, mode) {
-                Staged::Int8(v) => (i32::from(v) - out_zero) as f32,
-                Staged::Float(v) => v,
-            };
+        let i0 = init(c, bias);
+        let mut acc = [0i32; B];
+        for (a, xb) in acc.iter_mut().zip(xt) {
+            *a = i0.wrapping_add(dot(row, xb.get(..n_tail).unwrap_or(xb)));
         }
+        emit(c, acc);
     }
 }
 
@@ -276,4 +333,53 @@ fn dot(row: &[u8], x: &[i16]) -> i32 {
     row.iter().zip(x).fold(0i32, |s, (&w, &xj)| {
         s.wrapping_add(i32::from(w as i8) * i32::from(xj))
     })
+}
+
+/// [`I8Kernel::Pairs`]: the block converted once to i16 in its `[j][b]` layout, then two
+/// channels at a time.
+fn acc_pairs<const B: usize>(
+    l: &I8Layer<'_>,
+    j0: usize,
+    x: &[[f32; B]],
+    init: impl Fn(usize, i32) -> i32,
+    emit: &mut impl FnMut(usize, [i32; B]),
+) {
+    let n_tail = l.n_in.saturating_sub(j0);
+    let mut xs = [[0i16; B]; MAX_WIDTH];
+    for (d, xj) in xs.iter_mut().zip(x.iter().take(n_tail)) {
+        for (dv, v) in d.iter_mut().zip(xj) {
+            *dv = *v as i16;
+        }
+    }
+    let xs = xs.get(..n_tail).unwrap_or(&[]);
+    let mut rows = l.rows().enumerate();
+    while let Some((c, (r0, b0))) = rows.next() {
+        let r0 = r0.get(j0..).unwrap_or(&[]);
+        match rows.next() {
+            Some((c1, (r1, b1))) => {
+                let r1 = r1.get(j0..).unwrap_or(&[]);
+                let (mut a0, mut a1) = ([init(c, b0); B], [init(c1, b1); B]);
+                for ((xj, &w0), &w1) in xs.iter().zip(r0).zip(r1) {
+                    let (w0, w1) = (i32::from(w0 as i8), i32::from(w1 as i8));
+                    for ((v0, v1), &xv) in a0.iter_mut().zip(a1.iter_mut()).zip(xj) {
+                        let xv = i32::from(xv);
+                        *v0 = v0.wrapping_add(w0 * xv);
+                        *v1 = v1.wrapping_add(w1 * xv);
+                    }
+                }
+                emit(c, a0);
+                emit(c1, a1);
+            }
+            None => {
+                let mut a0 = [init(c, b0); B];
+                for (xj, &w0) in xs.iter().zip(r0) {
+                    let w0 = i32::from(w0 as i8);
+                    for (v0, &xv) in a0.iter_mut().zip(xj) {
+                        *v0 = v0.wrapping_add(w0 * i32::from(xv));
+                    }
+                }
+                emit(c, a0);
+            }
+        }
+    }
 }

@@ -61,7 +61,7 @@ fn f32_case<const B: usize>(r: &mut ChaCha8Rng) {
     }
 }
 
-fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool) {
+fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool, kernel: qmlp::I8Kernel) {
     let n_in = if extreme {
         MAX_WIDTH
     } else {
@@ -134,12 +134,13 @@ fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool) {
         }
     }
     let mut y = [[0.0f32; B]; MAX_WIDTH];
-    qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, &block, &mut y, B);
+    qmlp::dense_i8_block_with(kernel, &l, mode, qmlp::Start::Bias, &block, &mut y, B);
     let mut yp = [[0.0f32; B]; MAX_WIDTH];
     for (bi, x) in xs.iter().enumerate() {
         let mut partial = vec![0i32; n_out];
         qmlp::reference::partial_i8(&l, &x[..j0], &mut partial);
-        qmlp::dense_i8_block(
+        qmlp::dense_i8_block_with(
+            kernel,
             &l,
             mode,
             qmlp::Start::Partial(&partial, j0),
@@ -161,12 +162,12 @@ fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool) {
             assert_eq!(
                 y[c][bi].to_bits(),
                 want_f[c].to_bits(),
-                "i8 B={B} c={c} extreme={extreme}"
+                "i8 {kernel:?} B={B} c={c} extreme={extreme}"
             );
             assert_eq!(
                 yp[c][bi].to_bits(),
                 want_f[c].to_bits(),
-                "i8 partial B={B} c={c}"
+                "i8 {kernel:?} partial B={B} c={c}"
             );
         }
     }
@@ -182,11 +183,14 @@ proptest! {
         f32_case::<2>(&mut r);
         f32_case::<3>(&mut r);
         f32_case::<4>(&mut r);
-        for extreme in [false, true] {
-            i8_case::<1>(&mut r, extreme);
-            i8_case::<2>(&mut r, extreme);
-            i8_case::<4>(&mut r, extreme);
-            i8_case::<5>(&mut r, extreme);
+        // Both inner loops, whichever this target's `dense_i8_block` uses.
+        for kernel in [qmlp::I8Kernel::Dot, qmlp::I8Kernel::Pairs] {
+            for extreme in [false, true] {
+                i8_case::<1>(&mut r, extreme, kernel);
+                i8_case::<2>(&mut r, extreme, kernel);
+                i8_case::<4>(&mut r, extreme, kernel);
+                i8_case::<5>(&mut r, extreme, kernel);
+            }
         }
     }
 }
