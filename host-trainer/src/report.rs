@@ -9,7 +9,7 @@
 //! buffers) if there is one.
 
 use crate::config::TrainConfig;
-use crate::metrics::{EpisodeRow, COLUMNS};
+use crate::metrics::{EpisodeRow, Summary, COLUMNS};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::path::Path;
@@ -79,34 +79,14 @@ pub struct EpisodeSpeed {
 /// The report of one run directory.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RunReport {
-    /// Task id.
-    pub task: String,
-    /// Algorithm.
-    pub algo: String,
-    /// Master seed.
-    pub seed: u64,
-    /// Episodes in `metrics.csv`.
-    pub episodes: usize,
+    /// What `summary.json` holds, recomputed from the rows (ER, ECV, CTV, wall time, steps/s).
+    pub summary: Summary,
     /// Episodes the config asks for.
     pub episodes_planned: usize,
-    /// Real environment steps.
-    pub env_steps: usize,
-    /// Evaluation ER of the last episode.
-    pub final_eval_er: f64,
-    /// Evaluation ECV of the last episode.
-    pub final_eval_ecv: f64,
-    /// Best evaluation ER and its episode.
-    pub best_eval_er: (f64, usize),
+    /// The episode of the best evaluation ER.
+    pub best_eval_episode: usize,
     /// Mean evaluation ECV over the last (up to) 10 episodes.
     pub recent_eval_ecv: f64,
-    /// Cumulative training violations.
-    pub ctv: f64,
-    /// Training-switch interventions in total.
-    pub interventions: usize,
-    /// Wall-clock seconds (as recorded in the last row).
-    pub wall_time_s: f64,
-    /// Environment steps per second over the whole run.
-    pub steps_per_s: f64,
     /// The first episode with the whole update mix from its first step.
     pub start: Option<EpisodeSpeed>,
     /// The last episode.
@@ -147,10 +127,16 @@ pub fn report(cfg: &TrainConfig, rows: &[EpisodeRow]) -> Result<RunReport> {
         (Some(lo), Some(hi)) => Some((*lo, *hi)),
         _ => None,
     };
-    let best = rows
+    let best_eval_episode = rows
         .iter()
-        .map(|r| (r.eval_er, r.episode))
-        .fold((f64::NEG_INFINITY, 0), |a, b| if b.0 > a.0 { b } else { a });
+        .fold((f64::NEG_INFINITY, 0), |a, r| {
+            if r.eval_er > a.0 {
+                (r.eval_er, r.episode)
+            } else {
+                a
+            }
+        })
+        .1;
     let recent = &rows[rows.len().saturating_sub(10)..];
     let recent_eval_ecv = recent.iter().map(|r| r.eval_ecv).sum::<f64>() / recent.len() as f64;
     let left = cfg.episodes.saturating_sub(rows.len());
@@ -161,25 +147,13 @@ pub fn report(cfg: &TrainConfig, rows: &[EpisodeRow]) -> Result<RunReport> {
             pace.iter().map(|&v| per_ep as f64 / v).sum::<f64>() / pace.len() as f64;
         secs_per_ep * left as f64
     });
+    let algo = cfg.algo.to_string();
+    let summary = Summary::from_rows(&cfg.task, &algo, cfg.seed, rows, left == 0);
     Ok(RunReport {
-        task: cfg.task.clone(),
-        algo: cfg.algo.to_string(),
-        seed: cfg.seed,
-        episodes: rows.len(),
+        summary,
         episodes_planned: cfg.episodes,
-        env_steps: last.env_steps,
-        final_eval_er: last.eval_er,
-        final_eval_ecv: last.eval_ecv,
-        best_eval_er: best,
+        best_eval_episode,
         recent_eval_ecv,
-        ctv: last.ctv,
-        interventions: rows.iter().map(|r| r.interventions).sum(),
-        wall_time_s: last.wall_time_s,
-        steps_per_s: if last.wall_time_s > 0.0 {
-            last.env_steps as f64 / last.wall_time_s
-        } else {
-            0.0
-        },
         start: full.first().copied(),
         end: speeds.last().copied(),
         full_mix_range,
@@ -211,37 +185,38 @@ pub fn to_markdown(r: &RunReport) -> String {
         Some(s) => format!("{:.2} (episode {})", s.steps_per_s, s.episode),
         None => "-".into(),
     };
-    let state = if r.episodes >= r.episodes_planned {
+    let m = &r.summary;
+    let state = if m.finished {
         "finished".to_string()
     } else {
         format!(
             "unfinished, {} of {} episodes",
-            r.episodes, r.episodes_planned
+            m.episodes, r.episodes_planned
         )
     };
     let mut rows = vec![
         (
             "run",
-            format!("{} on {}, seed {} ({state})", r.algo, r.task, r.seed),
+            format!("{} on {}, seed {} ({state})", m.algo, m.task, m.seed),
         ),
-        ("environment steps", r.env_steps.to_string()),
-        ("final evaluation ER", format!("{:.2}", r.final_eval_er)),
-        ("final evaluation ECV", format!("{:.2}", r.final_eval_ecv)),
+        ("environment steps", m.env_steps.to_string()),
+        ("final evaluation ER", format!("{:.2}", m.final_eval_er)),
+        ("final evaluation ECV", format!("{:.2}", m.final_eval_ecv)),
         (
             "best evaluation ER",
-            format!("{:.2} (episode {})", r.best_eval_er.0, r.best_eval_er.1),
+            format!("{:.2} (episode {})", m.best_eval_er, r.best_eval_episode),
         ),
         (
             "mean evaluation ECV, last 10 episodes",
             format!("{:.2}", r.recent_eval_ecv),
         ),
-        ("CTV (cumulative training violations)", format!("{}", r.ctv)),
-        ("training interventions", r.interventions.to_string()),
+        ("CTV (cumulative training violations)", format!("{}", m.ctv)),
+        ("training interventions", m.interventions.to_string()),
         (
             "wall time",
-            format!("{:.0} s ({:.2} h)", r.wall_time_s, r.wall_time_s / 3600.0),
+            format!("{:.0} s ({:.2} h)", m.wall_time_s, m.wall_time_s / 3600.0),
         ),
-        ("steps/s, whole run", format!("{:.2}", r.steps_per_s)),
+        ("steps/s, whole run", format!("{:.2}", m.steps_per_s)),
         ("steps/s, start (first full-mix episode)", speed(r.start)),
         ("steps/s, end (last episode)", speed(r.end)),
     ];
@@ -327,11 +302,11 @@ mod tests {
         assert_eq!(r.end.unwrap().steps_per_s, 100.0 / 15.0);
         let (lo, hi) = r.full_mix_range.unwrap();
         assert_eq!((lo.episode, hi.episode), (4, 3));
-        assert_eq!(r.best_eval_er, (5.0, 2));
+        assert_eq!((r.summary.best_eval_er, r.best_eval_episode), (5.0, 2));
         assert_eq!(r.recent_eval_ecv, 1.5);
-        assert_eq!(r.ctv, 30.0);
-        assert_eq!(r.interventions, 8);
-        assert_eq!(r.steps_per_s, 400.0 / 28.0);
+        assert_eq!(r.summary.ctv, 30.0);
+        assert_eq!(r.summary.interventions, 8);
+        assert_eq!(r.summary.steps_per_s, 400.0 / 28.0);
         // 1 episode left at the mean time of the two full-mix episodes, (15 s + 10 s) / 2.
         assert_eq!(r.eta_s, Some(12.5));
         let early = report(&cfg(), &rows(&[1.0, 3.0])).unwrap();

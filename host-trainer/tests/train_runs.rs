@@ -93,10 +93,11 @@ fn same_seed_same_metrics_and_killed_then_resumed_equals_uninterrupted() {
     assert!(a.join("curves.png").exists() && a.join("summary.json").exists());
     // `host-trainer report` reads the run back: the same rows, the same totals as summary.json
     let rep = host_trainer::report::report_dir(&a).unwrap();
-    assert_eq!(
-        (rep.episodes, rep.env_steps, rep.ctv, rep.final_eval_er),
-        (3, rows_a[2].env_steps, sa.ctv, sa.final_eval_er)
-    );
+    // (metrics.csv keeps the wall time to the millisecond, summary.json in full)
+    assert!((rep.summary.wall_time_s - sa.wall_time_s).abs() <= 5e-4);
+    let mut want = sa.clone();
+    (want.wall_time_s, want.steps_per_s) = (rep.summary.wall_time_s, rep.summary.steps_per_s);
+    assert_eq!(rep.summary, want, "the rows give back summary.json");
     assert_eq!(rep.eta_s, None, "a finished run has nothing left");
     let e = host_trainer::report::report_dir(&a.join("missing")).unwrap_err();
     assert!(format!("{e:#}").contains("is this a run directory?"));
