@@ -100,9 +100,9 @@ pub struct RunReport {
 
 /// Build the report from a run's config and rows.
 pub fn report(cfg: &TrainConfig, rows: &[EpisodeRow]) -> Result<RunReport> {
-    let Some(last) = rows.last() else {
+    if rows.is_empty() {
         bail!("metrics.csv has no episode yet (the first row is written when episode 1 ends)");
-    };
+    }
     let per_ep = cfg.steps_per_episode;
     let mut speeds = Vec::with_capacity(rows.len());
     let mut prev_wall = 0.0;
