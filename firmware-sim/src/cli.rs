@@ -118,6 +118,10 @@ pub struct FlashArgs {
     /// Slot size in bytes for a new image (a multiple of 4096).
     #[arg(long, default_value_t = DEFAULT_SLOT_LEN)]
     pub slot_size: usize,
+    /// Flash the bundle with this safety margin δ (certificate units, ≥ 0): a candidate passes
+    /// only when `z_beta + δ ≤` the threshold. Default: the bundle's own margin.
+    #[arg(long, allow_negative_numbers = true)]
+    pub margin: Option<f32>,
 }
 
 /// `inspect` arguments.
@@ -211,6 +215,9 @@ pub struct DemoArgs {
     /// Do not draw the picture.
     #[arg(long)]
     pub no_png: bool,
+    /// Flash the bundle with this safety margin δ (see `flash --margin`).
+    #[arg(long, allow_negative_numbers = true)]
+    pub margin: Option<f32>,
 }
 
 impl Default for DemoArgs {
@@ -222,6 +229,7 @@ impl Default for DemoArgs {
             seed: 0,
             png: PathBuf::from("episode.png"),
             no_png: false,
+            margin: None,
         }
     }
 }
@@ -290,6 +298,10 @@ fn flash(a: &FlashArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::from(1));
     }
+    let bundle = match a.margin {
+        Some(m) => crate::margin::with_margin(&bundle, m).context("--margin")?,
+        None => bundle,
+    };
     let mut flash = if a.image.exists() {
         Flash::load(&a.image)?
     } else {
@@ -524,6 +536,10 @@ fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
         );
     };
     let bytes = read(&path)?;
+    let bytes = match a.margin {
+        Some(m) => crate::margin::with_margin(&bytes, m).context("--margin")?,
+        None => bytes,
+    };
     let mut flash = Flash::erased(DEFAULT_SLOT_LEN)?;
     let line =
         flash_bundle(&mut flash, &bytes, None).with_context(|| format!("{}", path.display()))?;
@@ -567,8 +583,12 @@ fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
     if !a.no_png {
         picture(task, &runs, &a.png)?;
     }
+    let margin = a
+        .margin
+        .map(|m| format!(", flashed with margin {m}"))
+        .unwrap_or_default();
     println!(
-        "\n{task}, controller {}, {} episodes, bundle {}\n",
+        "\n{task}, controller {}, {} episodes, bundle {}{margin}\n",
         a.controller,
         a.episodes,
         path.display()

@@ -6,6 +6,7 @@
 //! - [`faults`]: the `--faults` spec and fault models; [`controllers`]: the built-in controllers;
 //! - [`cost`]: MACs per step against the 168 MHz budget; [`telemetry`]: the per-step CSV;
 //! - [`m4`]: the host side of the Cortex-M4 build (images for QEMU, records, sizes);
+//! - [`margin`]: the bundle with a deployment safety margin δ;
 //! - [`report`], [`inspect`], [`picture`], [`cli`]: what the user sees.
 //!
 //! The firmware logic itself (image header, boot, control step, fail-safe) is the `no_std` crate
@@ -20,6 +21,7 @@ pub mod faults;
 pub mod flash;
 pub mod inspect;
 pub mod m4;
+pub mod margin;
 pub mod picture;
 pub mod report;
 pub mod sil;

@@ -109,3 +109,25 @@ fn flash_inspect_run_and_their_exit_codes() {
     assert!(text(&o).contains("bundle not found"), "{}", text(&o));
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn flash_with_a_margin_records_it_and_refuses_a_negative_one() {
+    let d = dir().join("margin");
+    std::fs::create_dir_all(&d).unwrap();
+    let bundle = d.join("s.bin");
+    std::fs::write(
+        &bundle,
+        synthetic::bundle(&Synthetic::new(TaskId::CartpoleMove)),
+    )
+    .unwrap();
+    let (b, img) = (bundle.to_str().unwrap(), d.join("f.img"));
+    let img = img.to_str().unwrap();
+    let o = bin(&["flash", "--bundle", b, "--image", img, "--margin", "2.5"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let o = bin(&["inspect", "--image", img]);
+    assert!(text(&o).contains("margin 2.5"), "{}", text(&o));
+    let o = bin(&["flash", "--bundle", b, "--image", img, "--margin", "-1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("must be finite and >= 0"), "{}", text(&o));
+    let _ = std::fs::remove_dir_all(&d);
+}
