@@ -27,15 +27,21 @@ fn text(o: &Output) -> String {
     )
 }
 
-#[test]
-fn flash_inspect_run_and_their_exit_codes() {
-    let d = dir();
+/// A synthetic Cartpole-Move bundle written to `d/s.bin`.
+fn synthetic_bundle_in(d: &std::path::Path) -> PathBuf {
     let bundle = d.join("s.bin");
     std::fs::write(
         &bundle,
         synthetic::bundle(&Synthetic::new(TaskId::CartpoleMove)),
     )
     .unwrap();
+    bundle
+}
+
+#[test]
+fn flash_inspect_run_and_their_exit_codes() {
+    let d = dir();
+    let bundle = synthetic_bundle_in(&d);
     let (b, img) = (bundle.to_str().unwrap(), d.join("f.img"));
     let img = img.to_str().unwrap();
 
@@ -114,12 +120,7 @@ fn flash_inspect_run_and_their_exit_codes() {
 fn flash_with_a_margin_records_it_and_refuses_a_negative_one() {
     let d = dir().join("margin");
     std::fs::create_dir_all(&d).unwrap();
-    let bundle = d.join("s.bin");
-    std::fs::write(
-        &bundle,
-        synthetic::bundle(&Synthetic::new(TaskId::CartpoleMove)),
-    )
-    .unwrap();
+    let bundle = synthetic_bundle_in(&d);
     let (b, img) = (bundle.to_str().unwrap(), d.join("f.img"));
     let img = img.to_str().unwrap();
     let o = bin(&["flash", "--bundle", b, "--image", img, "--margin", "2.5"]);
