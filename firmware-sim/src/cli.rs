@@ -52,6 +52,36 @@ pub enum Command {
     Synth(SynthArgs),
     /// Run the booted bundle on the emulated Cortex-M4 (QEMU): decisions vs host, instructions, sizes.
     M4(M4Args),
+    /// Sweep the safety margin δ: ER, ECV and interventions per controller and δ, in the loop.
+    Margins(MarginsArgs),
+}
+
+/// `margins` arguments.
+#[derive(Args, Debug)]
+pub struct MarginsArgs {
+    /// Bundle to sweep.
+    #[arg(long, default_value = SHIPPED_BUNDLE)]
+    pub bundle: PathBuf,
+    /// Margins δ to flash, comma-separated (certificate units).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,1,2,4,8",
+        allow_negative_numbers = true
+    )]
+    pub margins: Vec<f32>,
+    /// Controllers in front of the shield, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "policy,aggressive")]
+    pub controllers: Vec<ControllerKind>,
+    /// Episodes per cell.
+    #[arg(long, default_value_t = 1)]
+    pub episodes: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `m4` arguments.
@@ -254,6 +284,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Demo(a) => demo(&a),
         Command::Synth(a) => synth(&a),
         Command::M4(a) => m4_cmd(&a),
+        Command::Margins(a) => margins(&a),
     }
 }
 
@@ -523,6 +554,41 @@ fn locate(path: &Path) -> Option<PathBuf> {
     }
     let in_repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path);
     in_repo.exists().then_some(in_repo)
+}
+
+fn margins(a: &MarginsArgs) -> anyhow::Result<ExitCode> {
+    let path =
+        locate(&a.bundle).with_context(|| format!("{}: bundle not found", a.bundle.display()))?;
+    let bytes = read(&path)?;
+    let task = Bundle::parse(&bytes)
+        .map_err(|e| anyhow::anyhow!("{}: not a bundle: {e}", path.display()))?
+        .header()
+        .task
+        .as_str()
+        .parse::<TaskId>()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let sweep = crate::margin::Sweep {
+        task,
+        controllers: a.controllers.clone(),
+        margins: a.margins.clone(),
+        episodes: a.episodes,
+        seed: a.seed,
+    };
+    eprintln!(
+        "{}: {} controllers x ({} margins + no shield), {} episodes each ...",
+        path.display(),
+        sweep.controllers.len(),
+        sweep.margins.len(),
+        sweep.episodes
+    );
+    let points = crate::margin::sweep(&bytes, &sweep)?;
+    if a.json {
+        println!("{}", crate::margin::to_json(&points));
+    } else {
+        println!("{task}, bundle {}\n", path.display());
+        print!("{}", crate::margin::table(&points));
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {

@@ -14,7 +14,13 @@ fn bin(args: &[&str]) -> Output {
 }
 
 fn dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("firmware-sim-cli-{}", std::process::id()));
+    named_dir("main")
+}
+
+/// A scratch directory of its own per test (the tests run in parallel and clean up after
+/// themselves, so they must not share one).
+fn named_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("firmware-sim-cli-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d
 }
@@ -118,8 +124,7 @@ fn flash_inspect_run_and_their_exit_codes() {
 
 #[test]
 fn flash_with_a_margin_records_it_and_refuses_a_negative_one() {
-    let d = dir().join("margin");
-    std::fs::create_dir_all(&d).unwrap();
+    let d = named_dir("margin");
     let bundle = synthetic_bundle_in(&d);
     let (b, img) = (bundle.to_str().unwrap(), d.join("f.img"));
     let img = img.to_str().unwrap();
@@ -128,6 +133,33 @@ fn flash_with_a_margin_records_it_and_refuses_a_negative_one() {
     let o = bin(&["inspect", "--image", img]);
     assert!(text(&o).contains("margin 2.5"), "{}", text(&o));
     let o = bin(&["flash", "--bundle", b, "--image", img, "--margin", "-1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("must be finite and >= 0"), "{}", text(&o));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn margins_sweeps_each_controller_with_a_no_shield_row() {
+    let d = named_dir("sweep");
+    let bundle = synthetic_bundle_in(&d);
+    let b = bundle.to_str().unwrap();
+    let o = bin(&[
+        "margins",
+        "--bundle",
+        b,
+        "--margins",
+        "0,1000000",
+        "--controllers",
+        "zero,aggressive",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let cells = v.as_array().unwrap();
+    assert_eq!(cells.len(), 6);
+    assert!(cells[0]["margin"].is_null() && cells[3]["margin"].is_null());
+    assert_eq!(cells[2]["k_mean"], 0.0);
+    let o = bin(&["margins", "--bundle", b, "--margins", "1,-2"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("must be finite and >= 0"), "{}", text(&o));
     let _ = std::fs::remove_dir_all(&d);
