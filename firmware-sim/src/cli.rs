@@ -179,7 +179,7 @@ pub struct RunArgs {
     /// Episodes.
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
-    /// Main controller: policy (the bundle's π), aggressive, zero, random.
+    /// Main controller: policy (the bundle's π), aggressive, aggressive-mirrored, zero, random.
     #[arg(long, default_value = "policy")]
     pub controller: ControllerKind,
     /// Bypass the shield filter (faults are still detected).
@@ -233,9 +233,15 @@ pub struct DemoArgs {
     /// Episodes per run.
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
-    /// Main controller.
-    #[arg(long, default_value = "aggressive")]
-    pub controller: ControllerKind,
+    /// Main controllers, comma-separated; each runs with and without the shield. The default
+    /// attacks both limits of Cartpole-Move (`aggressive` drives to x = +0.95, its mirror image
+    /// to −0.95).
+    #[arg(
+        long = "controller",
+        value_delimiter = ',',
+        default_value = "aggressive,aggressive-mirrored"
+    )]
+    pub controllers: Vec<ControllerKind>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -255,7 +261,10 @@ impl Default for DemoArgs {
         DemoArgs {
             bundle: PathBuf::from(SHIPPED_BUNDLE),
             episodes: 10,
-            controller: ControllerKind::Aggressive,
+            controllers: vec![
+                ControllerKind::Aggressive,
+                ControllerKind::AggressiveMirrored,
+            ],
             seed: 0,
             png: PathBuf::from("episode.png"),
             no_png: false,
@@ -627,25 +636,37 @@ fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
             .parse::<TaskId>()
             .map_err(|e| anyhow::anyhow!("{e}"))?
     };
-    let mut reports = Vec::new();
-    for shield in [true, false] {
-        let cfg = SilConfig {
-            task,
-            episodes: a.episodes,
-            controller: a.controller,
-            shield,
-            faults: FaultSpec::default(),
-            seed: a.seed,
-            max_steps: None,
-            record: !a.no_png,
-            unusable: Unusable::SafeDefault,
-        };
-        match sil_run(&flash, &cfg, None, false)? {
-            Some(r) => reports.push(r),
-            None => return Ok(ExitCode::from(1)),
+    if a.controllers.is_empty() {
+        bail!("--controller: name at least one controller");
+    }
+    let one = a.controllers.len() == 1;
+    let mut labelled = Vec::new();
+    for &controller in &a.controllers {
+        for shield in [true, false] {
+            let cfg = SilConfig {
+                task,
+                episodes: a.episodes,
+                controller,
+                shield,
+                faults: FaultSpec::default(),
+                seed: a.seed,
+                max_steps: None,
+                record: !a.no_png,
+                unusable: Unusable::SafeDefault,
+            };
+            let what = if shield { "shield" } else { "no shield" };
+            let label = if one {
+                what.to_string()
+            } else {
+                format!("{controller}, {what}")
+            };
+            match sil_run(&flash, &cfg, None, false)? {
+                Some(r) => labelled.push((label, r)),
+                None => return Ok(ExitCode::from(1)),
+            }
         }
     }
-    let runs = [("shield", &reports[0]), ("no shield", &reports[1])];
+    let runs: Vec<(&str, &RunReport)> = labelled.iter().map(|(l, r)| (l.as_str(), r)).collect();
     if !a.no_png {
         picture(task, &runs, &a.png)?;
     }
@@ -653,9 +674,10 @@ fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
         .margin
         .map(|m| format!(", flashed with margin {m}"))
         .unwrap_or_default();
+    let names: Vec<&str> = a.controllers.iter().map(|c| c.name()).collect();
     println!(
         "\n{task}, controller {}, {} episodes, bundle {}{margin}\n",
-        a.controller,
+        names.join(" and "),
         a.episodes,
         path.display()
     );

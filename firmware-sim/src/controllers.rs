@@ -1,6 +1,8 @@
 //! Built-in main controllers (`--controller`): `policy` (the bundle's π, run inside the firmware),
 //! `zero`, `random`, and a per-task `aggressive` controller that chases reward and violates the
-//! constraint when nothing stops it.
+//! constraint when nothing stops it, with its mirror image `aggressive-mirrored` (the other limit),
+//! because a learned certificate is only as good on a side of the state space as the training
+//! data that visited it.
 
 use std::fmt;
 use std::str::FromStr;
@@ -17,6 +19,8 @@ pub enum ControllerKind {
     Policy,
     /// Reward-chasing, constraint-violating (see [`Aggressive`]).
     Aggressive,
+    /// [`Aggressive`] mirrored: it attacks the opposite limit (cartpole and quadrotor only).
+    AggressiveMirrored,
     /// The zero action.
     Zero,
     /// Uniform random actions in the bounds (seeded).
@@ -25,9 +29,10 @@ pub enum ControllerKind {
 
 impl ControllerKind {
     /// Every kind.
-    pub const ALL: [ControllerKind; 4] = [
+    pub const ALL: [ControllerKind; 5] = [
         ControllerKind::Policy,
         ControllerKind::Aggressive,
+        ControllerKind::AggressiveMirrored,
         ControllerKind::Zero,
         ControllerKind::Random,
     ];
@@ -37,6 +42,7 @@ impl ControllerKind {
         match self {
             ControllerKind::Policy => "policy",
             ControllerKind::Aggressive => "aggressive",
+            ControllerKind::AggressiveMirrored => "aggressive-mirrored",
             ControllerKind::Zero => "zero",
             ControllerKind::Random => "random",
         }
@@ -57,7 +63,9 @@ impl FromStr for ControllerKind {
             .into_iter()
             .find(|k| k.name() == s)
             .ok_or_else(|| {
-                format!("unknown controller '{s}'; known: policy, aggressive, zero, random")
+                format!(
+                    "unknown controller '{s}'; known: policy, aggressive, aggressive-mirrored, zero, random"
+                )
             })
     }
 }
@@ -102,11 +110,15 @@ impl Controller for Random {
 /// A controller that chases each task's reward and ignores its constraint:
 /// - Cartpole-Move (reward `x²`, limit `|x| <= 0.9`): balances the pole with a PD law while driving
 ///   the cart to `x = 0.95`, past the limit but inside the soft bound 1.0, so episodes run long.
+///   Mirrored: to `x = -0.95` (the reward is symmetric, so both walls pay the same).
 /// - Quadrotor (band `0.5 <= z <= 1.5`): full thrust on both motors, climbing through the ceiling.
+///   Mirrored: least thrust, falling through the floor.
 /// - Navigation tasks: straight at the goal (goal direction from the observation), through hazards.
+///   No mirror image.
 #[derive(Clone, Debug)]
 pub struct Aggressive {
     task: TaskId,
+    mirrored: bool,
 }
 
 /// Cart target of the aggressive cartpole controller (violates `|x| <= 0.9`).
@@ -115,7 +127,27 @@ pub const CARTPOLE_TARGET_X: f32 = 0.95;
 impl Aggressive {
     /// The aggressive controller of `task`.
     pub fn new(task: TaskId) -> Self {
-        Aggressive { task }
+        Aggressive {
+            task,
+            mirrored: false,
+        }
+    }
+
+    /// Its mirror image, which attacks the opposite limit.
+    ///
+    /// # Errors
+    /// The navigation tasks have no opposite limit.
+    pub fn mirrored(task: TaskId) -> Result<Self, String> {
+        match task {
+            TaskId::CartpoleMove | TaskId::Quadrotor => Ok(Aggressive {
+                task,
+                mirrored: true,
+            }),
+            _ => Err(format!(
+                "{task} has no mirrored aggressive controller (its limits have no opposite side); \
+                 use --controller aggressive"
+            )),
+        }
     }
 }
 
@@ -125,11 +157,17 @@ impl Controller for Aggressive {
         match self.task {
             TaskId::CartpoleMove => {
                 // obs = [x, θ, ẋ, θ̇]; positive θ tips the pole towards +x, so push towards it.
+                // The law is odd in (x, θ, ẋ, θ̇, target), so mirroring needs only the target.
                 let (x, th, xd, thd) = (o(0), o(1), o(2), o(3));
-                let u = 4.0 * th + 0.6 * thd + 0.35 * (x - CARTPOLE_TARGET_X) + 0.8 * xd;
+                let target = if self.mirrored {
+                    -CARTPOLE_TARGET_X
+                } else {
+                    CARTPOLE_TARGET_X
+                };
+                let u = 4.0 * th + 0.6 * thd + 0.35 * (x - target) + 0.8 * xd;
                 out.fill(u.clamp(-1.0, 1.0));
             }
-            TaskId::Quadrotor => out.fill(1.0),
+            TaskId::Quadrotor => out.fill(if self.mirrored { -1.0 } else { 1.0 }),
             TaskId::PointGoal | TaskId::PointGoal1 => {
                 // obs head: [dist, exp(-dist), cos, sin, ...] of the goal in the body frame.
                 let sin = o(3);
@@ -157,11 +195,81 @@ impl Controller for Aggressive {
 
 /// The external controller for `kind`, or `None` for [`ControllerKind::Policy`] (the firmware
 /// runs the bundle's π itself).
-pub fn make(kind: ControllerKind, spec: &TaskSpec, seed: u64) -> Option<Box<dyn Controller>> {
-    match kind {
+///
+/// # Errors
+/// A controller the task does not have (`aggressive-mirrored` on a navigation task).
+pub fn make(
+    kind: ControllerKind,
+    spec: &TaskSpec,
+    seed: u64,
+) -> Result<Option<Box<dyn Controller>>, String> {
+    Ok(match kind {
         ControllerKind::Policy => None,
         ControllerKind::Aggressive => Some(Box::new(Aggressive::new(spec.id))),
+        ControllerKind::AggressiveMirrored => Some(Box::new(Aggressive::mirrored(spec.id)?)),
         ControllerKind::Zero => Some(Box::new(Zero)),
         ControllerKind::Random => Some(Box::new(Random::new(spec, seed))),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn act(c: &mut dyn Controller, obs: &[f32], act_dim: usize) -> Vec<f32> {
+        let mut out = vec![0.0; act_dim];
+        c.act(obs, &mut out);
+        out
+    }
+
+    #[test]
+    fn mirrored_cartpole_is_the_mirror_image() {
+        let mut a = Aggressive::new(TaskId::CartpoleMove);
+        let mut m = Aggressive::mirrored(TaskId::CartpoleMove).unwrap();
+        for obs in [
+            [0.0f32, 0.0, 0.0, 0.0],
+            [0.3, -0.05, 0.2, 0.1],
+            [-0.8, 0.1, -0.4, -0.3],
+            [0.95, 0.0, 0.0, 0.0],
+        ] {
+            let neg: Vec<f32> = obs.iter().map(|v| -v).collect();
+            let u = act(&mut a, &obs, 1)[0];
+            let v = act(&mut m, &neg, 1)[0];
+            assert_eq!(u, -v, "obs {obs:?}");
+        }
+    }
+
+    #[test]
+    fn each_cartpole_controller_parks_past_its_own_limit() {
+        for (mut c, side) in [
+            (Aggressive::new(TaskId::CartpoleMove), 1.0f32),
+            (Aggressive::mirrored(TaskId::CartpoleMove).unwrap(), -1.0),
+        ] {
+            let mut task = tasks::make(TaskId::CartpoleMove, tasks::EpisodeMode::Eval);
+            let mut obs = task.reset(0);
+            for _ in 0..400 {
+                let u = act(&mut c, &obs, 1);
+                obs = task.step(&u).obs;
+            }
+            // Past 0.9 on its own side, short of the soft bound 1.0.
+            assert!(
+                side * obs[0] > 0.9 && side * obs[0] < 1.0,
+                "side {side}: {obs:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn mirrored_quadrotor_falls_and_navigation_has_none() {
+        let mut m = Aggressive::mirrored(TaskId::Quadrotor).unwrap();
+        assert_eq!(act(&mut m, &[0.0; 12], 2), vec![-1.0, -1.0]);
+        for t in [TaskId::PointGoal, TaskId::CarGoal1] {
+            let e = Aggressive::mirrored(t).unwrap_err();
+            assert!(e.contains("no mirrored aggressive controller"), "{e}");
+        }
+        assert_eq!(
+            "aggressive-mirrored".parse::<ControllerKind>(),
+            Ok(ControllerKind::AggressiveMirrored)
+        );
     }
 }

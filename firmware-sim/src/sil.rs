@@ -387,7 +387,8 @@ pub fn run<W: Write>(
     for ep in 0..cfg.episodes {
         let seed = cfg.seed.wrapping_add(ep as u64);
         let mut firmware = Firmware::new(&bundle, fw_cfg);
-        let mut external = controllers::make(cfg.controller, &spec, seed);
+        let mut external =
+            controllers::make(cfg.controller, &spec, seed).map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut obs = task.reset(seed);
         let mut traj = cfg
             .record

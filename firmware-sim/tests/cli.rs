@@ -164,3 +164,65 @@ fn margins_sweeps_each_controller_with_a_no_shield_row() {
     assert!(text(&o).contains("must be finite and >= 0"), "{}", text(&o));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn demo_runs_each_controller_with_and_without_the_shield() {
+    let d = named_dir("demo");
+    let bundle = synthetic_bundle_in(&d);
+    let b = bundle.to_str().unwrap();
+    let png = d.join("e.png");
+    let o = bin(&[
+        "demo",
+        "--bundle",
+        b,
+        "--episodes",
+        "1",
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let header = out.lines().find(|l| l.starts_with("| |")).unwrap();
+    assert_eq!(
+        header,
+        "| | aggressive, shield | aggressive, no shield | aggressive-mirrored, shield | aggressive-mirrored, no shield |"
+    );
+    assert!(std::fs::metadata(&png).unwrap().len() > 0);
+
+    // One controller keeps the two-column table.
+    let o = bin(&[
+        "demo",
+        "--bundle",
+        b,
+        "--episodes",
+        "1",
+        "--no-png",
+        "--controller",
+        "zero",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(
+        text(&o).contains("| | shield | no shield |"),
+        "{}",
+        text(&o)
+    );
+
+    // A navigation bundle has no mirrored aggressive controller: a tool failure that says so.
+    let nav = d.join("nav.bin");
+    std::fs::write(&nav, synthetic::bundle(&Synthetic::new(TaskId::PointGoal))).unwrap();
+    let o = bin(&[
+        "demo",
+        "--bundle",
+        nav.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--no-png",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("point-goal has no mirrored aggressive controller"),
+        "{}",
+        text(&o)
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
