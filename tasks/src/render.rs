@@ -200,13 +200,21 @@ where
                 .enumerate()
                 .map(|(step, s)| (step as f64 * dt, s[index]));
             let s = chart.draw_series(LineSeries::new(series, c.stroke_width(2)))?;
-            if k == 0 {
+            // The episodes' legend goes on the angle panel's lower right (late in an episode,
+            // below θ = 0, where a balanced pole never is); on the position panel the cart
+            // sits near a wall, and a box in a corner hides it.
+            if k == 1 {
                 s.label(legend(label, t)).legend(move |(x, y)| {
                     PathElement::new([(x, y), (x + 22, y)], c.stroke_width(3))
                 });
             }
         }
-        legend_box(&mut chart, SeriesLabelPosition::LowerLeft)?;
+        let position = if k == 0 {
+            SeriesLabelPosition::MiddleRight
+        } else {
+            SeriesLabelPosition::LowerRight
+        };
+        legend_box(&mut chart, position)?;
     }
     Ok(())
 }
