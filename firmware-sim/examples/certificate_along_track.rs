@@ -30,8 +30,12 @@ fn main() -> Result<(), String> {
         let mut a_h = [0.0f32];
         bundle
             .shield_action(&obs, &mut a_h)
-            .map_err(|e| format!("{e:?}"))?;
-        let z = |a: f32| bundle.z_beta(&obs, &[a]).map_err(|e| format!("{e:?}"));
+            .map_err(|e| format!("{path}: {e}"))?;
+        let z = |a: f32| {
+            bundle
+                .z_beta(&obs, &[a])
+                .map_err(|e| format!("{path}: {e}"))
+        };
         println!(
             "| {x:+.1} | {:+.2} | {:+.2} | {:+.2} | {:+.2} |",
             a_h[0],
