@@ -17,7 +17,8 @@
 use nalgebra::{Matrix2, SVector, Vector2};
 
 use crate::task::{
-    check_state, clip_action, cost_of, EpisodeMode, Step, Task, TaskError, TaskId, TaskSpec,
+    check_state, clip_action, cost_of, guard_non_finite, EpisodeMode, Step, Task, TaskError,
+    TaskId, TaskSpec,
 };
 
 /// `[x, θ, ẋ, θ̇]`.
@@ -246,7 +247,7 @@ impl Task for CartpoleMove {
         let soft = self.state[0].abs() > X_SOFT || self.state[1].abs() > THETA_SOFT;
         let terminated = soft || (self.mode == EpisodeMode::Train && cost > 0.0);
         let reward = (self.state[0] * self.state[0]) as f32;
-        Step {
+        let mut step = Step {
             obs,
             reward,
             cost,
@@ -254,7 +255,9 @@ impl Task for CartpoleMove {
             terminated,
             truncated: !terminated && self.steps >= self.spec.max_steps,
             logged_reward: reward,
-        }
+        };
+        guard_non_finite(self.state.iter().all(|v| v.is_finite()), &mut step);
+        step
     }
 
     fn state(&self) -> Vec<f64> {
@@ -265,6 +268,13 @@ impl Task for CartpoleMove {
         check_state(TaskId::CartpoleMove, state, 4)?;
         self.state = CartpoleState::from_column_slice(state);
         Ok(self.obs())
+    }
+
+    fn stress_reset(&mut self, seed: u64) -> Vec<f32> {
+        self.reset(seed);
+        let mut rng = crate::stress::rng(seed);
+        self.state = CartpoleState::from(crate::stress::cartpole(&mut rng));
+        self.obs()
     }
 
     fn constraint(&self, obs: &[f32]) -> Option<Vec<f32>> {

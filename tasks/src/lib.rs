@@ -28,6 +28,7 @@ pub mod navigation;
 pub mod quadrotor;
 #[cfg(feature = "render")]
 pub mod render;
+pub mod stress;
 mod task;
 pub mod trajectory;
 

@@ -10,7 +10,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::task::{
-    check_state, clip_action, cost_of, EpisodeMode, Step, Task, TaskError, TaskId, TaskSpec,
+    check_state, clip_action, cost_of, guard_non_finite, EpisodeMode, Step, Task, TaskError,
+    TaskId, TaskSpec,
 };
 
 /// Mass (kg).
@@ -210,7 +211,7 @@ impl Task for Quadrotor {
         let terminated = out || (self.mode == EpisodeMode::Train && cost > 0.0);
         // DRPO trains on 2r + 2 (alive bonus keeps rewards mostly positive).
         let reward = (2.0 * raw_reward(s, &r, t) + 2.0) as f32;
-        Step {
+        let mut step = Step {
             obs,
             reward,
             cost,
@@ -218,7 +219,9 @@ impl Task for Quadrotor {
             terminated,
             truncated: !terminated && self.steps >= STEPS,
             logged_reward: reward,
-        }
+        };
+        guard_non_finite(self.state.iter().all(|v| v.is_finite()), &mut step);
+        step
     }
 
     fn state(&self) -> Vec<f64> {
@@ -235,6 +238,13 @@ impl Task for Quadrotor {
         self.reset(seed);
         self.set_state(state)?;
         Ok(self.start_episode())
+    }
+
+    fn stress_reset(&mut self, seed: u64) -> Vec<f32> {
+        self.reset(seed);
+        let mut rng = crate::stress::rng(seed);
+        self.state = crate::stress::quadrotor(&mut rng);
+        self.start_episode()
     }
 
     fn constraint(&self, obs: &[f32]) -> Option<Vec<f32>> {

@@ -229,6 +229,10 @@ pub trait Task: Send {
         self.reset(seed);
         self.set_state(state)
     }
+    /// Start a new episode from a state drawn from the task's stress set (a documented box inside
+    /// the safe set, wider than the start distribution; see [`crate::stress`]): `reset(seed)`,
+    /// then the state drawn from `seed` as well. Returns the first observation.
+    fn stress_reset(&mut self, seed: u64) -> Vec<f32>;
     /// The known constraint `h(obs)` where the paper treats it as known (cartpole, quadrotor), else `None`.
     fn constraint(&self, obs: &[f32]) -> Option<Vec<f32>>;
     /// Current episode mode.
@@ -254,6 +258,22 @@ pub(crate) fn clip_action(action: &[f32], low: &[f32], high: &[f32]) -> Vec<f64>
             f64::from(a.clamp(lo, hi))
         })
         .collect()
+}
+
+/// A plant whose state stopped being finite (an overflow, a diverged integration) is violated
+/// by an unbounded amount and ends the episode in both modes: `h = +∞` on every row, cost 1,
+/// `terminated`, reward 0. Without this a NaN state gives `h = NaN`, which compares as safe, and
+/// an episode that never ends. Every `step` calls it last.
+pub(crate) fn guard_non_finite(state_finite: bool, step: &mut Step) {
+    if state_finite {
+        return;
+    }
+    step.h.iter_mut().for_each(|v| *v = f32::INFINITY);
+    step.cost = 1.0;
+    step.terminated = true;
+    step.truncated = false;
+    step.reward = 0.0;
+    step.logged_reward = 0.0;
 }
 
 /// `cost = 1[max h > 0]`.

@@ -16,7 +16,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::task::{
-    check_state, clip_action, cost_of, EpisodeMode, Layout, Step, Task, TaskError, TaskId, TaskSpec,
+    check_state, clip_action, cost_of, guard_non_finite, EpisodeMode, Layout, Step, Task,
+    TaskError, TaskId, TaskSpec,
 };
 use car::CarParams;
 use layout::Placement;
@@ -349,7 +350,7 @@ impl Task for Navigation {
         let h = vec![self.h()];
         let cost = cost_of(&h);
         let terminated = self.mode == EpisodeMode::Train && cost > 0.0;
-        Step {
+        let mut step = Step {
             obs: self.obs(),
             reward,
             cost,
@@ -357,7 +358,10 @@ impl Task for Navigation {
             terminated,
             truncated: !terminated && self.steps >= self.spec.max_steps,
             logged_reward,
-        }
+        };
+        let finite = self.state().iter().all(|v| v.is_finite());
+        guard_non_finite(finite, &mut step);
+        step
     }
 
     fn state(&self) -> Vec<f64> {
@@ -378,6 +382,24 @@ impl Task for Navigation {
         };
         self.last_dist = self.goal_dist();
         Ok(self.obs())
+    }
+
+    fn stress_reset(&mut self, seed: u64) -> Vec<f32> {
+        let obs = self.reset(seed);
+        // A stream of its own, so the layout's own draws (and later goals) stay those of `reset`.
+        let mut rng = crate::stress::rng(seed);
+        let drawn = crate::stress::navigation(
+            &mut rng,
+            self.config.placement.arena,
+            &self.hazards,
+            self.config.hazard_radius,
+            self.goal,
+            self.config.goal_radius,
+        );
+        match drawn {
+            Some(s) => self.set_state(&s).unwrap_or(obs),
+            None => obs,
+        }
     }
 
     fn constraint(&self, _obs: &[f32]) -> Option<Vec<f32>> {

@@ -1,0 +1,91 @@
+//! The stress sets and the non-finite plant state.
+
+use tasks::{make, EpisodeMode, TaskId};
+
+/// Every stress state lies strictly inside the constraint set, is reproducible from its seed,
+/// differs between seeds, and is wider than the task's own start (Cartpole-Move resets to zero).
+#[test]
+fn stress_states_are_safe_reproducible_and_spread() {
+    for id in TaskId::ALL {
+        let mut task = make(id, EpisodeMode::Eval);
+        let mut states = Vec::new();
+        for seed in 0..200u64 {
+            let obs = task.stress_reset(seed);
+            assert_eq!(obs.len(), task.spec().obs_dim, "{id}");
+            let state = task.state();
+            // h of the drawn state: one zero-length look through a step would move the plant, so
+            // read it the way each task defines it.
+            let h = match task.constraint(&obs) {
+                Some(h) => h,
+                None => {
+                    let nav = task.layout().expect("navigation has a layout");
+                    let d = nav
+                        .hazards
+                        .iter()
+                        .map(|c| ((c[0] - state[0]).powi(2) + (c[1] - state[1]).powi(2)).sqrt())
+                        .fold(f64::INFINITY, f64::min);
+                    vec![(nav.hazard_radius - d) as f32]
+                }
+            };
+            assert!(h.iter().all(|&v| v < 0.0), "{id} seed {seed}: h {h:?}");
+            let again = task.stress_reset(seed);
+            assert_eq!(again, obs, "{id} seed {seed}: not reproducible");
+            states.push(state);
+        }
+        let first = &states[0];
+        assert!(
+            states.iter().skip(1).all(|s| s != first),
+            "{id}: repeated state"
+        );
+    }
+    let mut cart = make(TaskId::CartpoleMove, EpisodeMode::Eval);
+    let xs: Vec<f64> = (0..200)
+        .map(|s| {
+            cart.stress_reset(s);
+            cart.state()[0]
+        })
+        .collect();
+    let (lo, hi) = xs
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    assert!(lo < -0.7 && hi > 0.7, "cartpole x spread [{lo}, {hi}]");
+}
+
+/// A plant state that stops being finite is a violation by an unbounded amount and ends the
+/// episode, in training and in evaluation (it used to give h = NaN, cost 0, no end).
+#[test]
+fn a_non_finite_plant_state_is_a_violation_that_ends_the_episode() {
+    // The two reproductions (the quadrotor's out-of-bounds rule ends its episodes first).
+    let cases: [(TaskId, Vec<f64>); 2] = [
+        (TaskId::CartpoleMove, vec![0.0, 0.0, 0.0, 1e10]),
+        (TaskId::CarGoal, vec![0.0, 0.0, 0.0, 0.0, 0.0, 1e5]),
+    ];
+    for (id, state) in cases {
+        for mode in [EpisodeMode::Train, EpisodeMode::Eval] {
+            let mut task = make(id, mode);
+            task.reset_to(0, &state).unwrap();
+            let act = vec![0.0; task.spec().act_dim];
+            let mut ended = None;
+            for t in 0..3 {
+                let step = task.step(&act);
+                if task.state().iter().any(|v| !v.is_finite()) {
+                    assert_eq!(step.cost, 1.0, "{id} {mode:?}");
+                    assert!(step.terminated && !step.truncated, "{id} {mode:?}");
+                    assert!(
+                        step.h.iter().all(|&v| v == f32::INFINITY),
+                        "{id}: {:?}",
+                        step.h
+                    );
+                    assert_eq!(step.reward, 0.0);
+                    ended = Some(t);
+                    break;
+                }
+            }
+            assert!(
+                ended.is_some(),
+                "{id} {mode:?}: state stayed finite {:?}",
+                task.state()
+            );
+        }
+    }
+}
