@@ -47,6 +47,16 @@ impl std::fmt::Display for Algo {
     }
 }
 
+/// How the agent's networks are initialised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Init {
+    /// PyTorch's `nn.Linear` default (uniform `±1/√in`, weights and biases).
+    TorchDefault,
+    /// Xavier-normal weights, zero biases (the authors' agent networks).
+    XavierNormal,
+}
+
 /// The full configuration of one training run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -84,6 +94,8 @@ pub struct TrainConfig {
     pub model_members: usize,
     /// Elite members used for rollouts (5).
     pub model_elites: usize,
+    /// Initialisation of the agent networks (π, π_h, twin Q, DRC, λ); the model keeps PyTorch's.
+    pub init: Init,
 
     // ---- SAC ----
     /// Discount γ for reward and reachability.
@@ -122,7 +134,8 @@ pub struct TrainConfig {
     pub model_refit_period: usize,
     /// Gradient steps per refit.
     pub model_refit_steps: usize,
-    /// Real steps before the first model fit and the first agent update.
+    /// Gradient steps of the FIRST model fit, made when the random warm-up ends (`warmup_steps`);
+    /// rollouts and agent updates start right after it (the authors' `model_initial_steps`).
     pub model_initial_steps: usize,
     /// Model batch size.
     pub model_batch_size: usize,
@@ -137,6 +150,13 @@ pub struct TrainConfig {
     /// Model rollouts act with the training switch (π, replaced by π_h where the certificate
     /// exceeds `train_threshold`) instead of π alone (paper and code: false).
     pub rollout_switch: bool,
+    /// Share of the rollout starts drawn from the task's stress set (`tasks::Task::stress_reset`,
+    /// states spread over the safe set) instead of the real buffer (coverage rollouts; 0: the
+    /// paper's rollouts only). Coverage branches feed the certificate where other controllers go.
+    pub coverage_share: f32,
+    /// Coverage branches take their first this many actions uniformly from the action box (the
+    /// broad proposal), then follow the shield policy π_h (sampled).
+    pub coverage_proposal_steps: usize,
 
     // ---- optimisers ----
     /// Critic (Q and DRC) learning rate at start (cosine schedule).
@@ -216,6 +236,7 @@ impl Default for TrainConfig {
             model_hidden: 200,
             model_members: 7,
             model_elites: 5,
+            init: Init::TorchDefault,
             gamma: 0.99,
             tau: 0.005,
             init_alpha: 1.0,
@@ -229,7 +250,7 @@ impl Default for TrainConfig {
             actor_every: 2,
             multiplier_every: 5,
             real_capacity: 1_000_000,
-            virtual_capacity: 100_000,
+            virtual_capacity: 1_000_000,
             model_refit_period: 250,
             model_refit_steps: 1000,
             model_initial_steps: 2000,
@@ -239,6 +260,8 @@ impl Default for TrainConfig {
             rollout_starts: 100,
             rollout_horizon: 10,
             rollout_switch: false,
+            coverage_share: 0.0,
+            coverage_proposal_steps: 2,
             critic_lr: 3e-4,
             critic_lr_end: 8e-5,
             actor_lr: 1e-4,
@@ -396,6 +419,8 @@ impl TrainConfig {
         let c = self;
         let positive = [
             ("episodes", c.episodes),
+            // learning starts after the warm-up, so at least one real transition precedes it
+            ("warmup_steps", c.warmup_steps),
             ("steps_per_episode", c.steps_per_episode),
             ("hidden", c.hidden),
             ("model_hidden", c.model_hidden),
@@ -419,6 +444,12 @@ impl TrainConfig {
                 "config: model_elites ({}) exceeds model_members ({})",
                 c.model_elites,
                 c.model_members
+            );
+        }
+        if !(0.0..=1.0).contains(&c.coverage_share) {
+            bail!(
+                "config: coverage_share must be in [0, 1], got {}",
+                c.coverage_share
             );
         }
         if !(0.0..=1.0).contains(&c.real_ratio) {

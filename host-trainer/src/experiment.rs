@@ -18,7 +18,7 @@ use crate::metrics::{self, EpisodeRow, Mean, Summary};
 use crate::model::{Ensemble, EnsembleConfig};
 use crate::nn::{flush_denormals, Pool};
 use crate::plots;
-use crate::rollout::{model_data, model_rollout};
+use crate::rollout::{model_data, model_rollout, RolloutPlan};
 use crate::seeds::{Rng, Seeds, Stream};
 use anyhow::{anyhow, bail, Context, Result};
 use rand::Rng as _;
@@ -98,7 +98,7 @@ impl TrainState {
         let seeds = Seeds::new(config.seed);
         let mut init = seeds.rng(Stream::Init);
         let total_steps = config.episodes * config.steps_per_episode;
-        let total_updates = (total_steps.saturating_sub(config.model_initial_steps)
+        let total_updates = (total_steps.saturating_sub(config.warmup_steps)
             * config.critic_updates_per_step) as u64;
         let rows = spec.n_constraints;
         let agent = DrpoAgent::new(
@@ -186,6 +186,9 @@ pub fn train(
     let start = Instant::now();
     let id = task_id(&state.config)?;
     let mut env = tasks::make(id, EpisodeMode::Train);
+    // A second plant for the rollouts' known constraint and stress states, so they never touch
+    // the real episode's state.
+    let mut scratch = tasks::make(id, EpisodeMode::Train);
     let mut done_here = 0usize;
     while state.rows.len() < state.config.episodes {
         if opts.stop_after == Some(done_here) {
@@ -194,6 +197,7 @@ pub fn train(
         let row = run_episode(
             &mut state,
             env.as_mut(),
+            scratch.as_mut(),
             &pool,
             out,
             &opts.source_rev,
@@ -233,6 +237,7 @@ pub fn train(
 fn run_episode(
     state: &mut TrainState,
     env: &mut dyn Task,
+    scratch: &mut dyn Task,
     pool: &Pool,
     out: &Path,
     source_rev: &str,
@@ -240,6 +245,12 @@ fn run_episode(
 ) -> Result<EpisodeRow> {
     let cfg = state.config.clone();
     let spec = env.spec().clone();
+    let plan = RolloutPlan {
+        starts: cfg.rollout_starts,
+        horizon: cfg.rollout_horizon,
+        coverage_share: cfg.coverage_share,
+        proposal_steps: cfg.coverage_proposal_steps,
+    };
     let mut block = Block::default();
     env.set_mode(EpisodeMode::Train);
     let mut obs = env.reset(state.rng_env.random());
@@ -257,14 +268,18 @@ fn run_episode(
             state.agent.act(&obs, &mut state.rng_act)
         };
         let step = env.step(&action);
-        state.real.push(
-            &obs,
-            &action,
-            step.reward,
-            &step.h,
-            &step.obs,
-            step.terminated,
-        );
+        // A plant that stopped being finite is a violation (counted below) but not data: its
+        // h = +inf and non-finite observation would poison every fit and target.
+        if step.obs.iter().chain(&step.h).all(|v| v.is_finite()) {
+            state.real.push(
+                &obs,
+                &action,
+                step.reward,
+                &step.h,
+                &step.obs,
+                step.terminated,
+            );
+        }
         state.env_steps += 1;
         state.ctv += f64::from(step.cost);
         block.cost += f64::from(step.cost);
@@ -276,11 +291,19 @@ fn run_episode(
         } else {
             step.obs
         };
-        if state.env_steps < cfg.model_initial_steps {
+        // Learning starts when the random warm-up ends (the authors' schedule): the first model
+        // fit takes `model_initial_steps` gradient steps, each refit every `model_refit_period`
+        // real steps after it `model_refit_steps`.
+        if state.env_steps < cfg.warmup_steps {
             continue;
         }
-        // model refit every `model_refit_period` steps from `model_initial_steps` on
-        if (state.env_steps - cfg.model_initial_steps).is_multiple_of(cfg.model_refit_period) {
+        let since_warmup = state.env_steps - cfg.warmup_steps;
+        if since_warmup.is_multiple_of(cfg.model_refit_period) {
+            let grad_steps = if since_warmup == 0 {
+                cfg.model_initial_steps
+            } else {
+                cfg.model_refit_steps
+            };
             let (x, y) = model_data(
                 &state.real,
                 spec.act_dim,
@@ -289,18 +312,17 @@ fn run_episode(
             );
             let report = state
                 .model
-                .fit(&x, &y, cfg.model_refit_steps, &mut state.rng_model, pool);
+                .fit(&x, &y, grad_steps, &mut state.rng_model, pool);
             state.last_nll = f64::from(report.last_nll);
         }
         // 2. model rollouts into the virtual buffer
         model_rollout(
             &state.agent,
             &mut state.model,
-            env,
+            scratch,
             &state.real,
             &mut state.virt,
-            cfg.rollout_starts,
-            cfg.rollout_horizon,
+            &plan,
             &mut state.rng_rollout,
         );
         // 3. agent updates on 10% real / 90% virtual batches

@@ -16,4 +16,5 @@ pub mod plots;
 pub mod quantize;
 pub mod report;
 pub mod rollout;
+pub mod scan;
 pub mod seeds;

@@ -33,6 +33,8 @@ enum Command {
     Quantize(cli::quantize::QuantizeArgs),
     /// Summarise a run directory: ER, ECV, CTV, wall time, steps/s at the start and the end.
     Report(cli::report::ReportArgs),
+    /// Where a bundle's certificate says "safe", along each constraint direction of its task.
+    Scan(cli::scan::ScanArgs),
 }
 
 fn main() -> ExitCode {
@@ -45,6 +47,7 @@ fn main() -> ExitCode {
         Command::Export(args) => cli::train::run_export(&args),
         Command::Quantize(args) => cli::quantize::run_quantize(&args),
         Command::Report(args) => cli::report::run_report(&args),
+        Command::Scan(args) => cli::scan::run_scan(&args),
     };
     cli::exit_code(result)
 }

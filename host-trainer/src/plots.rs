@@ -67,3 +67,77 @@ pub fn write_curves(path: &Path, title: &str, rows: &[EpisodeRow]) -> Result<()>
         .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
     Ok(())
 }
+
+/// `scan.png`: one panel per scan line, `Z_β(s, π_h(s))` (blue) and `Z_β(s, π(s))` (grey)
+/// against the scanned coordinate, the certificate's threshold 0 (black) and the constraint
+/// boundary where `max h` crosses 0 (red, vertical).
+pub fn write_scan(path: &Path, title: &str, lines: &[crate::scan::ScanLine]) -> Result<()> {
+    tasks::font::register();
+    let err = |e: &dyn std::fmt::Display| anyhow!("plot {}: {e}", path.display());
+    let n = lines.len().max(1);
+    let root = BitMapBackend::new(path, (520 * n as u32, 450)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let root = root
+        .titled(title, (tasks::font::FAMILY, 20))
+        .map_err(|e| err(&e))?;
+    let panels = root.split_evenly((1, n));
+    for (area, line) in panels.iter().zip(lines) {
+        let xs: Vec<f64> = line.points.iter().map(|p| p.at).collect();
+        let (x0, x1) = (xs[0], xs[xs.len() - 1]);
+        let zs = line
+            .points
+            .iter()
+            .flat_map(|p| std::iter::once(f64::from(p.z_shield)).chain(p.z_main.map(f64::from)));
+        let (mut lo, mut hi) = zs
+            .filter(|z| z.is_finite())
+            .fold((0.0f64, 0.0f64), |(a, b), z| (a.min(z), b.max(z)));
+        if hi - lo < 1e-6 {
+            (lo, hi) = (lo - 1.0, hi + 1.0);
+        }
+        let pad = 0.05 * (hi - lo);
+        let mut chart = ChartBuilder::on(area)
+            .caption(&line.name, (tasks::font::FAMILY, 16))
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x0..x1, (lo - pad)..(hi + pad))
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .y_desc("Z_beta (certificate units)")
+            .draw()
+            .map_err(|e| err(&e))?;
+        chart
+            .draw_series(LineSeries::new(
+                [(x0, 0.0), (x1, 0.0)],
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|e| err(&e))?;
+        for &c in &line.h_crossings {
+            chart
+                .draw_series(LineSeries::new(
+                    [(c, lo - pad), (c, hi + pad)],
+                    RED.stroke_width(2),
+                ))
+                .map_err(|e| err(&e))?;
+        }
+        if line.points.iter().all(|p| p.z_main.is_some()) {
+            chart
+                .draw_series(LineSeries::new(
+                    line.points
+                        .iter()
+                        .map(|p| (p.at, f64::from(p.z_main.unwrap_or(0.0)))),
+                    RGBColor(150, 150, 150).stroke_width(2),
+                ))
+                .map_err(|e| err(&e))?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                line.points.iter().map(|p| (p.at, f64::from(p.z_shield))),
+                BLUE.stroke_width(2),
+            ))
+            .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}

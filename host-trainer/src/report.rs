@@ -4,7 +4,7 @@
 //!
 //! Throughput per episode is `steps_per_episode / Δ wall_time_s` between consecutive rows. The
 //! "start" figure is the first episode that ran the whole update mix from its first step (it
-//! began after `warmup_steps` and `model_initial_steps`), so the random warm-up does not flatter
+//! began after the random warm-up, `warmup_steps`, when learning starts), so the warm-up does not flatter
 //! it; "end" is the last episode. Comparing the two shows a late slow-down (subnormals, growing
 //! buffers) if there is one.
 
@@ -115,7 +115,7 @@ pub fn report(cfg: &TrainConfig, rows: &[EpisodeRow]) -> Result<RunReport> {
             steps_per_s: sps,
         });
     }
-    let mix_from = cfg.warmup_steps.max(cfg.model_initial_steps);
+    let mix_from = cfg.warmup_steps;
     let full: Vec<EpisodeSpeed> = rows
         .iter()
         .zip(&speeds)
@@ -251,8 +251,7 @@ mod tests {
         let mut c = TrainConfig::resolve("quick", "cartpole-move", &[]).unwrap();
         c.episodes = 5;
         c.steps_per_episode = 100;
-        c.warmup_steps = 100;
-        c.model_initial_steps = 200;
+        c.warmup_steps = 200;
         c
     }
 
@@ -294,8 +293,8 @@ mod tests {
 
     #[test]
     fn speeds_start_after_warm_up_and_first_fit_and_eta_uses_the_recent_pace() {
-        // Episodes 1–2 end at 100 / 200 steps (warm-up, first fit); episode 3 is the first
-        // whose block starts at 200 = max(warmup, model_initial).
+        // Episodes 1–2 end at 100 / 200 steps (the warm-up); episode 3 is the first whose block
+        // starts at 200 = warmup_steps, where learning starts.
         let r = report(&cfg(), &rows(&[1.0, 3.0, 13.0, 28.0])).unwrap();
         assert_eq!(r.start.unwrap().episode, 3);
         assert_eq!(r.start.unwrap().steps_per_s, 10.0);

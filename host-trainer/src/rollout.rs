@@ -1,11 +1,20 @@
 //! Model rollouts into the virtual buffer and the data the model is fitted on
-//! (`shared/reference/drpo.md`, "Schedule", step 2).
+//! (the authors' schedule, step 2: "model rollouts"), plus coverage rollouts.
 //!
 //! The ensemble predicts `[Δs, r]`, plus `h(s')` when the task's constraint is not known to the
-//! agent (navigation). Rollouts start from `rollout_starts` real states, step the stochastic main
-//! policy for `rollout_horizon` steps through a random elite per predicted row (the ensemble
-//! draws it from our RNG), and stop a branch at its first violation (the transition is stored as
-//! terminal, as a real training episode would end there).
+//! agent (navigation). The paper's rollouts start from `rollout_starts` real states, step the
+//! stochastic main policy for `rollout_horizon` steps through a random elite per predicted row
+//! (the ensemble draws it from our RNG), and stop a branch at its first violation (the
+//! transition is stored as terminal, as a real training episode would end there).
+//!
+//! **Coverage rollouts** (ours, for the certificate off the policy's path): a share
+//! `coverage_share` of the starts is drawn from the task's stress set instead
+//! (`tasks::Task::stress_reset`: states spread over the safe set), takes its first
+//! `coverage_proposal_steps` actions uniformly from the action box (a broad proposal: where any
+//! controller could push the plant), then follows the shield policy `π_h`. Why `π_h` after the
+//! proposal: the DRC's target already evaluates `a' ~ π_h(s')`, so these branches are exactly
+//! the states from which the certificate must know whether `π_h` can still recover. Only
+//! virtual data: coverage adds no real violation.
 
 use crate::agents::DrpoAgent;
 use crate::buffer::ReplayBuffer;
@@ -44,6 +53,26 @@ pub fn model_data(
     (x, y)
 }
 
+/// How many rollouts, how long, and how many of them cover the stress set.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RolloutPlan {
+    /// Start states per call.
+    pub starts: usize,
+    /// Steps per branch.
+    pub horizon: usize,
+    /// Share of the starts drawn from the stress set (0 with the certificate off).
+    pub coverage_share: f32,
+    /// Proposal (uniform) actions at the start of a coverage branch.
+    pub proposal_steps: usize,
+}
+
+impl RolloutPlan {
+    /// Coverage starts of one call: `round(starts · share)`.
+    pub fn coverage_starts(&self) -> usize {
+        ((self.starts as f32 * self.coverage_share).round() as usize).min(self.starts)
+    }
+}
+
 /// Counters of one rollout call.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RolloutStats {
@@ -51,68 +80,200 @@ pub struct RolloutStats {
     pub transitions: usize,
     /// Branches stopped at a violation.
     pub violations: usize,
+    /// Of `transitions`, those of coverage branches.
+    pub coverage_transitions: usize,
+    /// Of `violations`, those of coverage branches.
+    pub coverage_violations: usize,
 }
 
-/// Run `starts × horizon` model rollouts from real states into `virt`.
+/// One live branch.
+struct Branch {
+    obs: Vec<f32>,
+    /// Steps taken so far.
+    t: usize,
+    /// Started from the stress set.
+    coverage: bool,
+}
+
+/// Run the plan's rollouts from real states (and, for the coverage share, stress-set states
+/// drawn through `task`) into `virt`.
 ///
-/// `task` supplies the known constraint `h(obs)` when the task has one; otherwise `h` is read
-/// from the model's prediction.
-#[allow(clippy::too_many_arguments)]
+/// `task` supplies the known constraint `h(obs)` when the task has one (otherwise `h` is read
+/// from the model's prediction) and the stress states; it is a scratch instance of the plant,
+/// not the one the real episode runs on.
 #[allow(clippy::needless_range_loop)] // indexes several parallel arrays
 pub fn model_rollout(
     agent: &DrpoAgent,
     model: &mut Ensemble,
-    task: &dyn Task,
+    task: &mut dyn Task,
     real: &ReplayBuffer,
     virt: &mut ReplayBuffer,
-    starts: usize,
-    horizon: usize,
+    plan: &RolloutPlan,
     rng: &mut Rng,
 ) -> RolloutStats {
     let mut stats = RolloutStats::default();
-    if real.is_empty() || starts == 0 {
+    if real.is_empty() || plan.starts == 0 {
         return stats;
     }
     let o = real.obs_dim();
     let rows = agent.rows();
-    let learn_h = !task.spec().constraint_known;
-    let mut obs: Vec<Vec<f32>> = (0..starts)
-        .map(|_| real.obs_at(rng.random_range(0..real.len())).to_vec())
+    let spec = task.spec().clone();
+    let learn_h = !spec.constraint_known;
+    let n_cover = if agent.certificate() {
+        plan.coverage_starts()
+    } else {
+        0
+    };
+    let mut branches: Vec<Branch> = (0..plan.starts - n_cover)
+        .map(|_| Branch {
+            obs: real.obs_at(rng.random_range(0..real.len())).to_vec(),
+            t: 0,
+            coverage: false,
+        })
         .collect();
+    for _ in 0..n_cover {
+        let obs = task.stress_reset(rng.random());
+        branches.push(Branch {
+            obs,
+            t: 0,
+            coverage: true,
+        });
+    }
     let mut pred = Prediction::default();
-    for _ in 0..horizon {
-        if obs.is_empty() {
+    for _ in 0..plan.horizon {
+        if branches.is_empty() {
             break;
         }
-        let n = obs.len();
-        let s = Matrix::from_rows(&obs);
-        let a = agent.rollout_actions(&s, rng);
+        let n = branches.len();
+        let s = Matrix::from_rows(&branches.iter().map(|b| b.obs.clone()).collect::<Vec<_>>());
+        let mut a = agent.rollout_actions(&s, rng);
+        let follow_h = branches
+            .iter()
+            .any(|b| b.coverage && b.t >= plan.proposal_steps);
+        let a_h = follow_h.then(|| agent.shield_actions(&s, rng));
+        for (i, b) in branches.iter().enumerate() {
+            if !b.coverage {
+                continue;
+            }
+            if b.t < plan.proposal_steps {
+                for j in 0..spec.act_dim {
+                    let v = rng.random_range(spec.act_low[j]..=spec.act_high[j]);
+                    a.set(i, j, v);
+                }
+            } else if let Some(ah) = &a_h {
+                a.row_mut(i).copy_from_slice(ah.row(i));
+            }
+        }
         let mut x = Matrix::default();
         x.hcat_into(&s, &a);
         model.predict(&x, rng, &mut pred);
         let mut next_branches = Vec::with_capacity(n);
-        for b in 0..n {
-            let p = pred.sample.row(b);
-            let next: Vec<f32> = (0..o).map(|j| obs[b][j] + p[j]).collect();
+        for (i, b) in branches.into_iter().enumerate() {
+            let p = pred.sample.row(i);
+            let next: Vec<f32> = (0..o).map(|j| b.obs[j] + p[j]).collect();
             let reward = p[o];
             let h: Vec<f32> = if learn_h {
                 p[o + 1..o + 1 + rows].to_vec()
             } else {
                 task.constraint(&next).unwrap_or_else(|| vec![0.0; rows])
             };
-            let violated = h.iter().any(|&v| v > 0.0);
-            if !next.iter().all(|v| v.is_finite()) || !reward.is_finite() {
+            if !next.iter().all(|v| v.is_finite())
+                || !reward.is_finite()
+                || !h.iter().all(|v| v.is_finite())
+            {
                 continue; // a diverged prediction is dropped, never stored
             }
-            virt.push(&obs[b], a.row(b), reward, &h, &next, violated);
+            let violated = h.iter().any(|&v| v > 0.0);
+            virt.push(&b.obs, a.row(i), reward, &h, &next, violated);
             stats.transitions += 1;
+            stats.coverage_transitions += usize::from(b.coverage);
             if violated {
                 stats.violations += 1;
+                stats.coverage_violations += usize::from(b.coverage);
             } else {
-                next_branches.push(next);
+                next_branches.push(Branch {
+                    obs: next,
+                    t: b.t + 1,
+                    coverage: b.coverage,
+                });
             }
         }
-        obs = next_branches;
+        branches = next_branches;
     }
     stats
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::TrainConfig;
+    use crate::model::EnsembleConfig;
+    use crate::seeds::{Seeds, Stream};
+    use tasks::{EpisodeMode, TaskId};
+
+    fn setup(certificate: bool) -> (DrpoAgent, Ensemble, ReplayBuffer) {
+        let mut cfg =
+            TrainConfig::resolve("quick", "cartpole-move", &["hidden=16".into()]).unwrap();
+        cfg.certificate = certificate;
+        cfg.shield = certificate;
+        cfg.resolve_derived(1);
+        let mut rng = Seeds::new(0).rng(Stream::Init);
+        let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 100, &mut rng);
+        let model_cfg = EnsembleConfig {
+            members: 2,
+            elites: 2,
+            hidden: 8,
+            ..EnsembleConfig::default()
+        };
+        let model = Ensemble::new(model_cfg, 5, 5, &mut rng);
+        let mut real = ReplayBuffer::new(4, 1, 4, 16);
+        let s = [0.01, 0.0, 0.0, 0.0];
+        real.push(&s, &[0.0], 0.0, &[-0.9, -0.2, -0.9, -0.2], &s, false);
+        (agent, model, real)
+    }
+
+    /// Half the starts come from the stress set (states not in the real buffer), the other half
+    /// from the buffer; the first (proposal) actions stay in the action box; with the
+    /// certificate off (MBPO) there is no coverage.
+    #[test]
+    fn coverage_starts_come_from_the_stress_set_and_only_with_a_certificate() {
+        let plan = RolloutPlan {
+            starts: 8,
+            horizon: 1,
+            coverage_share: 0.5,
+            proposal_steps: 1,
+        };
+        assert_eq!(plan.coverage_starts(), 4);
+        for certificate in [true, false] {
+            let (agent, mut model, real) = setup(certificate);
+            let mut task = tasks::make(TaskId::CartpoleMove, EpisodeMode::Train);
+            let mut virt = ReplayBuffer::new(4, 1, 4, 64);
+            let mut rng = Seeds::new(1).rng(Stream::Rollout);
+            let stats = model_rollout(
+                &agent,
+                &mut model,
+                task.as_mut(),
+                &real,
+                &mut virt,
+                &plan,
+                &mut rng,
+            );
+            let all = virt.all();
+            let from_real = (0..all.n)
+                .filter(|&i| all.obs[4 * i..4 * i + 4] == [0.01, 0.0, 0.0, 0.0])
+                .count();
+            assert!(all.act.iter().all(|a| (-1.0..=1.0).contains(a)));
+            if certificate {
+                assert_eq!(stats.transitions, 8);
+                assert_eq!((from_real, stats.coverage_transitions), (4, 4));
+                // the four stress starts are four different states
+                let mut xs: Vec<f32> = (0..all.n).map(|i| all.obs[4 * i]).collect();
+                xs.sort_by(f32::total_cmp);
+                xs.dedup();
+                assert_eq!(xs.len(), 5, "{xs:?}");
+            } else {
+                assert_eq!((from_real, stats.coverage_transitions), (8, 0));
+            }
+        }
+    }
 }

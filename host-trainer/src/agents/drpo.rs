@@ -17,7 +17,7 @@
 
 use crate::agents::sac::{critic_input, q_network, PolicySample, SquashedGaussian};
 use crate::buffer::Batch;
-use crate::config::TrainConfig;
+use crate::config::{Init, TrainConfig};
 use crate::drc::{
     drc_loss, reachability_target, scale_constraint, target_sample, z_beta_batch, Drc, DrcCache,
     DrcGrads,
@@ -131,7 +131,19 @@ impl DrpoAgent {
             cfg.log_std_max,
             rng,
         );
-        let multiplier = Multiplier::new(obs_dim, h, cfg.lambda_max, rng);
+        let mut multiplier = Multiplier::new(obs_dim, h, cfg.lambda_max, rng);
+        let (mut actor, mut q, mut drc) = (actor, q, drc);
+        if cfg.init == Init::XavierNormal {
+            // Redrawn after the default draws, so the stream stays one fixed sequence.
+            actor.net.reinit_xavier_normal(rng);
+            for net in &mut q {
+                net.reinit_xavier_normal(rng);
+            }
+            for net in [&mut drc.trunk, &mut drc.mu_head, &mut drc.log_std_head] {
+                net.reinit_xavier_normal(rng);
+            }
+            multiplier.net.reinit_xavier_normal(rng);
+        }
         let critic = AdamConfig::new(cfg.critic_lr, cfg.weight_decay);
         let actor_cfg = AdamConfig::new(cfg.actor_lr, cfg.weight_decay);
         let actor_updates = total_updates / cfg.actor_every as u64;
@@ -639,6 +651,14 @@ impl DrpoAgent {
         s.action
     }
 
+    /// Actions of the shield policy for a batch, sampled `a_h ~ π_h(s)` (what the DRC's Bellman
+    /// target assumes after each state, eq. 5 with `a' ~ π_h`); coverage rollouts follow it.
+    pub fn shield_actions(&self, obs: &Matrix, rng: &mut Rng) -> Matrix {
+        let mut s = PolicySample::default();
+        self.shield_policy.sample(obs, rng, &mut s);
+        s.action
+    }
+
     /// `Z_β(s, a)` per row of the batch (max over constraint rows).
     pub fn z_beta(&self, obs: &Matrix, act: &Matrix) -> Vec<f32> {
         let (mut c, mut d1, mut d2) = (DrcCache::default(), Matrix::default(), Matrix::default());
@@ -869,5 +889,37 @@ mod tests {
     fn shield_policy_starts_as_a_copy_of_the_actor() {
         let (a, _) = tiny(true);
         assert_eq!(a.shield_policy, a.actor);
+    }
+
+    /// `init = "xavier-normal"`: every agent layer has zero biases and weights of spread
+    /// √(2/(in+out)); the shield policy is still a copy of the actor.
+    #[test]
+    fn xavier_init_zeroes_biases_and_scales_weights() {
+        let cfg = TrainConfig::resolve(
+            "quick",
+            "cartpole-move",
+            &["hidden=64".into(), "init=\"xavier-normal\"".into()],
+        )
+        .unwrap();
+        let mut rng = Seeds::new(0).rng(Stream::Init);
+        let a = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 100, &mut rng);
+        assert_eq!(a.shield_policy, a.actor);
+        let nets = [
+            &a.actor.net,
+            &a.q[0],
+            &a.q[1],
+            &a.drc.trunk,
+            &a.multiplier.net,
+        ];
+        for net in nets {
+            for l in &net.layers {
+                assert!(l.b.iter().all(|&b| b == 0.0));
+            }
+            let l = &net.layers[1]; // 64 × 64: 4096 draws
+            let w = l.w.as_slice();
+            let var = w.iter().map(|v| v * v).sum::<f32>() / w.len() as f32;
+            let want = 2.0 / (l.inputs() + l.outputs()) as f32;
+            assert!((var / want - 1.0).abs() < 0.1, "variance {var} vs {want}");
+        }
     }
 }

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 pub mod quantize;
 pub mod report;
+pub mod scan;
 pub mod tasks;
 pub mod train;
 

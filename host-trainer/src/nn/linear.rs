@@ -54,6 +54,19 @@ impl Linear {
         }
     }
 
+    /// Xavier-normal (Glorot) weights, `N(0, 2/(in+out))`, and zero bias (the authors' agent
+    /// networks), weights drawn in row-major order.
+    pub fn xavier_normal<R: Rng + ?Sized>(inputs: usize, outputs: usize, rng: &mut R) -> Self {
+        let std = (2.0 / (inputs + outputs).max(1) as f32).sqrt();
+        let w: Vec<f32> = (0..inputs * outputs)
+            .map(|_| std * super::standard_normal(rng))
+            .collect();
+        Linear {
+            w: Matrix::from_vec(outputs, inputs, w),
+            b: vec![0.0; outputs],
+        }
+    }
+
     /// Input width.
     pub fn inputs(&self) -> usize {
         self.w.cols()

@@ -65,6 +65,14 @@ impl Mlp {
         }
     }
 
+    /// Redraw every layer Xavier-normal with zero biases ([`Linear::xavier_normal`]), layer by
+    /// layer, input first.
+    pub fn reinit_xavier_normal<R: Rng + ?Sized>(&mut self, rng: &mut R) {
+        for l in &mut self.layers {
+            *l = Linear::xavier_normal(l.inputs(), l.outputs(), rng);
+        }
+    }
+
     /// Input width.
     pub fn inputs(&self) -> usize {
         self.layers[0].inputs()
