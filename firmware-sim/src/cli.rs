@@ -1,12 +1,15 @@
-//! The `firmware-sim` command line: `flash`, `inspect`, `run`, and `demo` (the default with no
-//! arguments: flash the shipped Cartpole-Move bundle and run it with and without the shield).
+//! The `firmware-sim` command line: `flash`, `inspect`, `run`, `certify`, and `demo` (the default
+//! with no arguments: flash the shipped Cartpole-Move bundle and run it with and without the
+//! shield).
 //!
 //! Exit codes (ripgrep's convention): 0 ok; 1 the tool ran but the check failed (a bad bundle or
-//! image in `inspect`, a refused bundle in `flash`, safe-stop at boot in `run`); 2 tool failure.
+//! image in `inspect`, a refused bundle in `flash`, safe-stop at boot in `run`, a bundle that
+//! does not certify); 2 tool failure.
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::{bail, Context as _};
 use clap::{Args, Parser, Subcommand};
@@ -16,11 +19,13 @@ use shield_firmware::control::Unusable;
 use shield_firmware::image::PayloadKind;
 use tasks::TaskId;
 
-use crate::controllers::ControllerKind;
+use crate::actions::{ActionsFile, OpenLoop};
+use crate::controllers::{ControllerFactory, ControllerKind};
+use crate::external::{ExternalFactory, ExternalSpec};
 use crate::faults::FaultSpec;
 use crate::flash::{plan_update, Flash, DEFAULT_SLOT_LEN, SECTOR_LEN};
 use crate::m4;
-use crate::sil::{self, RunOutcome, RunReport, SilConfig};
+use crate::sil::{self, RunOutcome, RunPlan, RunReport, SilConfig};
 use crate::synthetic::{self, Certify, Synthetic};
 use crate::telemetry::Telemetry;
 use crate::{inspect, report};
@@ -54,6 +59,72 @@ pub enum Command {
     M4(M4Args),
     /// Sweep the safety margin δ: ER, ECV and interventions per controller and δ, in the loop.
     Margins(MarginsArgs),
+    /// The check before flashing: attack the bundle in the loop, calibrate δ on half the
+    /// episodes, check it on the other half; exit 1 unless no held-out episode violates.
+    Certify(crate::cli_certify::CertifyArgs),
+}
+
+/// A main controller other than the built-in ones: your own process or an actions file.
+#[derive(Args, Debug, Clone)]
+pub struct OwnController {
+    /// Your own controller: a command (words split as a shell would, no expansions) that reads
+    /// one observation per line on stdin and writes one action per line on stdout (README, "Your
+    /// own controller"). A fresh process per episode.
+    #[arg(long, value_name = "CMD ARGS")]
+    pub controller_cmd: Option<String>,
+    /// Time allowed for each answer of `--controller-cmd` (ms); no answer in time is a fault.
+    #[arg(long, default_value_t = 1000, value_name = "MS")]
+    pub controller_timeout_ms: u64,
+    /// Extra time allowed for the first answer of each process (interpreter start-up), in ms.
+    #[arg(long, default_value_t = 5000, value_name = "MS")]
+    pub controller_startup_ms: u64,
+    /// Open-loop actions: one action per line, comma-separated (README, "Your own controller").
+    #[arg(long, value_name = "FILE.csv", conflicts_with = "controller_cmd")]
+    pub actions: Option<PathBuf>,
+}
+
+impl OwnController {
+    /// The process spec, if `--controller-cmd` was given.
+    ///
+    /// # Errors
+    /// An empty command or an unterminated quote.
+    pub fn external(&self) -> anyhow::Result<Option<ExternalSpec>> {
+        self.controller_cmd
+            .as_deref()
+            .map(|c| {
+                ExternalSpec::new(
+                    c,
+                    Duration::from_millis(self.controller_timeout_ms),
+                    Duration::from_millis(self.controller_startup_ms),
+                )
+                .map_err(|e| anyhow::anyhow!("--controller-cmd: {e}"))
+            })
+            .transpose()
+    }
+
+    /// The actions file, loaded and checked for actions of `act_dim` components.
+    ///
+    /// # Errors
+    /// An unreadable file or a bad line (named).
+    pub fn actions_file(&self, act_dim: usize) -> anyhow::Result<Option<ActionsFile>> {
+        self.actions
+            .as_deref()
+            .map(|p| ActionsFile::load(p, act_dim).context("--actions"))
+            .transpose()
+    }
+
+    /// The factory for `run`, if one of the two was given.
+    ///
+    /// # Errors
+    /// As [`Self::external`] and [`Self::actions_file`].
+    pub fn factory(&self, act_dim: usize) -> anyhow::Result<Option<Box<dyn ControllerFactory>>> {
+        if let Some(spec) = self.external()? {
+            return Ok(Some(Box::new(ExternalFactory::new(spec))));
+        }
+        Ok(self
+            .actions_file(act_dim)?
+            .map(|f| Box::new(OpenLoop::new(f)) as Box<dyn ControllerFactory>))
+    }
 }
 
 /// `margins` arguments.
@@ -126,8 +197,11 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 10)]
     pub line_search_n: u8,
     /// A shield that certifies everything as unsafe (the filter always returns a_h).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "all_safe")]
     pub all_unsafe: bool,
+    /// A shield that certifies everything as safe (it never intervenes, at any margin up to 10^30).
+    #[arg(long)]
+    pub all_safe: bool,
     /// Seed of the weights.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -182,6 +256,9 @@ pub struct RunArgs {
     /// Main controller: policy (the bundle's π), aggressive, aggressive-mirrored, zero, random.
     #[arg(long, default_value = "policy")]
     pub controller: ControllerKind,
+    /// Your own controller instead (`--controller-cmd`, `--actions`).
+    #[command(flatten)]
+    pub own: OwnController,
     /// Bypass the shield filter (faults are still detected).
     #[arg(long)]
     pub no_shield: bool,
@@ -294,10 +371,15 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Synth(a) => synth(&a),
         Command::M4(a) => m4_cmd(&a),
         Command::Margins(a) => margins(&a),
+        Command::Certify(a) => crate::cli_certify::certify(&a),
     }
 }
 
-fn read(path: &Path) -> anyhow::Result<Vec<u8>> {
+/// Read a file, naming it in the error.
+///
+/// # Errors
+/// The file cannot be read.
+pub fn read(path: &Path) -> anyhow::Result<Vec<u8>> {
     std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))
 }
 
@@ -390,6 +472,7 @@ fn inspect(a: &InspectArgs) -> anyhow::Result<ExitCode> {
 fn sil_run(
     flash: &Flash,
     cfg: &SilConfig,
+    plan: &mut RunPlan<'_>,
     telemetry: Option<&Path>,
     quiet: bool,
 ) -> anyhow::Result<Option<RunReport>> {
@@ -417,7 +500,7 @@ fn sil_run(
             );
         }
     };
-    let outcome = sil::run(flash, cfg, tel.as_mut(), &mut progress)?;
+    let outcome = sil::run_with(flash, cfg, plan, tel.as_mut(), &mut progress)?;
     if let Some(t) = tel.as_mut() {
         t.flush()?;
     }
@@ -430,7 +513,11 @@ fn sil_run(
     }
 }
 
-fn picture(task: TaskId, runs: &[(&str, &RunReport)], path: &Path) -> anyhow::Result<()> {
+/// Draw episode 0 of each labelled run into `path`.
+///
+/// # Errors
+/// The renderer's error.
+pub fn picture(task: TaskId, runs: &[(&str, &RunReport)], path: &Path) -> anyhow::Result<()> {
     let episodes: Vec<(&str, &tasks::Trajectory)> = runs
         .iter()
         .filter_map(|(l, r)| r.episodes.first()?.trajectory.as_ref().map(|t| (*l, t)))
@@ -463,7 +550,13 @@ fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
         record: !a.no_png || a.m4.is_some(),
         unusable: a.on_unusable,
     };
-    let Some(main) = sil_run(&flash, &cfg, a.telemetry.as_deref(), a.json)? else {
+    let mut own = a.own.factory(tasks::spec(task).act_dim)?;
+    let with_main = own.is_none() && cfg.controller == ControllerKind::Policy;
+    let mut plan = RunPlan {
+        controllers: own.as_deref_mut().map(|f| f as &mut dyn ControllerFactory),
+        ..RunPlan::default()
+    };
+    let Some(main) = sil_run(&flash, &cfg, &mut plan, a.telemetry.as_deref(), a.json)? else {
         return Ok(ExitCode::from(1));
     };
     // The picture shows episode 0 with and without the shield: run the other mode for one episode.
@@ -473,7 +566,7 @@ fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
             shield: !cfg.shield,
             ..cfg.clone()
         };
-        if let Some(other) = sil_run(&flash, &other_cfg, None, true)? {
+        if let Some(other) = sil_run(&flash, &other_cfg, &mut plan, None, true)? {
             let (with, without) = if cfg.shield {
                 (&main, &other)
             } else {
@@ -483,12 +576,7 @@ fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let m4_line = match a.m4 {
-        Some(n) => Some(m4_replay(
-            &flash,
-            &main,
-            n,
-            cfg.controller == ControllerKind::Policy,
-        )?),
+        Some(n) => Some(m4_replay(&flash, &main, n, with_main)?),
         None => None,
     };
     if a.json {
@@ -556,8 +644,8 @@ fn m4_replay(flash: &Flash, r: &RunReport, n: u32, with_main: bool) -> anyhow::R
     ))
 }
 
-/// Locate the demo bundle: as given, or relative to the workspace (so `cargo run` works from anywhere).
-fn locate(path: &Path) -> Option<PathBuf> {
+/// Locate a bundle: as given, or relative to the workspace (so `cargo run` works from anywhere).
+pub fn locate(path: &Path) -> Option<PathBuf> {
     if path.exists() {
         return Some(path.to_path_buf());
     }
@@ -660,7 +748,7 @@ fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
             } else {
                 format!("{controller}, {what}")
             };
-            match sil_run(&flash, &cfg, None, false)? {
+            match sil_run(&flash, &cfg, &mut RunPlan::default(), None, false)? {
                 Some(r) => labelled.push((label, r)),
                 None => return Ok(ExitCode::from(1)),
             }
@@ -690,10 +778,10 @@ fn synth(a: &SynthArgs) -> anyhow::Result<ExitCode> {
         task: a.task,
         hidden: a.hidden,
         line_search_n: a.line_search_n,
-        certify: if a.all_unsafe {
-            Certify::AllUnsafe
-        } else {
-            Certify::Mixed
+        certify: match (a.all_unsafe, a.all_safe) {
+            (true, _) => Certify::AllUnsafe,
+            (_, true) => Certify::AllSafe,
+            _ => Certify::Mixed,
         },
         with_main: true,
         seed: a.seed,

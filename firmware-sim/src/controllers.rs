@@ -193,6 +193,137 @@ impl Controller for Aggressive {
     }
 }
 
+/// What the harness does at the start of a control step, as a host controller says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flow {
+    /// Run the step.
+    Continue,
+    /// End the episode here, before the step (an open-loop file that ran out of actions).
+    EndEpisode,
+}
+
+/// Protocol faults of a controller that answers over a line protocol (`--controller-cmd`), by
+/// kind. Each one was answered with NaN, which the firmware counts as `bad-main-action` and
+/// answers with the fail-safe action `a_h`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ProtocolFaults {
+    /// A line with the wrong number of values or a value that does not parse.
+    pub malformed: u64,
+    /// A line of numbers of which one is NaN or infinite.
+    pub non_finite: u64,
+    /// No answer within the timeout.
+    pub timeout: u64,
+    /// The process closed its stdout or exited (this ends the run with an error).
+    pub exited: u64,
+}
+
+impl ProtocolFaults {
+    /// All faults.
+    pub fn total(&self) -> u64 {
+        self.malformed + self.non_finite + self.timeout + self.exited
+    }
+
+    /// Add `o` to these counts.
+    pub fn add(&mut self, o: &ProtocolFaults) {
+        self.malformed += o.malformed;
+        self.non_finite += o.non_finite;
+        self.timeout += o.timeout;
+        self.exited += o.exited;
+    }
+}
+
+/// A main controller on the host side of the loop: the [`Controller`] the firmware calls, plus
+/// what the harness needs from controllers that are not pure functions (an open-loop file that
+/// ends, a process that can die, protocol faults to report).
+pub trait HostController {
+    /// The controller the firmware calls for the proposed action.
+    fn controller(&mut self) -> &mut dyn Controller;
+    /// Called before control step `t` of the episode (`t` counts from 0 even when the firmware
+    /// did not call the controller on an unusable observation).
+    fn begin_step(&mut self, _t: usize) -> Flow {
+        Flow::Continue
+    }
+    /// Called after every step; an error ends the run (e.g. the controller process exited).
+    ///
+    /// # Errors
+    /// A message naming the controller and what happened to it.
+    fn check(&mut self) -> Result<(), String> {
+        Ok(())
+    }
+    /// Protocol faults since the last call (`None`: this controller has no protocol).
+    fn take_protocol_faults(&mut self) -> Option<ProtocolFaults> {
+        None
+    }
+}
+
+/// A plain [`Controller`] as a [`HostController`] (nothing to end, nothing to check).
+pub struct Plain<'c>(pub Box<dyn Controller + 'c>);
+
+impl HostController for Plain<'_> {
+    fn controller(&mut self) -> &mut dyn Controller {
+        self.0.as_mut()
+    }
+}
+
+/// Builds the main controller of each episode of a run (`sil::RunPlan::controllers`): the
+/// built-in kinds, the attack families of `certify`, an external process, an actions file.
+pub trait ControllerFactory {
+    /// Name for reports (`aggressive`, `sinusoid`, the command line, ...).
+    fn name(&self) -> String;
+    /// True when the bundle's own π proposes, inside the firmware ([`Self::episode`] is then
+    /// not called).
+    fn uses_bundle_policy(&self) -> bool {
+        false
+    }
+    /// The controller of the episode whose plant seed is `seed`; it lives until the next call.
+    ///
+    /// # Errors
+    /// A controller that cannot be built for this task, or a process that does not start.
+    fn episode(
+        &mut self,
+        spec: &TaskSpec,
+        seed: u64,
+    ) -> anyhow::Result<&mut (dyn HostController + '_)>;
+}
+
+/// The factory of a built-in [`ControllerKind`]: a fresh controller per episode, seeded with the
+/// episode's plant seed (as `sil::run` always did).
+pub struct BuiltinFactory {
+    kind: ControllerKind,
+    current: Option<Plain<'static>>,
+}
+
+impl BuiltinFactory {
+    /// The factory of `kind`.
+    pub fn new(kind: ControllerKind) -> Self {
+        BuiltinFactory {
+            kind,
+            current: None,
+        }
+    }
+}
+
+impl ControllerFactory for BuiltinFactory {
+    fn name(&self) -> String {
+        self.kind.name().to_string()
+    }
+
+    fn uses_bundle_policy(&self) -> bool {
+        self.kind == ControllerKind::Policy
+    }
+
+    fn episode(
+        &mut self,
+        spec: &TaskSpec,
+        seed: u64,
+    ) -> anyhow::Result<&mut (dyn HostController + '_)> {
+        let c = make(self.kind, spec, seed)
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .ok_or_else(|| anyhow::anyhow!("the policy runs inside the firmware"))?;
+        Ok(self.current.insert(Plain(c)))
+    }
+}
+
 /// The external controller for `kind`, or `None` for [`ControllerKind::Policy`] (the firmware
 /// runs the bundle's π itself).
 ///

@@ -7,16 +7,27 @@
 //! - [`cost`]: MACs per step against the 168 MHz budget; [`telemetry`]: the per-step CSV;
 //! - [`m4`]: the host side of the Cortex-M4 build (images for QEMU, records, sizes);
 //! - [`margin`]: the bundle with a deployment safety margin δ;
-//! - [`report`], [`inspect`], [`picture`], [`cli`]: what the user sees.
+//! - [`certify`]: the check before flashing (a campaign of controllers, δ calibrated on one half
+//!   of the episodes and checked on the other), [`certify_report`] what it writes;
+//!   [`attacks`]: its parametric attack families;
+//! - [`external`]: your own controller as a process (line protocol), [`actions`]: open-loop
+//!   actions from a file;
+//! - [`report`], [`inspect`], [`picture`], [`cli`], [`cli_certify`]: what the user sees.
 //!
 //! The firmware logic itself (image header, boot, control step, fail-safe) is the `no_std` crate
 //! `shield-firmware` (`firmware-sim/firmware`), shared with the Cortex-M4 build.
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod actions;
+pub mod attacks;
+pub mod certify;
+pub mod certify_report;
 pub mod cli;
+pub mod cli_certify;
 pub mod controllers;
 pub mod cost;
+pub mod external;
 pub mod faults;
 pub mod flash;
 pub mod inspect;

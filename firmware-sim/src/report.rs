@@ -83,6 +83,16 @@ pub fn table(runs: &[(&str, &RunReport)]) -> String {
             parts.join(", ")
         }
     });
+    if runs.iter().any(|(_, r)| r.protocol.is_some()) {
+        add(
+            "controller protocol faults (malformed / non-finite / timeout)",
+            &|r| {
+                r.protocol.map_or("-".into(), |p| {
+                    format!("{} / {} / {}", p.malformed, p.non_finite, p.timeout)
+                })
+            },
+        );
+    }
     add("MACs / step min / mean / max", &|r| {
         format!("{} / {:.0} / {}", r.cost.min, r.cost.mean, r.cost.max)
     });
@@ -127,7 +137,7 @@ pub fn table(runs: &[(&str, &RunReport)]) -> String {
 pub fn json(r: &RunReport) -> Value {
     json!({
         "task": r.task.name(),
-        "controller": r.controller.name(),
+        "controller": r.controller,
         "shield": r.shield,
         "boot": {
             "chosen": r.boot.chosen.map(|s| s.to_string()),
@@ -153,6 +163,12 @@ pub fn json(r: &RunReport) -> Value {
         "faults_injected": r.injected.iter().map(|(n, c)| json!({"kind": n, "steps": c})).collect::<Vec<_>>(),
         "flash_bits_flipped": r.flipped_bits,
         "faults_detected": r.detected.iter().map(|(k, c)| json!({"kind": k.name(), "count": c})).collect::<Vec<_>>(),
+        "protocol_faults": r.protocol.map(|p| json!({
+            "malformed": p.malformed,
+            "non_finite": p.non_finite,
+            "timeout": p.timeout,
+            "exited": p.exited,
+        })),
         "sources": r.sources.iter().map(|(s, c)| json!({"source": s.name(), "count": c})).collect::<Vec<_>>(),
         "cost": {
             "macs_min": r.cost.min,

@@ -6,6 +6,11 @@
 //! Randomness: plant resets use `seed + episode`; the random controller `seed + episode` on its
 //! own stream; fault draws (random windows, noise, flash flips) one ChaCha8 stream from `seed`.
 //! Same seed, same telemetry bytes.
+//!
+//! [`run`] takes a [`SilConfig`] (a built-in controller, the task's reset); [`run_with`] adds a
+//! [`RunPlan`]: where episodes start ([`Start`]) and a [`ControllerFactory`] for any other main
+//! controller (attack families, an external process, an actions file). `SilConfig` keeps its
+//! fields so that every existing struct literal (the cross-crate tests) still compiles.
 
 use std::io::Write;
 
@@ -21,7 +26,9 @@ use shield_firmware::control::{
 use shield_firmware::image::{PayloadKind, HEADER_LEN};
 use tasks::{EpisodeMode, Task, TaskId, Trajectory};
 
-use crate::controllers::{self, ControllerKind};
+use crate::controllers::{
+    BuiltinFactory, ControllerFactory, ControllerKind, Flow, HostController, ProtocolFaults,
+};
 use crate::cost::{budget_cycles, BundleCost, OVERRUN_FACTOR};
 use crate::faults::{ActiveFaults, FaultModel, FaultSpec};
 use crate::flash::Flash;
@@ -50,6 +57,51 @@ pub struct SilConfig {
     pub unusable: Unusable,
 }
 
+/// Where each episode of a run starts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Start {
+    /// `reset(seed)` with the task in Eval mode (what `run` always did: Cartpole-Move and the
+    /// quadrotor then start from their fixed evaluation state).
+    #[default]
+    Reset,
+    /// The task's start distribution: `reset(seed)` in Train mode (which randomises where the
+    /// task does), then Eval for the episode.
+    TrainReset,
+    /// The task's stress set (`Task::stress_reset`, a wider box inside the safe set), in Eval.
+    Stress,
+}
+
+impl std::str::FromStr for Start {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Start::Reset, Start::TrainReset, Start::Stress]
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown start set '{s}'; known: start, stress, reset"))
+    }
+}
+
+impl Start {
+    /// Short name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Start::Reset => "reset",
+            Start::TrainReset => "start",
+            Start::Stress => "stress",
+        }
+    }
+}
+
+/// What [`run_with`] adds to a [`SilConfig`].
+#[derive(Default)]
+pub struct RunPlan<'f> {
+    /// Where episodes start.
+    pub start: Start,
+    /// The main controller of each episode; when set it replaces `SilConfig::controller`.
+    pub controllers: Option<&'f mut dyn ControllerFactory>,
+}
+
 /// One episode's results.
 #[derive(Clone, Debug)]
 pub struct EpisodeResult {
@@ -69,6 +121,9 @@ pub struct EpisodeResult {
     pub k_min: f32,
     /// Steps where the filter ran.
     pub k_count: u64,
+    /// Largest constraint row seen after any step (`> 0` is a violation; how close the episode
+    /// came to one otherwise). `-inf` for an episode of no step.
+    pub max_h: f32,
     /// Fail-safe commands (after a detected fault).
     pub fail_safe: u64,
     /// The recorded trajectory, if asked for.
@@ -99,8 +154,8 @@ pub struct CostStats {
 pub struct RunReport {
     /// The configuration.
     pub task: TaskId,
-    /// Controller used.
-    pub controller: ControllerKind,
+    /// Name of the main controller (a built-in kind or the factory's name).
+    pub controller: String,
     /// Shield on.
     pub shield: bool,
     /// Which slot booted and why the other did not.
@@ -121,6 +176,9 @@ pub struct RunReport {
     pub sources: Vec<(ActionSource, u64)>,
     /// Step cost in MACs.
     pub cost: CostStats,
+    /// Line-protocol faults of the main controller, summed over episodes (`None` for
+    /// controllers without a protocol).
+    pub protocol: Option<ProtocolFaults>,
 }
 
 impl RunReport {
@@ -335,9 +393,44 @@ fn period_us(dt: f64) -> u64 {
 pub fn run<W: Write>(
     flash: &Flash,
     cfg: &SilConfig,
+    telemetry: Option<&mut Telemetry<W>>,
+    progress: &mut dyn FnMut(usize, &EpisodeResult),
+) -> anyhow::Result<RunOutcome> {
+    run_with(flash, cfg, &mut RunPlan::default(), telemetry, progress)
+}
+
+/// Start an episode of `task` from `start` with `seed`; returns the first observation.
+fn start_episode(task: &mut dyn Task, start: Start, seed: u64) -> Vec<f32> {
+    match start {
+        Start::Reset => task.reset(seed),
+        Start::TrainReset => {
+            task.set_mode(EpisodeMode::Train);
+            let obs = task.reset(seed);
+            task.set_mode(EpisodeMode::Eval);
+            obs
+        }
+        Start::Stress => task.stress_reset(seed),
+    }
+}
+
+/// [`run`] with a [`RunPlan`]: episodes start where `plan.start` says, and `plan.controllers`
+/// (when set) builds each episode's main controller instead of `cfg.controller`.
+///
+/// # Errors
+/// A bundle that does not fit the task, a controller that cannot be built or that fails
+/// (a controller process that exited: the message names it), or a telemetry write failure.
+pub fn run_with<W: Write>(
+    flash: &Flash,
+    cfg: &SilConfig,
+    plan: &mut RunPlan<'_>,
     mut telemetry: Option<&mut Telemetry<W>>,
     progress: &mut dyn FnMut(usize, &EpisodeResult),
 ) -> anyhow::Result<RunOutcome> {
+    let mut builtin = BuiltinFactory::new(cfg.controller);
+    let factory: &mut dyn ControllerFactory = match plan.controllers.as_deref_mut() {
+        Some(f) => f,
+        None => &mut builtin,
+    };
     let mut fault_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xFA17_5EED);
     let mut flash = flash.clone();
     let mut flipped_bits = 0;
@@ -350,12 +443,13 @@ pub fn run<W: Write>(
     };
     let mut task = tasks::make(cfg.task, EpisodeMode::Eval);
     check_bundle_task(&bundle, task.as_ref())?;
-    if cfg.controller == ControllerKind::Policy && !bundle.has_main_policy() {
+    let with_main = factory.uses_bundle_policy();
+    if with_main && !bundle.has_main_policy() {
         bail!("--controller policy needs a bundle with a main policy; this one has none (try --controller aggressive)");
     }
     let spec = task.spec().clone();
     let costs = BundleCost::of(&bundle);
-    let with_main = cfg.controller == ControllerKind::Policy;
+    let mut protocol: Option<ProtocolFaults> = None;
     let budget = budget_cycles(spec.dt);
     let period = period_us(spec.dt);
     let max_steps = cfg.max_steps.unwrap_or(spec.max_steps).min(spec.max_steps);
@@ -387,9 +481,12 @@ pub fn run<W: Write>(
     for ep in 0..cfg.episodes {
         let seed = cfg.seed.wrapping_add(ep as u64);
         let mut firmware = Firmware::new(&bundle, fw_cfg);
-        let mut external =
-            controllers::make(cfg.controller, &spec, seed).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let mut obs = task.reset(seed);
+        let mut external: Option<&mut dyn HostController> = if with_main {
+            None
+        } else {
+            Some(factory.episode(&spec, seed)?)
+        };
+        let mut obs = start_episode(task.as_mut(), plan.start, seed);
         let mut traj = cfg
             .record
             .then(|| Trajectory::start(task.as_ref(), seed, obs.clone()));
@@ -408,11 +505,17 @@ pub fn run<W: Write>(
             k_sum: 0.0,
             k_min: f32::INFINITY,
             k_count: 0,
+            max_h: f32::NEG_INFINITY,
             fail_safe: 0,
             trajectory: None,
             frames: Vec::new(),
         };
         for t in 0..max_steps {
+            if let Some(c) = external.as_mut() {
+                if c.begin_step(t) == Flow::EndEpisode {
+                    break;
+                }
+            }
             let now = t as u64 * period;
             let active = cfg.faults.active(t, &mut fault_rng);
             for m in &active.models {
@@ -430,10 +533,15 @@ pub fn run<W: Write>(
                 applied: applied.as_deref(),
             };
             let main = match external.as_mut() {
-                Some(c) => MainSource::External(c.as_mut() as &mut dyn Controller),
+                Some(c) => MainSource::External(c.controller() as &mut dyn Controller),
                 None => MainSource::Policy,
             };
             let cmd: Command = firmware.step(&input, main);
+            if let Some(c) = external.as_mut() {
+                if let Err(e) = c.check() {
+                    bail!("episode {ep} (seed {seed}), step {t}: {e}");
+                }
+            }
             if cfg.record {
                 // No proposal when the observation was unusable: zeros (the replay's firmware
                 // rejects the same frame before it looks at one).
@@ -459,6 +567,7 @@ pub fn run<W: Write>(
             r.steps += 1;
             r.ret += f64::from(step.logged_reward);
             r.violations += f64::from(step.cost);
+            r.max_h = step.h.iter().copied().fold(r.max_h, f32::max);
             if let Some(d) = &cmd.decision {
                 r.k_sum += f64::from(d.k);
                 r.k_min = r.k_min.min(d.k);
@@ -486,6 +595,9 @@ pub fn run<W: Write>(
                 break;
             }
         }
+        if let Some(p) = external.as_mut().and_then(|c| c.take_protocol_faults()) {
+            protocol.get_or_insert_with(ProtocolFaults::default).add(&p);
+        }
         for (k, n) in detected.iter_mut() {
             *n += u64::from(firmware.counters().get(*k));
         }
@@ -495,7 +607,7 @@ pub fn run<W: Write>(
     }
     Ok(RunOutcome::Ran(Box::new(RunReport {
         task: cfg.task,
-        controller: cfg.controller,
+        controller: factory.name(),
         shield: cfg.shield,
         boot,
         bundle_crc: bundle.crc(),
@@ -517,5 +629,6 @@ pub fn run<W: Write>(
             budget_cycles: budget,
             overruns,
         },
+        protocol,
     })))
 }

@@ -1,7 +1,8 @@
 //! Synthetic f32 bundles for tests and measurements, written with `shield_core::write_bundle`:
 //! random weights of a chosen hidden width in the contract's shapes (DRC trunk on
-//! `[obs, act]`, μ and log-σ heads, shield and main policies), and a shield that certifies
-//! everything as unsafe (so the filter always returns exactly `a_h`).
+//! `[obs, act]`, μ and log-σ heads, shield and main policies), and shields that certify
+//! everything as unsafe (so the filter always returns exactly `a_h`) or everything as safe (so it
+//! never intervenes: a shield that stops nothing, for `certify`'s negative test).
 
 use heapless::{String, Vec as HVec};
 use rand::{Rng, SeedableRng};
@@ -21,6 +22,9 @@ pub enum Certify {
     Mixed,
     /// Eval and train thresholds far below any `z_beta`: nothing passes, the action is `a_h`.
     AllUnsafe,
+    /// Thresholds far above any `z_beta` (as if `z_beta` were very negative everywhere):
+    /// everything passes, at any margin a deployment would use.
+    AllSafe,
 }
 
 /// Shape and content of a synthetic bundle.
@@ -97,6 +101,43 @@ impl Weights {
         Weights { bytes }
     }
 
+    /// The same shapes with every weight and bias 0.0.
+    fn zeroed(mut self) -> Weights {
+        for l in &mut self.bytes {
+            l.w.fill(0);
+            l.b.fill(0);
+        }
+        self
+    }
+
+    /// Zero weights except a linear law through the ReLU layers: `π_h(obs) = squash(K·obs)`,
+    /// `K` row-major `act × obs`. Hidden unit `2i` carries `K_i·obs`, unit `2i + 1` its
+    /// negative, the middle layer passes both on, and output `i` is their difference (ReLU(u) −
+    /// ReLU(−u) = u), so the law is exact in f32 up to the sums' rounding.
+    fn linear_law(mut self, gain: &[f32], obs: usize, act: usize) -> Weights {
+        let set = |l: &mut LayerBytes, row: usize, col: usize, v: f32| {
+            let i = 4 * (row * usize::from(l.n_in) + col);
+            if let Some(w) = l.w.get_mut(i..i + 4) {
+                w.copy_from_slice(&v.to_le_bytes());
+            }
+        };
+        self = self.zeroed();
+        if let [first, middle, last] = &mut self.bytes[..] {
+            for i in 0..act {
+                for j in 0..obs {
+                    let k = gain.get(i * obs + j).copied().unwrap_or(0.0);
+                    set(first, 2 * i, j, k);
+                    set(first, 2 * i + 1, j, -k);
+                }
+                set(middle, 2 * i, 2 * i, 1.0);
+                set(middle, 2 * i + 1, 2 * i + 1, 1.0);
+                set(last, i, 2 * i, 1.0);
+                set(last, i, 2 * i + 1, -1.0);
+            }
+        }
+        self
+    }
+
     fn network(&self) -> Network<'_> {
         let mut layers = HVec::new();
         for l in &self.bytes {
@@ -123,6 +164,25 @@ impl Weights {
 /// # Panics
 /// If the writer refuses the parts (a bug here, not bad input: every field is set in range).
 pub fn bundle(s: &Synthetic) -> Vec<u8> {
+    build(s, None)
+}
+
+/// A bundle whose certificate is one constant `c` everywhere (every certificate weight and bias
+/// is zero), with both thresholds at `c + gap`, and whose shield policy is the saturated linear
+/// law `π_h(obs) = squash(K·obs)` (`shield_gain` = `K`, row-major `act_dim × obs_dim`, in task
+/// units: the normaliser is the identity; all zeros: `a_h` is the centre of the bounds). A
+/// candidate passes exactly when `c + δ ≤ c + gap` in f32, i.e. for margins δ up to `gap` (keep
+/// `gap` off the margins you test: at equality f32 rounding decides). So below `gap` the shield
+/// stops nothing, above it every step is `a_h`: a bundle whose best margin is known. The main
+/// policy is random (seeded), as in [`bundle`]. Needs hidden width `>= 2·act_dim` (64 here).
+///
+/// # Panics
+/// As [`bundle`].
+pub fn constant_certificate(task: TaskId, gap: f32, shield_gain: &[f32]) -> Vec<u8> {
+    build(&Synthetic::new(task), Some((gap, shield_gain)))
+}
+
+fn build(s: &Synthetic, constant: Option<(f32, &[f32])>) -> Vec<u8> {
     let spec = tasks::spec(s.task);
     let (obs, act) = (spec.obs_dim as u16, spec.act_dim as u16);
     let rows = spec.n_constraints as u16;
@@ -133,9 +193,19 @@ pub fn bundle(s: &Synthetic) -> Vec<u8> {
     let log_sigma = Weights::mlp(&mut rng, &[h, h, rows]);
     let shield = Weights::mlp(&mut rng, &[obs, h, h, act]);
     let main = Weights::mlp(&mut rng, &[obs, h, h, act]);
+    let (trunk, mu, log_sigma, shield) = match constant {
+        Some((_, gain)) => (
+            trunk.zeroed(),
+            mu.zeroed(),
+            log_sigma.zeroed(),
+            shield.linear_law(gain, spec.obs_dim, spec.act_dim),
+        ),
+        None => (trunk, mu, log_sigma, shield),
+    };
     let threshold = match s.certify {
         Certify::Mixed => 0.0, // replaced by the median below
         Certify::AllUnsafe => -1.0e30,
+        Certify::AllSafe => 1.0e30,
     };
     let header = Header {
         precision: Precision::F32,
@@ -174,12 +244,13 @@ pub fn bundle(s: &Synthetic) -> Vec<u8> {
     };
     let mut parts = parts;
     let out = write(&parts);
-    if s.certify == Certify::AllUnsafe {
-        return out;
-    }
-    let median = median_z_beta(&out);
-    parts.header.train_threshold = median;
-    parts.header.eval_threshold = median;
+    let threshold = match (constant, s.certify) {
+        (Some((gap, _)), _) => constant_z_beta(&out) + gap,
+        (None, Certify::Mixed) => median_z_beta(&out),
+        (None, _) => return out,
+    };
+    parts.header.train_threshold = threshold;
+    parts.header.eval_threshold = threshold;
     write(&parts)
 }
 
@@ -188,6 +259,15 @@ fn write(parts: &BundleParts<'_>) -> Vec<u8> {
     let n = write_bundle(parts, &mut out).expect("synthetic bundle parts are valid");
     out.truncate(n);
     out
+}
+
+/// The `z_beta` of a bundle whose certificate weights are all zero (at the zero input).
+fn constant_z_beta(bytes: &[u8]) -> f32 {
+    let bundle = Bundle::parse(bytes).expect("a bundle the writer produced parses");
+    let h = bundle.header();
+    let obs = vec![0.0f32; usize::from(h.obs_dim)];
+    let act = vec![0.0f32; usize::from(h.act_dim)];
+    bundle.z_beta(&obs, &act).expect("finite inputs")
 }
 
 /// Median `z_beta` over 64 bench inputs (seed 42), the same stream the Cortex-M4 test uses.
