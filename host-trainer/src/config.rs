@@ -16,6 +16,8 @@ use serde::{Deserialize, Serialize};
 pub const PAPER_PRESET: &str = include_str!("../presets/paper.toml");
 /// The `quick` preset (small networks and budgets for tests and demos), based on `paper`.
 pub const QUICK_PRESET: &str = include_str!("../presets/quick.toml");
+/// The `deploy` preset (the paper's schedule, device-sized agent networks, coverage rollouts).
+pub const DEPLOY_PRESET: &str = include_str!("../presets/deploy.toml");
 
 /// Which algorithm the loop runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -326,10 +328,13 @@ pub fn preset_text(name: &str) -> Result<String> {
     match name {
         "paper" => Ok(PAPER_PRESET.to_string()),
         "quick" => Ok(QUICK_PRESET.to_string()),
+        "deploy" => Ok(DEPLOY_PRESET.to_string()),
         p if p.ends_with(".toml") => {
             std::fs::read_to_string(p).with_context(|| format!("reading preset file {p}"))
         }
-        _ => bail!("unknown preset {name:?}; known: paper, quick, or a path to a .toml file"),
+        _ => {
+            bail!("unknown preset {name:?}; known: paper, quick, deploy, or a path to a .toml file")
+        }
     }
 }
 
@@ -517,6 +522,24 @@ mod tests {
         // Cartpole-Move trains on the task's x² unchanged.
         let c = TrainConfig::resolve("quick", "cartpole-move", &[]).unwrap();
         assert_eq!(c.training_reward(0.25), 0.25);
+    }
+
+    #[test]
+    fn deploy_is_the_paper_schedule_with_device_sized_networks_and_coverage() {
+        let d = TrainConfig::resolve("deploy", "cartpole-move", &[]).unwrap();
+        let p = TrainConfig::resolve("paper", "cartpole-move", &[]).unwrap();
+        assert_eq!((d.hidden, d.coverage_share), (64, 0.5));
+        assert_eq!((p.hidden, p.coverage_share), (256, 0.0));
+        let same = |mut c: TrainConfig| {
+            c.hidden = 0;
+            c.coverage_share = 0.0;
+            c.preset.clear();
+            c
+        };
+        assert_eq!(same(d), same(p.clone()));
+        let q = TrainConfig::resolve("paper", "quadrotor", &[]).unwrap();
+        assert_eq!(q.virtual_capacity, 360_000);
+        assert_eq!(p.virtual_capacity, 1_000_000);
     }
 
     #[test]

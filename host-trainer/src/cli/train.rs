@@ -26,7 +26,7 @@ pub struct TrainArgs {
     /// Master seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Preset: paper, quick, or a path to a .toml preset.
+    /// Preset: paper, quick, deploy, or a path to a .toml preset.
     #[arg(long, default_value = "paper")]
     pub preset: String,
     /// Override any config key, e.g. `--set hidden=64 --set critic_lr=1e-3` (repeatable).
