@@ -316,8 +316,11 @@ pub struct CalibrationStep {
     pub margin: f32,
     /// Calibration episodes run at it (fewer than the half when it stopped at a violation).
     pub episodes_run: usize,
-    /// Violating steps seen.
+    /// Violating steps seen (those of the episode that stopped the scan).
     pub violations: f64,
+    /// The episode that violated and stopped the scan at this δ (index into
+    /// [`Certificate::episodes`]); `None` when the whole half ran clean.
+    pub violator: Option<usize>,
 }
 
 /// What a campaign found.
@@ -535,6 +538,7 @@ pub fn certify(
             margin: m,
             episodes_run: 0,
             violations: 0.0,
+            violator: None,
         };
         let mut violator = None;
         for (pos, &i) in order.iter().enumerate() {
@@ -543,6 +547,7 @@ pub fn certify(
             with[i] = Some(s);
             if s.violations > 0.0 {
                 step.violations = s.violations;
+                step.violator = Some(i);
                 violator = Some(pos);
                 break;
             }

@@ -195,8 +195,12 @@ impl Certificate {
             ),
             Some(m) => format!(
                 "CERTIFIED: δ = {m} (the smallest on the grid with no violation over {} calibration \
-                 episodes); held out: 0 of {} episodes violate with the shield ({} without it)",
-                cal.episodes, held.episodes, held.violating_without
+                 episodes); held out: 0 of {} episodes violate with the shield ({} without it), \
+                 mean k {} (0: every filtered step is a_h)",
+                cal.episodes,
+                held.episodes,
+                held.violating_without,
+                held.mean_k().map_or("-".to_string(), |k| format!("{k:.3}"))
             ),
         }
     }
@@ -285,12 +289,16 @@ impl Certificate {
         let _ = writeln!(s, "## Margins tried on the calibration half\n");
         let _ = writeln!(
             s,
-            "| δ | episodes run | violating steps seen |\n|---:|---:|---:|"
+            "| δ | episodes run | violating steps seen | the episode that violated |\n|---:|---:|---:|---|"
         );
         for c in &self.calibration {
+            let who = c
+                .violator
+                .and_then(|i| self.episodes.get(i))
+                .map_or("-".to_string(), |e| self.describe(e));
             let _ = writeln!(
                 s,
-                "| {} | {} | {} |",
+                "| {} | {} | {} | {who} |",
                 c.margin, c.episodes_run, c.violations
             );
         }
@@ -359,6 +367,11 @@ impl Certificate {
                 "margin": c.margin,
                 "episodes_run": c.episodes_run,
                 "violations": c.violations,
+                "violator": c.violator.and_then(|i| self.episodes.get(i)).map(|e| json!({
+                    "family": self.families.get(e.family),
+                    "start": e.start.name(),
+                    "seed": e.seed,
+                })),
             })).collect::<Vec<_>>(),
             "families": families,
             "all": {

@@ -125,8 +125,14 @@ pub fn certify(a: &CertifyArgs) -> anyhow::Result<ExitCode> {
         (false, Some(e)) => {
             let (with, without) = certify::replay(&bytes, &cfg, &cert, e)?;
             let png = a.out.join("worst-episode.png");
-            let label = format!("shield, δ = {}", cert.evaluated_margin);
-            crate::picture::render(task, &[(&label, &with), ("no shield", &without)], &png)?;
+            let what = format!(
+                "{} from {}",
+                cert.families.get(e.family).map_or("?", |s| s.as_str()),
+                e.start.name()
+            );
+            let label = format!("{what}, shield δ = {}", cert.evaluated_margin);
+            let plain = format!("{what}, no shield");
+            crate::picture::render(task, &[(&label, &with), (&plain, &without)], &png)?;
             Some("worst-episode.png")
         }
         _ => None,
