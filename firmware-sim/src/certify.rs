@@ -230,7 +230,9 @@ pub fn families(bundle: &Bundle<'_>, cfg: &CertifyConfig) -> (Vec<FamilySpec>, V
     ] {
         let skip = match kind {
             ControllerKind::Policy => no_pi(),
-            ControllerKind::AggressiveMirrored => task.and_then(|t| Aggressive::mirrored(t).err()),
+            ControllerKind::AggressiveMirrored => task
+                .filter(|t| Aggressive::mirrored(*t).is_err())
+                .map(|t| format!("{t} has no opposite limit to attack")),
             _ => None,
         };
         add(kind.name(), Member::Builtin(kind), skip);
@@ -449,6 +451,9 @@ pub fn certify(
         .parse()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     check_grid(&cfg.grid).map_err(|e| anyhow::anyhow!("--margins: {e}"))?;
+    if cfg.max_steps == Some(0) {
+        bail!("--max-steps 0: an episode needs at least one step");
+    }
     if cfg.episodes < 2 {
         bail!(
             "--episodes {}: need at least 2 per family and start set (half calibrate, half are held out)",

@@ -429,6 +429,13 @@ fn a_campaign_splits_every_family_and_start_set_in_halves_by_seed() {
             },
             "--families: unknown family 'sinusiod'",
         ),
+        (
+            CertifyConfig {
+                max_steps: Some(0),
+                ..cfg.clone()
+            },
+            "--max-steps 0: an episode needs at least one step",
+        ),
     ] {
         let e = certify::certify(&bytes, &bad, &mut Quiet)
             .err()
