@@ -127,11 +127,11 @@ fn per_update() {
         "critic update (twin Q + DRC, side by side)",
         100,
         &mut || {
-            agent.update_critics(&batch, &mut rng, &pool);
+            agent.update_critics(&batch, &batch, &mut rng, &pool);
         },
     );
     time("actor + shield + alpha update", 100, &mut || {
-        agent.update_actor_and_shield(&batch, &mut rng, &pool);
+        agent.update_actor_and_shield(&batch, &batch, &mut rng, &pool);
     });
     time("multiplier update (own certificates)", 100, &mut || {
         agent.update_multiplier(&batch, None, &mut rng, &pool);

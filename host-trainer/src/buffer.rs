@@ -59,6 +59,22 @@ impl Batch {
     }
 }
 
+impl Batch {
+    /// `self`'s rows followed by `other`'s.
+    pub fn concat(&self, other: &Batch) -> Batch {
+        let join = |a: &[f32], b: &[f32]| [a, b].concat();
+        Batch {
+            n: self.n + other.n,
+            obs: join(&self.obs, &other.obs),
+            act: join(&self.act, &other.act),
+            reward: join(&self.reward, &other.reward),
+            h: join(&self.h, &other.h),
+            next_obs: join(&self.next_obs, &other.next_obs),
+            terminal: join(&self.terminal, &other.terminal),
+        }
+    }
+}
+
 impl ReplayBuffer {
     /// An empty buffer for the given dimensions.
     pub fn new(obs_dim: usize, act_dim: usize, rows: usize, capacity: usize) -> ReplayBuffer {

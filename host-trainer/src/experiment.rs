@@ -41,6 +41,8 @@ pub struct TrainState {
     pub real: ReplayBuffer,
     /// Model transitions.
     pub virt: ReplayBuffer,
+    /// Model transitions of coverage rollouts (the DRC's and π_h's extra rows).
+    pub cover: ReplayBuffer,
     rng_env: Rng,
     rng_act: Rng,
     rng_update: Rng,
@@ -121,6 +123,7 @@ impl TrainState {
         Ok(TrainState {
             real: ReplayBuffer::new(spec.obs_dim, spec.act_dim, rows, config.real_capacity),
             virt: ReplayBuffer::new(spec.obs_dim, spec.act_dim, rows, config.virtual_capacity),
+            cover: ReplayBuffer::new(spec.obs_dim, spec.act_dim, rows, config.virtual_capacity),
             agent,
             model,
             rng_env: seeds.rng(Stream::Env),
@@ -251,6 +254,8 @@ fn run_episode(
         coverage_share: cfg.coverage_share,
         proposal_steps: cfg.coverage_proposal_steps,
     };
+    // Coverage rows joined to the DRC's and π_h's batch of each update.
+    let cover_rows = (cfg.batch_size as f32 * cfg.coverage_share).round() as usize;
     let mut block = Block::default();
     env.set_mode(EpisodeMode::Train);
     let mut obs = env.reset(state.rng_env.random());
@@ -322,6 +327,7 @@ fn run_episode(
             scratch,
             &state.real,
             &mut state.virt,
+            &mut state.cover,
             &plan,
             &mut state.rng_rollout,
         );
@@ -334,7 +340,11 @@ fn run_episode(
                 cfg.real_ratio,
                 &mut state.rng_update,
             );
-            let s = state.agent.update(&batch, &mut state.rng_update, pool);
+            let coverage = (cover_rows > 0 && !state.cover.is_empty())
+                .then(|| state.cover.sample(cover_rows, &mut state.rng_update));
+            let s = state
+                .agent
+                .update(&batch, coverage.as_ref(), &mut state.rng_update, pool);
             block.q.add(f64::from(s.q_loss));
             block.drc.add(f64::from(s.drc_loss));
             if let Some(l) = s.actor_loss {

@@ -14,7 +14,8 @@
 //! controller could push the plant), then follows the shield policy `π_h`. Why `π_h` after the
 //! proposal: the DRC's target already evaluates `a' ~ π_h(s')`, so these branches are exactly
 //! the states from which the certificate must know whether `π_h` can still recover. Only
-//! virtual data: coverage adds no real violation.
+//! virtual data: coverage adds no real violation. Their transitions go to a buffer of their own,
+//! which only the DRC's and π_h's updates read (`DrpoAgent::update`).
 
 use crate::agents::DrpoAgent;
 use crate::buffer::ReplayBuffer;
@@ -95,19 +96,20 @@ struct Branch {
     coverage: bool,
 }
 
-/// Run the plan's rollouts from real states (and, for the coverage share, stress-set states
-/// drawn through `task`) into `virt`.
+/// Run the plan's rollouts from real states into `virt` and, for the coverage share, from
+/// stress-set states drawn through `task` into `cover`.
 ///
 /// `task` supplies the known constraint `h(obs)` when the task has one (otherwise `h` is read
 /// from the model's prediction) and the stress states; it is a scratch instance of the plant,
 /// not the one the real episode runs on.
-#[allow(clippy::needless_range_loop)] // indexes several parallel arrays
+#[allow(clippy::too_many_arguments)] // the loop's state, passed by parts it owns
 pub fn model_rollout(
     agent: &DrpoAgent,
     model: &mut Ensemble,
     task: &mut dyn Task,
     real: &ReplayBuffer,
     virt: &mut ReplayBuffer,
+    cover: &mut ReplayBuffer,
     plan: &RolloutPlan,
     rng: &mut Rng,
 ) -> RolloutStats {
@@ -184,7 +186,8 @@ pub fn model_rollout(
                 continue; // a diverged prediction is dropped, never stored
             }
             let violated = h.iter().any(|&v| v > 0.0);
-            virt.push(&b.obs, a.row(i), reward, &h, &next, violated);
+            let into = if b.coverage { &mut *cover } else { &mut *virt };
+            into.push(&b.obs, a.row(i), reward, &h, &next, violated);
             stats.transitions += 1;
             stats.coverage_transitions += usize::from(b.coverage);
             if violated {
@@ -248,6 +251,7 @@ mod tests {
             let (agent, mut model, real) = setup(certificate);
             let mut task = tasks::make(TaskId::CartpoleMove, EpisodeMode::Train);
             let mut virt = ReplayBuffer::new(4, 1, 4, 64);
+            let mut cover = ReplayBuffer::new(4, 1, 4, 64);
             let mut rng = Seeds::new(1).rng(Stream::Rollout);
             let stats = model_rollout(
                 &agent,
@@ -255,10 +259,13 @@ mod tests {
                 task.as_mut(),
                 &real,
                 &mut virt,
+                &mut cover,
                 &plan,
                 &mut rng,
             );
-            let all = virt.all();
+            assert_eq!(cover.len(), stats.coverage_transitions);
+            assert_eq!(virt.len(), stats.transitions - stats.coverage_transitions);
+            let all = virt.all().concat(&cover.all());
             let from_real = (0..all.n)
                 .filter(|&i| all.obs[4 * i..4 * i + 4] == [0.01, 0.0, 0.0, 0.0])
                 .count();

@@ -210,12 +210,32 @@ impl DrpoAgent {
 
     /// One critic update on `batch`, plus actor/shield/α every `actor_every`-th and λ every
     /// `multiplier_every`-th (reference/drpo.md, "Schedule").
-    pub fn update(&mut self, batch: &Batch, rng: &mut Rng, pool: &Pool) -> UpdateStats {
+    ///
+    /// `coverage` (coverage rollouts' transitions, see `rollout`) joins the batch of the DRC
+    /// (eq. 12) and of the shield policy (eq. 17) only: the certificate and π_h must be right
+    /// wherever a controller can take the plant, while π, Q and λ keep the paper's data (fed
+    /// coverage states, λ sat at λ_max on the many infeasible ones and its λ·Z_β gradient
+    /// swamped π's ∂Q/∂a: measured, README-trainer.md "Coverage").
+    pub fn update(
+        &mut self,
+        batch: &Batch,
+        coverage: Option<&Batch>,
+        rng: &mut Rng,
+        pool: &Pool,
+    ) -> UpdateStats {
         self.updates += 1;
-        let mut stats = self.update_critics(batch, rng, pool);
+        let joined;
+        let safety = match coverage {
+            Some(c) if c.n > 0 && self.cfg.certificate => {
+                joined = batch.concat(c);
+                &joined
+            }
+            _ => batch,
+        };
+        let mut stats = self.update_critics(batch, safety, rng, pool);
         let mut shared = None;
         if self.updates.is_multiple_of(self.cfg.actor_every as u64) {
-            let (a, s, certs) = self.update_actor_and_shield(batch, rng, pool);
+            let (a, s, certs) = self.update_actor_and_shield(batch, safety, rng, pool);
             stats.actor_loss = Some(a);
             stats.shield_loss = s;
             shared = certs;
@@ -240,39 +260,62 @@ impl DrpoAgent {
         stats
     }
 
-    /// Twin Q (SAC) and DRC (eq. 12) on one batch, side by side.
-    pub fn update_critics(&mut self, batch: &Batch, rng: &mut Rng, pool: &Pool) -> UpdateStats {
+    /// Twin Q (SAC) on `batch` and the DRC (eq. 12) on `safety` (`batch`, or `batch` followed
+    /// by coverage rows), side by side.
+    pub fn update_critics(
+        &mut self,
+        batch: &Batch,
+        safety: &Batch,
+        rng: &mut Rng,
+        pool: &Pool,
+    ) -> UpdateStats {
         let n = batch.n;
+        let ns = safety.n;
+        let same = std::ptr::eq(batch, safety);
         let (o, a_dim, rows) = (self.obs_dim, self.act_dim, self.rows);
         let cfg = &self.cfg;
         let obs = Matrix::from_vec(n, o, batch.obs.clone());
         let next_obs = Matrix::from_vec(n, o, batch.next_obs.clone());
         let act = Matrix::from_vec(n, a_dim, batch.act.clone());
+        let next_obs_s = if same {
+            next_obs.clone()
+        } else {
+            Matrix::from_vec(ns, o, safety.next_obs.clone())
+        };
         // Noise, drawn here in a fixed order: a' ~ π(s'), a'_h ~ π_h(s'), ε of ζ'.
         let eps_pi: Vec<f32> = (0..n * a_dim).map(|_| standard_normal(rng)).collect();
         let (eps_h, eps_z): (Vec<f32>, Vec<f32>) = if cfg.certificate {
             (
-                (0..n * a_dim).map(|_| standard_normal(rng)).collect(),
-                (0..n * rows).map(|_| standard_normal(rng)).collect(),
+                (0..ns * a_dim).map(|_| standard_normal(rng)).collect(),
+                (0..ns * rows).map(|_| standard_normal(rng)).collect(),
             )
         } else {
             (Vec::new(), Vec::new())
         };
         let alpha = self.alpha();
         let x = critic_input(&obs, &act);
+        let x_s = if same {
+            x.clone()
+        } else {
+            critic_input(
+                &Matrix::from_vec(ns, o, safety.obs.clone()),
+                &Matrix::from_vec(ns, a_dim, safety.act.clone()),
+            )
+        };
 
         // Targets. Phase A, side by side: a' ~ π(s') and a'_h ~ π_h(s'). Phase B: Q'₁, Q'₂ at
         // (s', a') and the target DRC at (s', a'_h).
         let (mut next_pi, mut next_h) = (PolicySample::default(), PolicySample::default());
         {
             let (actor, shield, next_obs) = (&self.actor, &self.shield_policy, &next_obs);
+            let next_obs_s = &next_obs_s;
             let (np, nh, eps_pi, eps_h) = (&mut next_pi, &mut next_h, &eps_pi, &eps_h);
             let certificate = cfg.certificate;
             pool.join(
                 move || actor.sample_with(next_obs, eps_pi, np),
                 move || {
                     if certificate {
-                        shield.sample_with(next_obs, eps_h, nh);
+                        shield.sample_with(next_obs_s, eps_h, nh);
                     }
                 },
             );
@@ -282,7 +325,7 @@ impl DrpoAgent {
             (Matrix::default(), Matrix::default(), DrcCache::default());
         {
             let (t0, t1, drc_t) = (&self.q_target[0], &self.q_target[1], &self.drc_target);
-            let (x_next, next_obs, next_h) = (&x_next, &next_obs, &next_h);
+            let (x_next, next_obs, next_h) = (&x_next, &next_obs_s, &next_h);
             let (o0, o1, oc) = (&mut q_t0, &mut q_t1, &mut tc);
             let [c0, c1] = &mut self.scratch.q_target;
             // The DRC (trunk + two heads, ≈ 2.8× a Q network's MACs) is queued first, so one
@@ -307,13 +350,13 @@ impl DrpoAgent {
         }
 
         // --- DRC target (eq. 7): a'_h ~ π_h(s'), ζ' from the TARGET DRC, h = h(s') scaled
-        let mut y_z = Matrix::zeros(n, rows);
+        let mut y_z = Matrix::zeros(ns, rows);
         if cfg.certificate {
-            for b in 0..n {
-                let terminal = batch.terminal[b] > 0.5;
+            for b in 0..ns {
+                let terminal = safety.terminal[b] > 0.5;
                 for r in 0..rows {
                     let h = scale_constraint(
-                        batch.h[b * rows + r],
+                        safety.h[b * rows + r],
                         cfg.constraint_scale,
                         cfg.constraint_offset,
                     );
@@ -339,7 +382,7 @@ impl DrpoAgent {
             let [q0, q1] = &mut self.q;
             let [o0, o1] = &mut self.q_opt;
             let (l0, l1) = q_losses.split_at_mut(1);
-            let (x, y_q, y_z) = (&x, &y_q, &y_z);
+            let (x, x_s, y_q, y_z) = (&x, &x_s, &y_q, &y_z);
             let sc = &mut self.scratch;
             let ([c0, c1], [g0, g1], [d0, d1]) = (&mut sc.q, &mut sc.q_grads, &mut sc.q_d);
             let (c, g) = (&mut sc.drc, &mut sc.drc_grads);
@@ -351,7 +394,7 @@ impl DrpoAgent {
                 let (drc, opt, out) = (&mut self.drc, &mut self.drc_opt, &mut drc_l);
                 jobs.push(Box::new(move || {
                     // eq. 12 (DSAC-style): mean (μ−y)²/(2 sg(σ)²) + (sg(μ)−y_b)²/(2σ²) + log σ
-                    drc.forward(x, c);
+                    drc.forward(x_s, c);
                     let (mut d_mu, mut d_ls) = (Matrix::default(), Matrix::default());
                     *out = drc_loss(c, y_z, target_clip, &mut d_mu, &mut d_ls);
                     let g = g.get_or_insert_with(|| drc.zero_grads());
@@ -381,24 +424,30 @@ impl DrpoAgent {
     /// the noise, computes the gradients ([`DrpoAgent::actor_shield_gradients`]), clips and steps.
     /// Returns the actor loss, the shield loss and the certificates `(Z_h, Z_π)` of this batch
     /// for the multiplier.
+    ///
+    /// π (eq. 19) and α learn on `batch`, π_h (eq. 17) on `safety`, whose first `batch.n` rows
+    /// are `batch`'s.
     pub fn update_actor_and_shield(
         &mut self,
         batch: &Batch,
+        safety: &Batch,
         rng: &mut Rng,
         pool: &Pool,
     ) -> (f32, Option<f32>, Option<Certificates>) {
         let n = batch.n;
         let (o, a_dim) = (self.obs_dim, self.act_dim);
-        let obs = Matrix::from_vec(n, o, batch.obs.clone());
+        let obs = Matrix::from_vec(safety.n, o, safety.obs.clone());
         let eps_pi: Vec<f32> = (0..n * a_dim).map(|_| standard_normal(rng)).collect();
         let eps_h: Vec<f32> = if self.cfg.certificate {
-            (0..n * a_dim).map(|_| standard_normal(rng)).collect()
+            (0..safety.n * a_dim)
+                .map(|_| standard_normal(rng))
+                .collect()
         } else {
             Vec::new()
         };
         // one randomly chosen critic in the actor loss (the authors' code)
         let k = rng.random_range(0..2usize);
-        let mut g = self.actor_shield_gradients(&obs, &eps_pi, &eps_h, k, pool);
+        let mut g = self.actor_shield_gradients(&obs, n, &eps_pi, &eps_h, k, pool);
         let lr = self.actor_schedule.lr(self.actor_opt.steps());
         let clip = self.cfg.grad_clip;
         clip_grad_norm(&mut g.actor_grads.tensors_mut(), clip);
@@ -428,15 +477,27 @@ impl DrpoAgent {
     /// The losses of eq. 19 and eq. 17 and their parameter gradients for observations `obs`,
     /// reparameterisation noise `eps_pi` (π) and `eps_h` (π_h), and critic `k` in the actor
     /// loss. λ(s) is evaluated at `Z_h` and held fixed (eq. 19). Changes nothing.
+    ///
+    /// The shield chain runs on every row of `obs_all`; the actor chain on its first `n` rows
+    /// (the paper's batch; the rest are coverage rows, see [`DrpoAgent::update`]).
     pub fn actor_shield_gradients(
         &self,
-        obs: &Matrix,
+        obs_all: &Matrix,
+        n: usize,
         eps_pi: &[f32],
         eps_h: &[f32],
         k: usize,
         pool: &Pool,
     ) -> ActorShieldGrads {
-        let n = obs.rows();
+        let ns = obs_all.rows();
+        let first = (n < ns).then(|| {
+            Matrix::from_vec(
+                n,
+                obs_all.cols(),
+                obs_all.as_slice()[..n * obs_all.cols()].to_vec(),
+            )
+        });
+        let obs = first.as_ref().unwrap_or(obs_all);
         let (o, a_dim) = (self.obs_dim, self.act_dim);
         let alpha = self.alpha();
         let phi = self.cfg.phi_inv_beta;
@@ -473,8 +534,8 @@ impl DrpoAgent {
                 },
                 move || {
                     if certificate {
-                        shield.sample_with(obs, eps_h, sh);
-                        drc.forward(&critic_input(obs, &sh.action), sh_drc);
+                        shield.sample_with(obs_all, eps_h, sh);
+                        drc.forward(&critic_input(obs_all, &sh.action), sh_drc);
                     }
                 },
             );
@@ -489,8 +550,12 @@ impl DrpoAgent {
             Matrix::default(),
             Matrix::default(),
         );
+        let mut shield_mean = 0.0f64;
         if certificate {
-            let z_h = z_beta_batch(&sh_drc, phi, None, &mut d_mu_h, &mut d_ls_h);
+            // eq. 17's gradient over all rows; λ's input Z_h on the paper's rows only
+            let mut z_h = z_beta_batch(&sh_drc, phi, None, &mut d_mu_h, &mut d_ls_h);
+            shield_mean = z_h.iter().map(|&z| f64::from(z)).sum::<f64>() / ns as f64;
+            z_h.truncate(n);
             let mut mc = MultiplierCache::default();
             self.multiplier.forward(obs, &z_h, &mut mc);
             lambda.copy_from_slice(&mc.lambda); // λ(s) fixed in this step (eq. 19)
@@ -511,9 +576,7 @@ impl DrpoAgent {
                 .sum::<f64>()
                 / n as f64;
             actor_loss += penalty; // eq. 19: + mean λ(s)·Z_β(s, a; π_h)
-            shield_loss =
-                Some((c.z_h.iter().map(|&z| f64::from(z)).sum::<f64>() / n as f64) as f32);
-            // eq. 17
+            shield_loss = Some(shield_mean as f32); // eq. 17
         }
 
         // Phase 2, side by side: actor backward (Q and λ·Z_β paths) and shield backward.
@@ -542,7 +605,7 @@ impl DrpoAgent {
                     drc.backward(sh_drc, d_mu_h, d_ls_h, None)
                         .columns_into(o, a_dim, &mut d_a);
                     let mut g = shield.net.zero_grads();
-                    shield.backward(sh, &d_a, &vec![0.0; n], &mut g); // no entropy term
+                    shield.backward(sh, &d_a, &vec![0.0; ns], &mut g); // no entropy term
                     g
                 })
             },
@@ -789,8 +852,8 @@ mod tests {
             Seeds::new(1).rng(Stream::Update),
         );
         for _ in 0..10 {
-            let s1 = a1.update(&batch, &mut r1, &p1);
-            let s2 = a2.update(&batch, &mut r2, &p2);
+            let s1 = a1.update(&batch, None, &mut r1, &p1);
+            let s2 = a2.update(&batch, None, &mut r2, &p2);
             assert_eq!(s1, s2);
             assert!(s1.q_loss.is_finite() && s1.drc_loss.is_finite());
         }
@@ -810,7 +873,7 @@ mod tests {
         let pool = Pool::new(1);
         let mut rng = Seeds::new(1).rng(Stream::Update);
         for _ in 0..10 {
-            a.update(&batch, &mut rng, &pool);
+            a.update(&batch, None, &mut rng, &pool);
         }
         assert_eq!(a.drc, before.drc);
         assert_eq!(a.shield_policy, before.shield_policy);
@@ -824,17 +887,29 @@ mod tests {
     /// against central differences of the same function's loss values, noise and critic fixed.
     #[test]
     fn actor_and_shield_gradients_match_finite_differences() {
+        let (_, batch) = tiny(true);
+        fd_check(batch.n);
+    }
+
+    /// The same with coverage rows: π on the first half of the rows, π_h on all of them.
+    #[test]
+    fn with_coverage_rows_the_gradients_still_match_finite_differences() {
+        let (_, batch) = tiny(true);
+        fd_check(batch.n / 2);
+    }
+
+    fn fd_check(n_paper: usize) {
         let (mut agent, batch) = tiny(true);
         let pool = Pool::new(1);
         // a few updates first, so λ, the DRC and the critics are away from their init
         let mut rng = Seeds::new(2).rng(Stream::Update);
         for _ in 0..10 {
-            agent.update(&batch, &mut rng, &pool);
+            agent.update(&batch, None, &mut rng, &pool);
         }
         let obs = Matrix::from_vec(batch.n, 4, batch.obs.clone());
-        let eps_pi: Vec<f32> = (0..batch.n).map(|_| standard_normal(&mut rng)).collect();
+        let eps_pi: Vec<f32> = (0..n_paper).map(|_| standard_normal(&mut rng)).collect();
         let eps_h: Vec<f32> = (0..batch.n).map(|_| standard_normal(&mut rng)).collect();
-        let g = agent.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool);
+        let g = agent.actor_shield_gradients(&obs, n_paper, &eps_pi, &eps_h, 1, &pool);
         let lambda_used = g.certificates.as_ref().unwrap().z_h.clone();
         let actor_grads: Vec<f32> = g.actor_grads.tensors().concat();
         let shield_grads: Vec<f32> = g.shield_grads.as_ref().unwrap().tensors().concat();
@@ -844,12 +919,12 @@ mod tests {
             let mut p = agent.clone();
             crate::drc::bump_param(&mut p.actor.net, idx, h);
             let lp = f64::from(
-                p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
+                p.actor_shield_gradients(&obs, n_paper, &eps_pi, &eps_h, 1, &pool)
                     .actor_loss,
             );
             crate::drc::bump_param(&mut p.actor.net, idx, -2.0 * h);
             let lm = f64::from(
-                p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
+                p.actor_shield_gradients(&obs, n_paper, &eps_pi, &eps_h, 1, &pool)
                     .actor_loss,
             );
             let fd = (lp - lm) / f64::from(2.0 * h);
@@ -864,13 +939,13 @@ mod tests {
             let mut p = agent.clone();
             crate::drc::bump_param(&mut p.shield_policy.net, idx, h);
             let lp = f64::from(
-                p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
+                p.actor_shield_gradients(&obs, n_paper, &eps_pi, &eps_h, 1, &pool)
                     .shield_loss
                     .unwrap(),
             );
             crate::drc::bump_param(&mut p.shield_policy.net, idx, -2.0 * h);
             let lm = f64::from(
-                p.actor_shield_gradients(&obs, &eps_pi, &eps_h, 1, &pool)
+                p.actor_shield_gradients(&obs, n_paper, &eps_pi, &eps_h, 1, &pool)
                     .shield_loss
                     .unwrap(),
             );
