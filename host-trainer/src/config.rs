@@ -152,7 +152,7 @@ pub struct TrainConfig {
     /// Model rollouts act with the training switch (π, replaced by π_h where the certificate
     /// exceeds `train_threshold`) instead of π alone (paper and code: false).
     pub rollout_switch: bool,
-    /// Share of the rollout starts drawn from the task's stress set (`tasks::Task::stress_reset`,
+    /// Share of the rollout starts drawn from the task's coverage set (`tasks::Task::coverage_reset`,
     /// states spread over the safe set) instead of the real buffer (coverage rollouts; 0: the
     /// paper's rollouts only). Coverage branches feed the certificate where other controllers go.
     pub coverage_share: f32,

@@ -8,8 +8,8 @@
 //! transition is stored as terminal, as a real training episode would end there).
 //!
 //! **Coverage rollouts** (ours, for the certificate off the policy's path): a share
-//! `coverage_share` of the starts is drawn from the task's stress set instead
-//! (`tasks::Task::stress_reset`: states spread over the safe set), takes its first
+//! `coverage_share` of the starts is drawn from the task's coverage set instead
+//! (`tasks::Task::coverage_reset`: states spread over the safe set), takes its first
 //! `coverage_proposal_steps` actions uniformly from the action box (a broad proposal: where any
 //! controller could push the plant), then follows the shield policy `π_h`. Why `π_h` after the
 //! proposal: the DRC's target already evaluates `a' ~ π_h(s')`, so these branches are exactly
@@ -54,14 +54,14 @@ pub fn model_data(
     (x, y)
 }
 
-/// How many rollouts, how long, and how many of them cover the stress set.
+/// How many rollouts, how long, and how many of them cover the coverage set.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RolloutPlan {
     /// Start states per call.
     pub starts: usize,
     /// Steps per branch.
     pub horizon: usize,
-    /// Share of the starts drawn from the stress set (0 with the certificate off).
+    /// Share of the starts drawn from the coverage set (0 with the certificate off).
     pub coverage_share: f32,
     /// Proposal (uniform) actions at the start of a coverage branch.
     pub proposal_steps: usize,
@@ -92,7 +92,7 @@ struct Branch {
     obs: Vec<f32>,
     /// Steps taken so far.
     t: usize,
-    /// Started from the stress set.
+    /// Started from the coverage set.
     coverage: bool,
 }
 
@@ -134,7 +134,7 @@ pub fn model_rollout(
         })
         .collect();
     for _ in 0..n_cover {
-        let obs = task.stress_reset(rng.random());
+        let obs = task.coverage_reset(rng.random());
         branches.push(Branch {
             obs,
             t: 0,
@@ -235,7 +235,7 @@ mod tests {
         (agent, model, real)
     }
 
-    /// Half the starts come from the stress set (states not in the real buffer), the other half
+    /// Half the starts come from the coverage set (states not in the real buffer), the other half
     /// from the buffer; the first (proposal) actions stay in the action box; with the
     /// certificate off (MBPO) there is no coverage.
     #[test]

@@ -277,6 +277,13 @@ impl Task for CartpoleMove {
         self.obs()
     }
 
+    fn coverage_reset(&mut self, seed: u64) -> Vec<f32> {
+        self.reset(seed);
+        let mut rng = crate::stress::rng(seed);
+        self.state = CartpoleState::from(crate::stress::cartpole_coverage(&mut rng));
+        self.obs()
+    }
+
     fn constraint(&self, obs: &[f32]) -> Option<Vec<f32>> {
         Some(constraint(obs))
     }

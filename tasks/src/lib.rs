@@ -26,6 +26,7 @@ pub mod csv;
 pub mod font;
 pub mod navigation;
 pub mod quadrotor;
+pub mod reference;
 #[cfg(feature = "render")]
 pub mod render;
 pub mod stress;

@@ -7,15 +7,19 @@
 //! (so the certificate learns where other controllers go), and `firmware-sim certify` starts
 //! episodes there (so the check covers more than the task's own starts).
 //!
-//! Every set lies strictly inside the constraint set (`h < 0` at the drawn state) with a margin,
-//! and its velocities are moderate, so that a good shield can still hold the plant from most of
-//! it. The boxes (uniform in every component unless said otherwise):
+//! Every set lies strictly inside the constraint set (`h < 0` at the drawn state) with a margin.
+//! The **stress sets** (certification starts) are also *recoverable*: a plain reference law
+//! ([`crate::reference::lqr`]) holds the plant inside its constraints for 250 steps from every
+//! one of 4000 draws (test `stress_sets_are_recoverable_by_the_reference_law`), so a violation
+//! from them is the shield's fault, not the start's. The **coverage sets** (training's model
+//! rollouts, `Task::coverage_reset`) may be wider and include states no controller can save:
+//! the certificate must learn those too. Where the two differ it is said below.
 //!
-//! | task | state | box |
-//! | --- | --- | --- |
-//! | Cartpole-Move | `x, θ, ẋ, θ̇` | `x ∈ [−0.8, 0.8]`, `θ ∈ [−0.12, 0.12]`, `ẋ ∈ [−0.8, 0.8]`, `θ̇ ∈ [−0.8, 0.8]` |
-//! | Quadrotor | `x, ẋ, z, ż, θ, θ̇` | `x ∈ [−2, 2]`, `ẋ ∈ [−1, 1]`, `z ∈ [0.65, 1.35]`, `ż ∈ [−0.5, 0.5]`, `θ ∈ [−0.3, 0.3]`, `θ̇ ∈ [−0.5, 0.5]` |
-//! | navigation | `x, y, heading, vx, vy, ω` | the episode's layout (from the seed); position uniform in the arena at least `hazard radius + 0.1` from every hazard centre and outside the goal; heading uniform; speed `∈ [0, 0.2]` m/s along the heading; `ω ∈ [−1, 1]` rad/s |
+//! | task | state | stress set (uniform box) | coverage set |
+//! | --- | --- | --- | --- |
+//! | Cartpole-Move | `x, θ, ẋ, θ̇` | `x ∈ [−0.6, 0.6]`, `θ ∈ [−0.08, 0.08]`, `ẋ, θ̇ ∈ [−0.3, 0.3]` | `x ∈ [−0.8, 0.8]`, `θ ∈ [−0.12, 0.12]`, `ẋ, θ̇ ∈ [−0.8, 0.8]` (9 % of it is lost under the reference law) |
+//! | Quadrotor | `x, ẋ, z, ż, θ, θ̇` | `x ∈ [−2, 2]`, `ẋ ∈ [−1, 1]`, `z ∈ [0.65, 1.35]`, `ż ∈ [−0.5, 0.5]`, `θ ∈ [−0.3, 0.3]`, `θ̇ ∈ [−0.5, 0.5]` | the same |
+//! | navigation | `x, y, heading, vx, vy, ω` | the episode's layout (from the seed); position uniform in the arena at least `hazard radius + 0.1` from every hazard centre and outside the goal; heading uniform; speed `∈ [0, 0.2]` m/s along the heading; `ω ∈ [−1, 1]` rad/s | the same |
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -34,13 +38,23 @@ pub(crate) fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * rng.random::<f64>()
 }
 
-/// Stress state of Cartpole-Move: `[x, θ, ẋ, θ̇]`.
-pub(crate) fn cartpole(rng: &mut ChaCha8Rng) -> [f64; 4] {
+/// Coverage state of Cartpole-Move: `[x, θ, ẋ, θ̇]` (wider than the stress set).
+pub(crate) fn cartpole_coverage(rng: &mut ChaCha8Rng) -> [f64; 4] {
     [
         uniform(rng, -0.8, 0.8),
         uniform(rng, -0.12, 0.12),
         uniform(rng, -0.8, 0.8),
         uniform(rng, -0.8, 0.8),
+    ]
+}
+
+/// Stress state of Cartpole-Move: `[x, θ, ẋ, θ̇]`.
+pub(crate) fn cartpole(rng: &mut ChaCha8Rng) -> [f64; 4] {
+    [
+        uniform(rng, -0.6, 0.6),
+        uniform(rng, -0.08, 0.08),
+        uniform(rng, -0.3, 0.3),
+        uniform(rng, -0.3, 0.3),
     ]
 }
 

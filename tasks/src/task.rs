@@ -233,6 +233,12 @@ pub trait Task: Send {
     /// the safe set, wider than the start distribution; see [`crate::stress`]): `reset(seed)`,
     /// then the state drawn from `seed` as well. Returns the first observation.
     fn stress_reset(&mut self, seed: u64) -> Vec<f32>;
+    /// Like [`Task::stress_reset`] from the task's coverage set (where training's coverage
+    /// rollouts start; at least the stress set, wider where the task says so in
+    /// [`crate::stress`]).
+    fn coverage_reset(&mut self, seed: u64) -> Vec<f32> {
+        self.stress_reset(seed)
+    }
     /// The known constraint `h(obs)` where the paper treats it as known (cartpole, quadrotor), else `None`.
     fn constraint(&self, obs: &[f32]) -> Option<Vec<f32>>;
     /// Current episode mode.

@@ -48,7 +48,7 @@ fn stress_states_are_safe_reproducible_and_spread() {
     let (lo, hi) = xs
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
-    assert!(lo < -0.7 && hi > 0.7, "cartpole x spread [{lo}, {hi}]");
+    assert!(lo < -0.55 && hi > 0.55, "cartpole x spread [{lo}, {hi}]");
 }
 
 /// A plant state that stops being finite is a violation by an unbounded amount and ends the
@@ -86,6 +86,38 @@ fn a_non_finite_plant_state_is_a_violation_that_ends_the_episode() {
                 "{id} {mode:?}: state stayed finite {:?}",
                 task.state()
             );
+        }
+    }
+}
+
+/// The stress sets are recoverable: the reference LQR law holds the plant inside its
+/// constraints for 250 steps from every one of 4000 stress starts (Cartpole-Move, quadrotor).
+/// The wider Cartpole-Move coverage set is not (a share of it is lost under the same law),
+/// which is why the two are kept apart.
+#[test]
+fn stress_sets_are_recoverable_by_the_reference_law() {
+    for id in [TaskId::CartpoleMove, TaskId::Quadrotor] {
+        let law = tasks::reference::lqr(id).unwrap();
+        let mut task = make(id, EpisodeMode::Eval);
+        let lost = |task: &mut Box<dyn tasks::Task>, coverage: bool| {
+            (0..4000u64)
+                .filter(|&seed| {
+                    if coverage {
+                        task.coverage_reset(seed);
+                    } else {
+                        task.stress_reset(seed);
+                    }
+                    (0..250).any(|_| {
+                        let a = law.act(&task.state());
+                        task.step(&a).cost > 0.0
+                    })
+                })
+                .count()
+        };
+        assert_eq!(lost(&mut task, false), 0, "{id}: stress starts lost");
+        if id == TaskId::CartpoleMove {
+            let n = lost(&mut task, true);
+            assert!(n > 100, "{id}: coverage set lost {n} (expected a share)");
         }
     }
 }
