@@ -209,19 +209,12 @@ pub fn model_rollout(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::TrainConfig;
     use crate::model::EnsembleConfig;
     use crate::seeds::{Seeds, Stream};
     use tasks::{EpisodeMode, TaskId};
 
     fn setup(certificate: bool) -> (DrpoAgent, Ensemble, ReplayBuffer) {
-        let mut cfg =
-            TrainConfig::resolve("quick", "cartpole-move", &["hidden=16".into()]).unwrap();
-        cfg.certificate = certificate;
-        cfg.shield = certificate;
-        cfg.resolve_derived(1);
-        let mut rng = Seeds::new(0).rng(Stream::Init);
-        let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 100, &mut rng);
+        let (agent, mut rng) = crate::agents::drpo::tiny_agent(certificate);
         let model_cfg = EnsembleConfig {
             members: 2,
             elites: 2,
@@ -239,7 +232,7 @@ mod tests {
     /// from the buffer; the first (proposal) actions stay in the action box; with the
     /// certificate off (MBPO) there is no coverage.
     #[test]
-    fn coverage_starts_come_from_the_stress_set_and_only_with_a_certificate() {
+    fn coverage_starts_come_from_the_coverage_set_and_only_with_a_certificate() {
         let plan = RolloutPlan {
             starts: 8,
             horizon: 1,

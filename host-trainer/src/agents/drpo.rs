@@ -798,6 +798,19 @@ pub fn switch(
     (out, mask)
 }
 
+/// A 16-wide Cartpole-Move agent of the `quick` preset for tests, and the init stream after it.
+#[cfg(test)]
+pub(crate) fn tiny_agent(certificate: bool) -> (DrpoAgent, Rng) {
+    use crate::seeds::{Seeds, Stream};
+    let mut cfg = TrainConfig::resolve("quick", "cartpole-move", &["hidden=16".into()]).unwrap();
+    cfg.certificate = certificate;
+    cfg.shield = certificate;
+    cfg.resolve_derived(1);
+    let mut rng = Seeds::new(0).rng(Stream::Init);
+    let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 100, &mut rng);
+    (agent, rng)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -818,13 +831,7 @@ mod tests {
     }
 
     fn tiny(certificate: bool) -> (DrpoAgent, Batch) {
-        let mut cfg =
-            TrainConfig::resolve("quick", "cartpole-move", &["hidden=16".into()]).unwrap();
-        cfg.certificate = certificate;
-        cfg.shield = certificate;
-        cfg.resolve_derived(1);
-        let mut rng = Seeds::new(0).rng(Stream::Init);
-        let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 100, &mut rng);
+        let (agent, mut rng) = tiny_agent(certificate);
         let mut buf = ReplayBuffer::new(4, 1, 4, 64);
         for i in 0..32 {
             let x = i as f32 / 32.0;
