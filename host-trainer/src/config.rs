@@ -530,13 +530,40 @@ mod tests {
         let p = TrainConfig::resolve("paper", "cartpole-move", &[]).unwrap();
         assert_eq!((d.hidden, d.coverage_share), (64, 0.5));
         assert_eq!((p.hidden, p.coverage_share), (256, 0.0));
-        let same = |mut c: TrainConfig| {
-            c.hidden = 0;
-            c.coverage_share = 0.0;
-            c.preset.clear();
-            c
-        };
-        assert_eq!(same(d), same(p.clone()));
+        // the schedule is the paper's (the rates and safety settings are quick's, see the preset)
+        assert_eq!(
+            (
+                d.episodes,
+                d.steps_per_episode,
+                d.critic_updates_per_step,
+                d.batch_size
+            ),
+            (
+                p.episodes,
+                p.steps_per_episode,
+                p.critic_updates_per_step,
+                p.batch_size
+            )
+        );
+        assert_eq!(
+            (
+                d.rollout_starts,
+                d.rollout_horizon,
+                d.model_hidden,
+                d.model_members
+            ),
+            (
+                p.rollout_starts,
+                p.rollout_horizon,
+                p.model_hidden,
+                p.model_members
+            )
+        );
+        let quick = TrainConfig::resolve("quick", "cartpole-move", &[]).unwrap();
+        assert_eq!(
+            (d.actor_lr, d.train_threshold, d.lambda_max),
+            (quick.actor_lr, quick.train_threshold, quick.lambda_max)
+        );
         let q = TrainConfig::resolve("paper", "quadrotor", &[]).unwrap();
         assert_eq!(q.virtual_capacity, 360_000);
         assert_eq!(p.virtual_capacity, 1_000_000);
