@@ -159,6 +159,12 @@ pub struct TrainConfig {
     /// Coverage branches take their first this many actions uniformly from the action box (the
     /// broad proposal), then follow the shield policy π_h (sampled).
     pub coverage_proposal_steps: usize,
+    /// Coverage rows also join the shield policy's batch (eq. 17), not only the DRC's (eq. 12)
+    /// (measured worse on `quick`: README-trainer.md, "Coverage, measured").
+    pub coverage_shield: bool,
+    /// Coverage branches start in the task's stress set (`Task::stress_reset`, recoverable)
+    /// instead of its wider coverage set (`Task::coverage_reset`).
+    pub coverage_from_stress: bool,
 
     // ---- optimisers ----
     /// Critic (Q and DRC) learning rate at start (cosine schedule).
@@ -264,6 +270,8 @@ impl Default for TrainConfig {
             rollout_switch: false,
             coverage_share: 0.0,
             coverage_proposal_steps: 2,
+            coverage_shield: false,
+            coverage_from_stress: false,
             critic_lr: 3e-4,
             critic_lr_end: 8e-5,
             actor_lr: 1e-4,

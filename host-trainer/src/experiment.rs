@@ -253,6 +253,7 @@ fn run_episode(
         horizon: cfg.rollout_horizon,
         coverage_share: cfg.coverage_share,
         proposal_steps: cfg.coverage_proposal_steps,
+        from_stress: cfg.coverage_from_stress,
     };
     // Coverage rows joined to the DRC's and π_h's batch of each update.
     let cover_rows = (cfg.batch_size as f32 * cfg.coverage_share).round() as usize;

@@ -65,6 +65,8 @@ pub struct RolloutPlan {
     pub coverage_share: f32,
     /// Proposal (uniform) actions at the start of a coverage branch.
     pub proposal_steps: usize,
+    /// Coverage branches start in the stress set instead of the coverage set.
+    pub from_stress: bool,
 }
 
 impl RolloutPlan {
@@ -134,7 +136,12 @@ pub fn model_rollout(
         })
         .collect();
     for _ in 0..n_cover {
-        let obs = task.coverage_reset(rng.random());
+        let seed = rng.random();
+        let obs = if plan.from_stress {
+            task.stress_reset(seed)
+        } else {
+            task.coverage_reset(seed)
+        };
         branches.push(Branch {
             obs,
             t: 0,
@@ -238,6 +245,7 @@ mod tests {
             horizon: 1,
             coverage_share: 0.5,
             proposal_steps: 1,
+            from_stress: false,
         };
         assert_eq!(plan.coverage_starts(), 4);
         for certificate in [true, false] {

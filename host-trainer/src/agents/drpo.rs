@@ -235,7 +235,12 @@ impl DrpoAgent {
         let mut stats = self.update_critics(batch, safety, rng, pool);
         let mut shared = None;
         if self.updates.is_multiple_of(self.cfg.actor_every as u64) {
-            let (a, s, certs) = self.update_actor_and_shield(batch, safety, rng, pool);
+            let shield_batch = if self.cfg.coverage_shield {
+                safety
+            } else {
+                batch
+            };
+            let (a, s, certs) = self.update_actor_and_shield(batch, shield_batch, rng, pool);
             stats.actor_loss = Some(a);
             stats.shield_loss = s;
             shared = certs;
