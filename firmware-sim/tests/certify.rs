@@ -648,3 +648,66 @@ fn certify_adds_your_own_controller_as_a_family() {
     );
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// The check before flashing, on what we ship: every task bundle in `weights/` (`T.bin` and its
+/// int8 version `T-int8.bin`) passes `certify`
+/// with the campaign's defaults at exactly the margin δ written into it (`--write-margin`),
+/// with zero held-out violations, while without the shield most held-out episodes violate.
+#[test]
+fn the_shipped_bundles_certify_at_the_margin_they_carry() {
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights");
+    let d = scratch("shipped");
+    let mut checked = 0;
+    let names = TaskId::ALL.iter().flat_map(|id| {
+        [
+            format!("{}.bin", id.name()),
+            format!("{}-int8.bin", id.name()),
+        ]
+    });
+    for name in names {
+        let path = weights.join(name);
+        let Ok(bytes) = std::fs::read(&path) else {
+            continue;
+        };
+        let margin = Bundle::parse(&bytes).unwrap().header().margin;
+        let (code, v, t) = certify_json(&[
+            "certify",
+            "--bundle",
+            path.to_str().unwrap(),
+            "--out",
+            d.to_str().unwrap(),
+            "--json",
+            "--no-png",
+        ]);
+        assert_eq!(code, Some(0), "{}: {t}", path.display());
+        assert_eq!(v["certified"], true, "{}", path.display());
+        assert_eq!(
+            v["margin"].as_f64(),
+            Some(f64::from(margin)),
+            "{}",
+            path.display()
+        );
+        let (mut with, mut without, mut held) = (0, 0, 0);
+        for e in v["episodes"].as_array().unwrap() {
+            if e["half"] == "held-out" {
+                held += 1;
+                with += u64::from(e["with_shield"]["violations"].as_f64().unwrap() > 0.0);
+                without += u64::from(e["without_shield"]["violations"].as_f64().unwrap() > 0.0);
+            }
+        }
+        assert_eq!(
+            with,
+            0,
+            "{}: held-out violations with the shield",
+            path.display()
+        );
+        assert!(
+            2 * without > held,
+            "{}: {without} of {held} violate without",
+            path.display()
+        );
+        checked += 1;
+    }
+    assert!(checked >= 1, "no task bundle in weights/");
+    let _ = std::fs::remove_dir_all(&d);
+}
