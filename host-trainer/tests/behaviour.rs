@@ -8,8 +8,9 @@
 //! whenever the certificate of the proposed action exceeds the threshold, and λ(s) pushes π away
 //! from actions with a positive certificate. In `quick` λ enforces the switch's margin
 //! (`multiplier_threshold = −5`) with `λ_max = 5` (README-trainer.md says why and gives every
-//! seed measured; seed 1, the default here: DRPO 57, MBPO 66). It holds on 5 of the 7 seeds
-//! measured, not on all: seeds 2 and 5 collapse late (README-trainer.md, Unfinished).
+//! seed measured). With issue 10's training fixes (learning from the end of the warm-up) it holds
+//! on the 4 seeds measured (DRPO / MBPO: 76 / 77, 55 / 114, 40 / 53, 71 / 81); seed 1, the
+//! default here, by a margin of 1 (before the fixes: 57 / 66).
 //! `HT_SEED` picks another seed for the off-CI check (README lists the seeds tried).
 
 use host_trainer::config::TrainConfig;
