@@ -282,10 +282,13 @@ impl DrpoAgent {
         let obs = Matrix::from_vec(n, o, batch.obs.clone());
         let next_obs = Matrix::from_vec(n, o, batch.next_obs.clone());
         let act = Matrix::from_vec(n, a_dim, batch.act.clone());
-        let next_obs_s = if same {
-            next_obs.clone()
+        // The DRC's inputs: the same matrices without coverage rows (no copy), else their own.
+        let next_obs_own;
+        let next_obs_s: &Matrix = if same {
+            &next_obs
         } else {
-            Matrix::from_vec(ns, o, safety.next_obs.clone())
+            next_obs_own = Matrix::from_vec(ns, o, safety.next_obs.clone());
+            &next_obs_own
         };
         // Noise, drawn here in a fixed order: a' ~ π(s'), a'_h ~ π_h(s'), ε of ζ'.
         let eps_pi: Vec<f32> = (0..n * a_dim).map(|_| standard_normal(rng)).collect();
@@ -299,13 +302,15 @@ impl DrpoAgent {
         };
         let alpha = self.alpha();
         let x = critic_input(&obs, &act);
-        let x_s = if same {
-            x.clone()
+        let x_own;
+        let x_s: &Matrix = if same {
+            &x
         } else {
-            critic_input(
+            x_own = critic_input(
                 &Matrix::from_vec(ns, o, safety.obs.clone()),
                 &Matrix::from_vec(ns, a_dim, safety.act.clone()),
-            )
+            );
+            &x_own
         };
 
         // Targets. Phase A, side by side: a' ~ π(s') and a'_h ~ π_h(s'). Phase B: Q'₁, Q'₂ at
@@ -313,7 +318,6 @@ impl DrpoAgent {
         let (mut next_pi, mut next_h) = (PolicySample::default(), PolicySample::default());
         {
             let (actor, shield, next_obs) = (&self.actor, &self.shield_policy, &next_obs);
-            let next_obs_s = &next_obs_s;
             let (np, nh, eps_pi, eps_h) = (&mut next_pi, &mut next_h, &eps_pi, &eps_h);
             let certificate = cfg.certificate;
             pool.join(
@@ -330,7 +334,7 @@ impl DrpoAgent {
             (Matrix::default(), Matrix::default(), DrcCache::default());
         {
             let (t0, t1, drc_t) = (&self.q_target[0], &self.q_target[1], &self.drc_target);
-            let (x_next, next_obs, next_h) = (&x_next, &next_obs_s, &next_h);
+            let (x_next, next_obs, next_h) = (&x_next, next_obs_s, &next_h);
             let (o0, o1, oc) = (&mut q_t0, &mut q_t1, &mut tc);
             let [c0, c1] = &mut self.scratch.q_target;
             // The DRC (trunk + two heads, ≈ 2.8× a Q network's MACs) is queued first, so one
@@ -387,7 +391,7 @@ impl DrpoAgent {
             let [q0, q1] = &mut self.q;
             let [o0, o1] = &mut self.q_opt;
             let (l0, l1) = q_losses.split_at_mut(1);
-            let (x, x_s, y_q, y_z) = (&x, &x_s, &y_q, &y_z);
+            let (x, y_q, y_z) = (&x, &y_q, &y_z);
             let sc = &mut self.scratch;
             let ([c0, c1], [g0, g1], [d0, d1]) = (&mut sc.q, &mut sc.q_grads, &mut sc.q_d);
             let (c, g) = (&mut sc.drc, &mut sc.drc_grads);
