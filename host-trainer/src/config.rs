@@ -5,7 +5,7 @@
 //! with `base = "..."`, the base preset first) ← `--set key=value` overrides ← derived fields in
 //! [`TrainConfig::resolve_derived`]. The resolved struct is written to `config.toml` before step 0.
 //!
-//! Values follow `shared/reference/drpo.md`; where the paper and the authors' code differ both are
+//! Values follow the authors' code (host-trainer/README-trainer.md); where the paper and the authors' code differ both are
 //! knobs (`train_threshold` 0 vs −0.1, `phi_inv_beta` 1 vs 2 for navigation, 5 vs 7 members) and
 //! `presets/paper.toml` says which one it uses.
 

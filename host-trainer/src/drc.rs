@@ -1,8 +1,8 @@
 //! The distributional reachability certificate (DRC): a Gaussian `N(μ(s,a), σ(s,a)²)` over the
-//! reachability value `Q_h` per constraint row (paper eq. 7, 12, 13; `shared/reference/drpo.md`,
+//! reachability value `Q_h` per constraint row (paper eq. 7, 12, 13; the authors' code (host-trainer/README-trainer.md),
 //! "DRC critic"), its Bellman target and its DSAC-style loss.
 //!
-//! Network (the bundle layout of `interfaces.md`): trunk on `[s, a]` with 2 × hidden ReLU, then a
+//! Network (the bundle layout of the bundle format (shield-core/README.md)): trunk on `[s, a]` with 2 × hidden ReLU, then a
 //! mean head and a log-σ head, each one hidden ReLU layer + a linear layer to `rows` outputs;
 //! log σ soft-clamped into `[log_std_min, log_std_max]` with two softplus calls.
 //!

@@ -1,5 +1,5 @@
 //! The training loop of one run: real steps, model refits, model rollouts, agent updates,
-//! evaluation through shield-core, metrics, checkpoints and plots (`shared/reference/drpo.md`,
+//! evaluation through shield-core, metrics, checkpoints and plots (the authors' code (host-trainer/README-trainer.md),
 //! "Schedule"; the plumbing CleanRL fences off as "TRY NOT TO MODIFY").
 //!
 //! A run directory holds `config.toml` (written before step 0), `metrics.csv`, `summary.json`,

@@ -1,5 +1,5 @@
 //! The f32 bundle of the current networks, written with `shield_core::write_bundle` in exactly the
-//! layout of `interfaces.md`: DRC trunk + μ head + log-σ head; shield and main policies keep only
+//! layout of the bundle format (shield-core/README.md): DRC trunk + μ head + log-σ head; shield and main policies keep only
 //! their pre-tanh means (the first `act_dim` rows of the last layer). The observation normaliser
 //! is the identity (the agent networks see raw observations). The int8 calibrated export is a
 //! later issue.

@@ -1,4 +1,4 @@
-//! The state-wise multiplier λ(s) (`shared/reference/drpo.md`, "Multiplier λ(s)").
+//! The state-wise multiplier λ(s) (the authors' code (host-trainer/README-trainer.md), "Multiplier λ(s)").
 //!
 //! Input `[s, Z_h]` with `Z_h = Z_β(s, π_h(s))`; 2 × hidden tanh; one linear output `o`, bounded by
 //! `λ = (ub/2)·(1 + tanh(2·o/ub)) ∈ (0, ub)`, `ub = λ_max`.

@@ -1,5 +1,5 @@
 //! int8 export: turn an f32 bundle into an int8 bundle (TFLite-Micro / CMSIS-NN scheme, see
-//! `shared/reference/embedded.md`) with the same header semantics except `precision = Int8` and
+//! `host-trainer/README-export.md`) with the same header semantics except `precision = Int8` and
 //! `rounding = Double`.
 //!
 //! - Weights: int8, symmetric (zero point 0), one scale per output channel `s_w,c = max|W_c|/127`.

@@ -2,7 +2,7 @@
 //!
 //! The host exporter turns each real multiplier `m = in_scale·w_scale[c]/out_scale` into a
 //! fixed-point pair `(q, shift)` with [`quantize_multiplier`] (f64, prepare time); the device only
-//! ever runs the integer functions below (see `shared/reference/embedded.md`). The rounding scheme
+//! ever runs the integer functions below (see `host-trainer/README-export.md`). The rounding scheme
 //! is data read from the bundle header ([`Rounding`]), never a build flag, so host and device
 //! cannot silently disagree.
 

@@ -2,7 +2,7 @@
 //!
 //! Yu, Zou, Yang, Ma, Li, Duan, Chen, *Safe Model-Based Reinforcement Learning with an
 //! Uncertainty-Aware Reachability Certificate*; details the paper leaves out follow the authors'
-//! code as summarised in `shared/reference/drpo.md`. Reads top to bottom: networks → critic
+//! code as summarised in the authors' code (host-trainer/README-trainer.md). Reads top to bottom: networks → critic
 //! update (twin Q + DRC, eq. 12) → actor update (eq. 19) + shield policy (eq. 17) + α →
 //! multiplier λ(s) → the training switch. Plumbing (buffers, model rollouts, the loop,
 //! evaluation through shield-core) lives in `experiment`, `rollout`, `buffer`.

@@ -1,5 +1,5 @@
 //! SAC pieces shared by every SAC-based agent: the squashed-Gaussian policy and the twin Q
-//! critics (Haarnoja et al. 2018; `shared/reference/drpo.md`, "Main policy π (SAC)").
+//! critics (Haarnoja et al. 2018; the authors' code (host-trainer/README-trainer.md), "Main policy π (SAC)").
 //!
 //! Policy: MLP obs → hidden ReLU × 2 → `[m, raw]` (2·act_dim); log σ = min + ½(max−min)(tanh(raw)+1)
 //! ∈ [−6, 4]; `u = m + σ·ε`, `a = low + (tanh(u)+1)/2·(high−low)`. The first `act_dim` outputs are

@@ -1,4 +1,4 @@
-//! The Gaussian dynamics-model ensemble of DRPO (MBPO-style), `shared/reference/drpo.md` "Model".
+//! The Gaussian dynamics-model ensemble of DRPO (MBPO-style), the authors' code (host-trainer/README-trainer.md) "Model".
 //!
 //! Each member is an MLP `[s, a] → 2 × 200 swish → [μ | raw log σ²]` over the target vector the caller
 //! chooses (`[Δs, r]`, or `[Δs, r, h]` when the constraint is learned), with learned per-dimension
@@ -18,7 +18,7 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-/// Ensemble hyper-parameters (defaults: `shared/reference/drpo.md` and MBPO's code).
+/// Ensemble hyper-parameters (defaults: the authors' code (host-trainer/README-trainer.md) and MBPO's code).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EnsembleConfig {
     /// Members trained (7; the paper says 5, the code uses 7).

@@ -1,4 +1,4 @@
-//! Gaussian dynamics-model ensemble (`shared/reference/drpo.md`, "Model").
+//! Gaussian dynamics-model ensemble (the authors' code (host-trainer/README-trainer.md), "Model").
 //!
 //! # Use
 //! ```

@@ -6,7 +6,7 @@
 //!
 //! `L = mean_{b,j} [ (μ_bj − y_bj)² · e^{−l_bj} + l_bj ]  +  w · (Σ_j max_j − Σ_j min_j)`
 //!
-//! (no ½ and no log 2π, as in MBPO's code; `w = 0.01` in `shared/reference/drpo.md`). The bound penalty
+//! (no ½ and no log 2π, as in MBPO's code; `w = 0.01` in the authors' code (host-trainer/README-trainer.md)). The bound penalty
 //! keeps `max` from drifting up and `min` down, so the clamp stays meaningful.
 
 use crate::nn::{sigmoid, softplus, Matrix};
