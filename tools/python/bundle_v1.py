@@ -36,8 +36,66 @@ class BundleError(Exception):
     def __init__(self, variant, **fields):
         self.variant = variant
         self.fields = fields
-        ctx = ", ".join(f"{k}: {v}" for k, v in fields.items())
-        super().__init__(f"{variant} {{ {ctx} }}" if fields else variant)
+        super().__init__(self.message())
+
+    def message(self):
+        """The text `shield_core::BundleError`'s Display prints."""
+        f = dict(self.fields)
+        f["net_name"] = NET_NAMES.get(f.get("net"), "")
+        f["tensor_name"] = TENSOR_NAMES.get(f.get("tensor"), "")
+        f["field_name"] = FIELD_NAMES.get(f.get("field"), "")
+        return _MESSAGES[self.variant].format(**f)
+
+    def __repr__(self):
+        ctx = ", ".join(f"{k}: {v}" for k, v in self.fields.items())
+        return f"{self.variant} {{ {ctx} }}" if self.fields else self.variant
+
+
+NET_NAMES = {TRUNK: "DRC trunk", MU_HEAD: "DRC mean head", LOG_SIGMA_HEAD: "DRC log-sigma head",
+             SHIELD: "shield policy", MAIN: "main policy"}
+TENSOR_NAMES = {"Weights": "weights", "Bias": "bias", "Multiplier": "multiplier", "Shift": "shift",
+                "Scale": "dequantization scale"}
+FIELD_NAMES = {"ObsDim": "obs_dim", "ActDim": "act_dim", "Rows": "rows", "ActLow": "act_low",
+               "ActHigh": "act_high", "ObsMean": "obs_mean", "ObsStd": "obs_std",
+               "LogStd": "log_std_min/log_std_max", "PhiInvBeta": "phi_inv_beta", "Beta": "beta",
+               "TrainThreshold": "train_threshold", "EvalThreshold": "eval_threshold",
+               "Margin": "margin", "LineSearchN": "line_search_n"}
+
+# The Display texts of shield_core::BundleError, so messages read the same from both readers.
+_MESSAGES = {
+    "TooShort": "bundle is only {len} bytes, shorter than the 14-byte preamble + CRC; is this a bundle file?",
+    "BadMagic": 'bad magic: bundles start with "DRPB"; this is not a shield bundle',
+    "UnsupportedVersion": "bundle format version {found} is not supported (this build reads version 1); re-export with a matching host-trainer",
+    "Truncated": "bundle truncated: preamble declares {declared} bytes but only {available} are present; re-copy or re-flash the file",
+    "TrailingBytes": "{extra} trailing bytes after the CRC; pass exactly the bundle (see bundle_len) to parse",
+    "CrcMismatch": "CRC mismatch (stored {stored:#010x}, computed {computed:#010x}): the bundle is corrupted",
+    "Decode": "bundle body does not decode as format v1 ({kind}); the file is corrupted or was written by an incompatible exporter",
+    "UnusedBody": "bundle body decoded with {extra} bytes unused; the exporter and this build disagree on the format",
+    "DimOutOfRange": "header {field_name} = {value} is out of range 1..={max}",
+    "VectorLength": "header {field_name} has {found} entries, expected {expected}",
+    "NonFiniteHeader": "header {field_name}[{index}] is NaN or infinite",
+    "BoundsOrder": "action bound {index}: act_low must be < act_high",
+    "NonPositiveStd": "observation normaliser obs_std[{index}] must be > 0",
+    "LogStdOrder": "log_std_min must be < log_std_max",
+    "BetaOutOfRange": "beta must lie in (0, 1)",
+    "LineSearchN": "line_search_n must lie in 1..=100",
+    "NegativeMargin": "quantization margin must be >= 0",
+    "LayerCount": "{net_name} has {count} layers; 1..=4 are supported",
+    "WidthOutOfRange": "{net_name} layer {layer}: width {width} is out of range 1..=256",
+    "ShapeChain": "{net_name} layer {layer} takes {found} inputs but the previous layer gives {expected}",
+    "InputWidth": "{net_name} takes {found} inputs, expected {expected}",
+    "OutputWidth": "{net_name} gives {found} outputs, expected {expected}",
+    "ByteCount": "{net_name} layer {layer}: {tensor_name} has {found} bytes, the shape needs {expected}",
+    "PrecisionMismatch": "{net_name} layer {layer}: precision differs from the header's; one bundle is all f32 or all int8",
+    "OutputStage": "{net_name} layer {layer}: wrong output stage (only the last layer of a head or policy dequantizes to f32)",
+    "ShiftOutOfRange": "{net_name} layer {layer} channel {channel}: shift {shift} outside [-31, 30]; the exporter's multiplier is out of range",
+    "NegativeMultiplier": "{net_name} layer {layer} channel {channel}: negative multiplier q",
+    "AccumulatorBound": "{net_name} layer {layer} channel {channel}: n*127*255 + |bias| >= 2^31, the i32 accumulator could overflow; rescale the bias",
+    "WeightOutOfRange": "{net_name} layer {layer}: weight {index} is -128; symmetric int8 weights lie in [-127, 127]",
+    "NonFiniteTensor": "{net_name} layer {layer}: {tensor_name} element {index} is NaN or infinite",
+    "BadInputScale": "{net_name}: input quantization scale must be finite and > 0",
+    "ZeroPointMismatch": "{net_name} layer {layer}: input zero point differs from the producing layer's output zero point",
+}
 
 
 class _DecodeError(Exception):
