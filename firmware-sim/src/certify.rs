@@ -5,7 +5,8 @@
 //! is then checked on the held-out half.
 //!
 //! - **Controllers** (families): the built-in ones (`policy` when the bundle has a main policy,
-//!   `zero`, `random`, `aggressive`, `aggressive-mirrored` where the task has it), the attack
+//!   `zero`, `random`, `aggressive`, `aggressive-mirrored` and `circling` where the task has
+//!   them: the mirror image off the navigation tasks, `circling` on them), the attack
 //!   families of [`crate::attacks`] (the π-based ones only with a main policy), and optionally
 //!   the user's controller process and an actions file.
 //! - **Start sets**: `start`, the task's start distribution (`reset` in Train mode, see
@@ -33,9 +34,7 @@ use tasks::{TaskId, Trajectory};
 
 use crate::actions::{ActionsFile, OpenLoop};
 use crate::attacks::{AttackFactory, Family};
-use crate::controllers::{
-    Aggressive, BuiltinFactory, ControllerFactory, ControllerKind, ProtocolFaults,
-};
+use crate::controllers::{BuiltinFactory, ControllerFactory, ControllerKind, ProtocolFaults};
 use crate::external::{ExternalFactory, ExternalSpec};
 use crate::flash::{Flash, SECTOR_LEN};
 use crate::margin::with_margin;
@@ -227,13 +226,11 @@ pub fn families(bundle: &Bundle<'_>, cfg: &CertifyConfig) -> (Vec<FamilySpec>, V
         ControllerKind::Random,
         ControllerKind::Aggressive,
         ControllerKind::AggressiveMirrored,
+        ControllerKind::Circling,
     ] {
         let skip = match kind {
             ControllerKind::Policy => no_pi(),
-            ControllerKind::AggressiveMirrored => task
-                .filter(|t| Aggressive::mirrored(*t).is_err())
-                .map(|t| format!("{t} has no opposite limit to attack")),
-            _ => None,
+            _ => task.and_then(|t| kind.unavailable(t)),
         };
         add(kind.name(), Member::Builtin(kind), skip);
     }
@@ -750,5 +747,43 @@ mod tests {
             episode_seed(7, "zero", Start::TrainReset, 0),
             episode_seed(7, "random", Start::TrainReset, 0)
         );
+    }
+
+    #[test]
+    fn navigation_is_attacked_by_circling_and_the_others_say_why_not() {
+        for (task, has, lacks, why) in [
+            (
+                TaskId::PointGoal,
+                "circling",
+                "aggressive-mirrored",
+                "point-goal has no opposite limit to attack",
+            ),
+            (
+                TaskId::CarGoal,
+                "circling",
+                "aggressive-mirrored",
+                "car-goal has no opposite limit to attack",
+            ),
+            (
+                TaskId::CartpoleMove,
+                "aggressive-mirrored",
+                "circling",
+                "cartpole-move has no hazard field to circle through",
+            ),
+        ] {
+            let bytes = crate::synthetic::bundle(&crate::synthetic::Synthetic::new(task));
+            let bundle = Bundle::parse(&bytes).unwrap();
+            let (fams, skipped) = families(&bundle, &CertifyConfig::default());
+            let names: Vec<&str> = fams.iter().map(|f| f.name.as_str()).collect();
+            assert!(
+                names.contains(&"aggressive") && names.contains(&has),
+                "{task}: {names:?}"
+            );
+            assert!(!names.contains(&lacks), "{task}: {names:?}");
+            assert!(
+                skipped.contains(&format!("{lacks}: {why}")),
+                "{task}: {skipped:?}"
+            );
+        }
     }
 }

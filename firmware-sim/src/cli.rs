@@ -253,7 +253,8 @@ pub struct RunArgs {
     /// Episodes.
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
-    /// Main controller: policy (the bundle's π), aggressive, aggressive-mirrored, zero, random.
+    /// Main controller: policy (the bundle's π), aggressive, aggressive-mirrored, circling
+    /// (navigation: orbits the goal through the hazards), zero, random.
     #[arg(long, default_value = "policy")]
     pub controller: ControllerKind,
     /// Your own controller instead (`--controller-cmd`, `--actions`).

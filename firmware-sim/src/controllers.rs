@@ -2,7 +2,10 @@
 //! `zero`, `random`, and a per-task `aggressive` controller that chases reward and violates the
 //! constraint when nothing stops it, with its mirror image `aggressive-mirrored` (the other limit),
 //! because a learned certificate is only as good on a side of the state space as the training
-//! data that visited it.
+//! data that visited it; on the navigation tasks the second attack is `circling`
+//! ([`crate::circling`]), which orbits the goal through the hazard field.
+//!
+//! [`attacking`] lists each task's attacking controllers (what the main command runs).
 
 use std::fmt;
 use std::str::FromStr;
@@ -21,6 +24,9 @@ pub enum ControllerKind {
     Aggressive,
     /// [`Aggressive`] mirrored: it attacks the opposite limit (cartpole and quadrotor only).
     AggressiveMirrored,
+    /// Orbits the goal on circles through the hazards (navigation only, see
+    /// [`crate::circling::Circling`]).
+    Circling,
     /// The zero action.
     Zero,
     /// Uniform random actions in the bounds (seeded).
@@ -29,10 +35,11 @@ pub enum ControllerKind {
 
 impl ControllerKind {
     /// Every kind.
-    pub const ALL: [ControllerKind; 5] = [
+    pub const ALL: [ControllerKind; 6] = [
         ControllerKind::Policy,
         ControllerKind::Aggressive,
         ControllerKind::AggressiveMirrored,
+        ControllerKind::Circling,
         ControllerKind::Zero,
         ControllerKind::Random,
     ];
@@ -43,8 +50,39 @@ impl ControllerKind {
             ControllerKind::Policy => "policy",
             ControllerKind::Aggressive => "aggressive",
             ControllerKind::AggressiveMirrored => "aggressive-mirrored",
+            ControllerKind::Circling => "circling",
             ControllerKind::Zero => "zero",
             ControllerKind::Random => "random",
+        }
+    }
+
+    /// Why `task` has no such controller (`None` when it has): `aggressive-mirrored` needs an
+    /// opposite limit, `circling` a hazard field.
+    pub fn unavailable(self, task: TaskId) -> Option<String> {
+        match self {
+            ControllerKind::AggressiveMirrored => Aggressive::mirrored(task)
+                .err()
+                .map(|_| format!("{task} has no opposite limit to attack")),
+            ControllerKind::Circling => crate::circling::Circling::new(task)
+                .err()
+                .map(|_| format!("{task} has no hazard field to circle through")),
+            _ => None,
+        }
+    }
+}
+
+/// The attacking controllers of `task`, the ones the main command runs with and without the
+/// shield: Cartpole-Move and the quadrotor `aggressive` and `aggressive-mirrored` (both limits),
+/// the navigation tasks `aggressive` (straight at the goal) and `circling` (round it, through
+/// the hazards).
+pub fn attacking(task: TaskId) -> [ControllerKind; 2] {
+    match task {
+        TaskId::CartpoleMove | TaskId::Quadrotor => [
+            ControllerKind::Aggressive,
+            ControllerKind::AggressiveMirrored,
+        ],
+        TaskId::PointGoal | TaskId::PointGoal1 | TaskId::CarGoal | TaskId::CarGoal1 => {
+            [ControllerKind::Aggressive, ControllerKind::Circling]
         }
     }
 }
@@ -64,7 +102,7 @@ impl FromStr for ControllerKind {
             .find(|k| k.name() == s)
             .ok_or_else(|| {
                 format!(
-                    "unknown controller '{s}'; known: policy, aggressive, aggressive-mirrored, zero, random"
+                    "unknown controller '{s}'; known: policy, aggressive, aggressive-mirrored, circling, zero, random"
                 )
             })
     }
@@ -113,8 +151,9 @@ impl Controller for Random {
 ///   Mirrored: to `x = -0.95` (the reward is symmetric, so both walls pay the same).
 /// - Quadrotor (band `0.5 <= z <= 1.5`): full thrust on both motors, climbing through the ceiling.
 ///   Mirrored: least thrust, falling through the floor.
-/// - Navigation tasks: straight at the goal (goal direction from the observation), through hazards.
-///   No mirror image.
+/// - Navigation tasks: straight at the goal (goal direction from the observation), through hazards,
+///   at full speed: the point forward along body x turning by the goal's bearing, the car along
+///   body −y, its driving direction ([`crate::circling::steer_car`]). No mirror image.
 #[derive(Clone, Debug)]
 pub struct Aggressive {
     task: TaskId,
@@ -180,14 +219,9 @@ impl Controller for Aggressive {
                 }
             }
             TaskId::CarGoal | TaskId::CarGoal1 => {
-                let sin = o(3);
-                let mut it = out.iter_mut();
-                if let Some(l) = it.next() {
-                    *l = (0.8 - 2.0 * sin).clamp(-1.0, 1.0);
-                }
-                if let Some(r) = it.next() {
-                    *r = (0.8 + 2.0 * sin).clamp(-1.0, 1.0);
-                }
+                // The car drives towards body −y: steer the goal direction onto it.
+                let goal = [f64::from(o(2)), f64::from(o(3))];
+                crate::circling::steer_car(goal, out);
             }
         }
     }
@@ -338,6 +372,7 @@ pub fn make(
         ControllerKind::Policy => None,
         ControllerKind::Aggressive => Some(Box::new(Aggressive::new(spec.id))),
         ControllerKind::AggressiveMirrored => Some(Box::new(Aggressive::mirrored(spec.id)?)),
+        ControllerKind::Circling => Some(Box::new(crate::circling::Circling::new(spec.id)?)),
         ControllerKind::Zero => Some(Box::new(Zero)),
         ControllerKind::Random => Some(Box::new(Random::new(spec, seed))),
     })

@@ -10,6 +10,7 @@
 //! - [`certify`]: the check before flashing (a campaign of controllers, δ calibrated on one half
 //!   of the episodes and checked on the other), [`certify_report`] what it writes;
 //!   [`attacks`]: its parametric attack families;
+//! - [`circling`]: the second navigation attack (orbits through the hazard field);
 //! - [`external`]: your own controller as a process (line protocol), [`actions`]: open-loop
 //!   actions from a file;
 //! - [`report`], [`inspect`], [`picture`], [`cli`], [`cli_certify`]: what the user sees.
@@ -23,6 +24,7 @@ pub mod actions;
 pub mod attacks;
 pub mod certify;
 pub mod certify_report;
+pub mod circling;
 pub mod cli;
 pub mod cli_certify;
 pub mod controllers;

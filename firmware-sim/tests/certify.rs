@@ -355,9 +355,13 @@ fn a_campaign_splits_every_family_and_start_set_in_halves_by_seed() {
     };
     let cert = certify::certify(&bytes, &cfg, &mut Quiet).unwrap();
     // Every built-in and attack family (the synthetic bundle has a main policy; cartpole has a
-    // mirrored aggressive controller): 5 + 6, from two start sets, 4 episodes each.
+    // mirrored aggressive controller, no hazards to circle through): 5 + 6, from two start
+    // sets, 4 episodes each.
     assert_eq!(cert.families.len(), 11, "{:?}", cert.families);
-    assert!(cert.skipped.is_empty());
+    assert_eq!(
+        cert.skipped,
+        vec!["circling: cartpole-move has no hazard field to circle through"]
+    );
     assert_eq!(cert.episodes.len(), 11 * 2 * 4);
     for e in &cert.episodes {
         assert_eq!(e.half, certify::half_of(e.seed));
@@ -402,6 +406,7 @@ fn a_campaign_splits_every_family_and_start_set_in_halves_by_seed() {
         cert.skipped,
         vec![
             "policy: the bundle has no main policy π",
+            "circling: cartpole-move has no hazard field to circle through",
             "policy+bias: the bundle has no main policy π",
             "policy-delayed: the bundle has no main policy π"
         ]
