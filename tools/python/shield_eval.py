@@ -107,15 +107,17 @@ def quantize_input(xs, scale, zero):
 
 
 def relu_f32(v):
-    """Rust `v.max(0.0)`: NaN -> 0.0, negative -> 0.0, otherwise v (a -0.0 input stays -0.0, as
-    x86-64 `maxss` and libm `fmaxf` give; no output bit of a valid bundle depends on it)."""
-    return np.where(np.isnan(v) | (v < 0), F(0.0), v).astype(np.float32)
+    """Rust `v.max(0.0)` as the x86-64 host build computes it: `v` if `v > 0`, else +0.0 (NaN,
+    negatives and -0.0 all give +0.0). The Cortex-M4 build calls `fmaxf`, which returns -0.0 for
+    -0.0; no output bit of a realistic bundle depends on that sign (docs/bundle-v1.md, 6.1)."""
+    v = np.asarray(v, np.float32)
+    return np.where(v > 0, v, F(0.0)).astype(np.float32)
 
 
 def softplus(x):
     """`max(x, 0) + log1pf(expf(-|x|))` (the overflow-free form shield-core uses)."""
     x = F(x)
-    m = F(0.0) if (np.isnan(x) or x < 0) else x
+    m = x if x > 0 else F(0.0)  # Rust x.max(0.0) (host build; see relu_f32)
     return F(m + libmf.log1pf(libmf.expf(F(-abs(x)))))
 
 
