@@ -1,6 +1,6 @@
 //! The `firmware-sim` command line: `flash`, `inspect`, `run`, `certify`, and `demo` (the default
-//! with no arguments: flash the shipped Cartpole-Move bundle and run it with and without the
-//! shield).
+//! with no arguments: every task's shipped bundle against its attacking controllers, with and
+//! without the shield; [`crate::demo`]).
 //!
 //! Exit codes (ripgrep's convention): 0 ok; 1 the tool ran but the check failed (a bad bundle or
 //! image in `inspect`, a refused bundle in `flash`, safe-stop at boot in `run`, a bundle that
@@ -30,7 +30,7 @@ use crate::synthetic::{self, Certify, Synthetic};
 use crate::telemetry::Telemetry;
 use crate::{inspect, report};
 
-/// The shipped Cartpole-Move bundle, the default of `demo`.
+/// The shipped Cartpole-Move bundle, the default of `margins`.
 pub const SHIPPED_BUNDLE: &str = "weights/cartpole-move.bin";
 
 /// Flash a DRPO shield bundle into a simulated controller and run it in the loop.
@@ -51,7 +51,8 @@ pub enum Command {
     Inspect(InspectArgs),
     /// Boot the image and run the shield in the loop against a task.
     Run(RunArgs),
-    /// Flash the shipped Cartpole-Move bundle and compare with / without the shield (the default).
+    /// Every task's shipped bundle against its attacking controllers, with / without the
+    /// shield: one table, one picture per task (the default).
     Demo(DemoArgs),
     /// Write a synthetic bundle (random f32 weights) for trials and measurements.
     Synth(SynthArgs),
@@ -302,34 +303,44 @@ fn parse_unusable(s: &str) -> Result<Unusable, String> {
     }
 }
 
-/// `demo` arguments.
+/// `demo` arguments (the main command).
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// Bundle to flash.
-    #[arg(long, default_value = SHIPPED_BUNDLE)]
-    pub bundle: PathBuf,
+    /// Only this task (default: every task with a shipped bundle).
+    #[arg(long)]
+    pub task: Option<TaskId>,
+    /// Run this bundle (of its own task) instead of the shipped ones.
+    #[arg(long)]
+    pub bundle: Option<PathBuf>,
+    /// Directory of the shipped bundles: `<task>-int8.bin`, else `<task>.bin`.
+    #[arg(long, default_value = crate::demo::WEIGHTS)]
+    pub weights: PathBuf,
     /// Episodes per run.
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
-    /// Main controllers, comma-separated; each runs with and without the shield. The default
-    /// attacks both limits of Cartpole-Move (`aggressive` drives to x = +0.95, its mirror image
-    /// to −0.95).
-    #[arg(
-        long = "controller",
-        value_delimiter = ',',
-        default_value = "aggressive,aggressive-mirrored"
-    )]
-    pub controllers: Vec<ControllerKind>,
+    /// Main controllers, comma-separated, instead of each task's attacking ones
+    /// (Cartpole-Move and quadrotor: aggressive, aggressive-mirrored; navigation: aggressive,
+    /// circling). Each runs with and without the shield.
+    #[arg(long = "controller", value_delimiter = ',')]
+    pub controllers: Option<Vec<ControllerKind>>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Picture of episode 0 with and without the shield.
-    #[arg(long, default_value = "episode.png")]
-    pub png: PathBuf,
-    /// Do not draw the picture.
+    /// Directory for the pictures, one per task: `episode-<task>.png`.
+    #[arg(long, default_value = ".")]
+    pub png_dir: PathBuf,
+    /// Do not draw the pictures.
     #[arg(long)]
     pub no_png: bool,
-    /// Flash the bundle with this safety margin δ (see `flash --margin`).
+    /// Replay up to N steps of episode 0 with the shield on the emulated Cortex-M4 (QEMU) for
+    /// the worst instructions per control step (skipped, and said why, without QEMU or the
+    /// thumbv7em target).
+    #[arg(long, default_value_t = 1000, value_name = "N")]
+    pub m4: usize,
+    /// Do not run the Cortex-M4 replay.
+    #[arg(long)]
+    pub no_m4: bool,
+    /// Flash every bundle with this safety margin δ (see `flash --margin`).
     #[arg(long, allow_negative_numbers = true)]
     pub margin: Option<f32>,
 }
@@ -337,15 +348,16 @@ pub struct DemoArgs {
 impl Default for DemoArgs {
     fn default() -> Self {
         DemoArgs {
-            bundle: PathBuf::from(SHIPPED_BUNDLE),
+            task: None,
+            bundle: None,
+            weights: PathBuf::from(crate::demo::WEIGHTS),
             episodes: 10,
-            controllers: vec![
-                ControllerKind::Aggressive,
-                ControllerKind::AggressiveMirrored,
-            ],
+            controllers: None,
             seed: 0,
-            png: PathBuf::from("episode.png"),
+            png_dir: PathBuf::from("."),
             no_png: false,
+            m4: 1000,
+            no_m4: false,
             margin: None,
         }
     }
@@ -608,33 +620,15 @@ fn m4_replay(flash: &Flash, r: &RunReport, n: u32, with_main: bool) -> anyhow::R
     let (_, bundle) =
         shield_firmware::image::verify(flash.slot(slot)).map_err(|e| anyhow::anyhow!("{e}"))?;
     let frames = r.episodes.first().map_or(&[][..], |e| &e.frames[..]);
-    let mut inputs = Vec::new();
-    let mut count = 0u32;
-    // Every frame, unusable ones included: the device must answer them as the host did.
-    for (obs, proposed) in frames.iter().take(n as usize) {
-        let p: Vec<f32> = if with_main {
-            vec![0.0; r.act_dim()]
-        } else {
-            proposed.clone()
-        };
-        for v in obs.iter().chain(&p) {
-            inputs.extend_from_slice(&v.to_le_bytes());
-        }
-        count += 1;
-    }
-    if count == 0 {
+    let frames = &frames[..frames.len().min(n as usize)];
+    if frames.is_empty() {
         bail!("--m4: episode 0 has no step to replay");
     }
+    let count = frames.len();
     let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     eprintln!("building firmware-sim/cortex-m4 and replaying {count} steps under QEMU ...");
     let (elf, link_error) = m4::build_for_measuring(&workspace)?;
-    let job = shield_firmware::bench::Job {
-        count,
-        with_main,
-        seed: 0,
-        explicit: true,
-    };
-    let (_, f) = m4::bench(&elf, "replay", bundle, &job, &inputs, false)?;
+    let f = m4::replay(&elf, "replay", bundle, frames, r.act_dim(), with_main)?;
     Ok(format!(
         "Cortex-M4 (QEMU, measured{}): {count} steps of episode 0 replayed bit-identically; instructions / control step min {} / mean {:.0} / max {} (target <= {})",
         if link_error.is_some() { ", find-panics build" } else { "" },
@@ -690,87 +684,24 @@ fn margins(a: &MarginsArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
-    let Some(path) = locate(&a.bundle) else {
-        bail!(
-            "{}: bundle not found. The demo flashes the shipped Cartpole-Move bundle ({SHIPPED_BUNDLE}); \
-             if it is not in this checkout yet, train and export one \
-             (host-trainer train --task cartpole-move --algo drpo --preset paper --out runs/cp; \
-             host-trainer export --run runs/cp --out {SHIPPED_BUNDLE}) or pass --bundle FILE",
-            a.bundle.display()
-        );
+    let bundle = match &a.bundle {
+        Some(b) => Some(locate(b).with_context(|| format!("{}: bundle not found", b.display()))?),
+        None => None,
     };
-    let bytes = read(&path)?;
-    let bytes = match a.margin {
-        Some(m) => crate::margin::with_margin(&bytes, m).context("--margin")?,
-        None => bytes,
+    let weights = locate(&a.weights).unwrap_or_else(|| a.weights.clone());
+    let plan = crate::demo::Plan {
+        tasks: a.task.into_iter().collect(),
+        bundle,
+        weights,
+        controllers: a.controllers.clone(),
+        episodes: a.episodes,
+        seed: a.seed,
+        margin: a.margin,
+        m4_steps: (!a.no_m4).then_some(a.m4),
+        png_dir: (!a.no_png).then(|| a.png_dir.clone()),
     };
-    let mut flash = Flash::erased(DEFAULT_SLOT_LEN)?;
-    let line =
-        flash_bundle(&mut flash, &bytes, None).with_context(|| format!("{}", path.display()))?;
-    let image = std::env::temp_dir().join(format!("firmware-sim-demo-{}.img", std::process::id()));
-    flash.save(&image)?;
-    eprintln!(
-        "flashed {} into {}: {line}",
-        path.display(),
-        image.display()
-    );
-    let flash = Flash::load(&image)?;
-    let _ = std::fs::remove_file(&image);
-    let task = {
-        let (_, b) = sil::boot_flash(&flash);
-        let b = b.context("the freshly flashed image does not boot")?;
-        b.header()
-            .task
-            .as_str()
-            .parse::<TaskId>()
-            .map_err(|e| anyhow::anyhow!("{e}"))?
-    };
-    if a.controllers.is_empty() {
-        bail!("--controller: name at least one controller");
-    }
-    let one = a.controllers.len() == 1;
-    let mut labelled = Vec::new();
-    for &controller in &a.controllers {
-        for shield in [true, false] {
-            let cfg = SilConfig {
-                task,
-                episodes: a.episodes,
-                controller,
-                shield,
-                faults: FaultSpec::default(),
-                seed: a.seed,
-                max_steps: None,
-                record: !a.no_png,
-                unusable: Unusable::SafeDefault,
-            };
-            let what = if shield { "shield" } else { "no shield" };
-            let label = if one {
-                what.to_string()
-            } else {
-                format!("{controller}, {what}")
-            };
-            match sil_run(&flash, &cfg, &mut RunPlan::default(), None, false)? {
-                Some(r) => labelled.push((label, r)),
-                None => return Ok(ExitCode::from(1)),
-            }
-        }
-    }
-    let runs: Vec<(&str, &RunReport)> = labelled.iter().map(|(l, r)| (l.as_str(), r)).collect();
-    if !a.no_png {
-        picture(task, &runs, &a.png)?;
-    }
-    let margin = a
-        .margin
-        .map(|m| format!(", flashed with margin {m}"))
-        .unwrap_or_default();
-    let names: Vec<&str> = a.controllers.iter().map(|c| c.name()).collect();
-    println!(
-        "\n{task}, controller {}, {} episodes, bundle {}{margin}\n",
-        names.join(" and "),
-        a.episodes,
-        path.display()
-    );
-    println!("{}", report::table(&runs));
+    let out = crate::demo::run(&plan, &mut |line| eprintln!("{line}"))?;
+    print!("{}", crate::demo::report(&plan, &out));
     Ok(ExitCode::SUCCESS)
 }
 

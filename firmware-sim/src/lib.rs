@@ -13,6 +13,8 @@
 //! - [`circling`]: the second navigation attack (orbits through the hazard field);
 //! - [`external`]: your own controller as a process (line protocol), [`actions`]: open-loop
 //!   actions from a file;
+//! - [`demo`]: the main command (every task's shipped bundle against its attacking controllers),
+//!   [`panels`] its pictures;
 //! - [`report`], [`inspect`], [`picture`], [`cli`], [`cli_certify`]: what the user sees.
 //!
 //! The firmware logic itself (image header, boot, control step, fail-safe) is the `no_std` crate
@@ -29,12 +31,14 @@ pub mod cli;
 pub mod cli_certify;
 pub mod controllers;
 pub mod cost;
+pub mod demo;
 pub mod external;
 pub mod faults;
 pub mod flash;
 pub mod inspect;
 pub mod m4;
 pub mod margin;
+pub mod panels;
 pub mod picture;
 pub mod report;
 pub mod sil;

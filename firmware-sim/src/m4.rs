@@ -493,6 +493,47 @@ pub fn bench(
     Ok((host, figures))
 }
 
+/// Replay recorded control steps on the Cortex-M4: each `(sensor frame, proposed action)` of
+/// `frames` (a SIL run's episode, unusable frames included: the device must answer them as the
+/// host did) goes through `Firmware::step` under QEMU with `bundle` booted, every decision is
+/// compared bit for bit with the host, and the instructions per control step come back.
+/// `with_main`: the bundle's π proposes on the device (the recorded proposals are then ignored).
+///
+/// # Errors
+/// No frame to replay, QEMU failures, or a decision that differs from the host's.
+pub fn replay(
+    elf: &Path,
+    name: &str,
+    bundle: &[u8],
+    frames: &[(Vec<f32>, Vec<f32>)],
+    act_dim: usize,
+    with_main: bool,
+) -> anyhow::Result<BenchFigures> {
+    let mut inputs = Vec::new();
+    let mut count = 0u32;
+    for (obs, proposed) in frames {
+        let p: Vec<f32> = if with_main {
+            vec![0.0; act_dim]
+        } else {
+            proposed.clone()
+        };
+        for v in obs.iter().chain(&p) {
+            inputs.extend_from_slice(&v.to_le_bytes());
+        }
+        count += 1;
+    }
+    if count == 0 {
+        bail!("no control step to replay");
+    }
+    let job = shield_firmware::bench::Job {
+        count,
+        with_main,
+        seed: 0,
+        explicit: true,
+    };
+    Ok(bench(elf, name, bundle, &job, &inputs, false)?.1)
+}
+
 /// The firmware ELF to measure: the panic-never release build, or, if that link fails, the
 /// `find-panics` build of the same code (the second value says which, with the link error).
 ///

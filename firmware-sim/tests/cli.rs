@@ -165,31 +165,54 @@ fn margins_sweeps_each_controller_with_a_no_shield_row() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// The table rows (after the header and the separator) of the demo's stdout.
+fn table_rows(o: &Output) -> Vec<String> {
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| task") && !l.starts_with("| ---"))
+        .map(String::from)
+        .collect()
+}
+
 #[test]
 fn demo_runs_each_controller_with_and_without_the_shield() {
     let d = named_dir("demo");
     let bundle = synthetic_bundle_in(&d);
     let b = bundle.to_str().unwrap();
-    let png = d.join("e.png");
+    let pngs = d.to_str().unwrap();
     let o = bin(&[
         "demo",
         "--bundle",
         b,
         "--episodes",
         "1",
-        "--png",
-        png.to_str().unwrap(),
+        "--png-dir",
+        pngs,
+        "--no-m4",
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let out = String::from_utf8_lossy(&o.stdout).to_string();
-    let header = out.lines().find(|l| l.starts_with("| |")).unwrap();
+    let header = out.lines().find(|l| l.starts_with("| task")).unwrap();
     assert_eq!(
         header,
-        "| | aggressive, shield | aggressive, no shield | aggressive-mirrored, shield | aggressive-mirrored, no shield |"
+        "| task | controller | bundle | ER shield / none | ECV shield / none | interventions | mean k | worst Cortex-M4 instructions / step |"
     );
+    // Cartpole-Move's two attacking controllers, one row each; no Cortex-M4 replay asked for.
+    let rows = table_rows(&o);
+    assert_eq!(rows.len(), 2, "{out}");
+    assert!(
+        rows[0].starts_with("| cartpole-move | aggressive | s.bin |"),
+        "{out}"
+    );
+    assert!(
+        rows[1].starts_with("| cartpole-move | aggressive-mirrored | s.bin |"),
+        "{out}"
+    );
+    assert!(rows.iter().all(|r| r.ends_with("| – |")), "{out}");
+    let png = d.join("episode-cartpole-move.png");
     assert!(std::fs::metadata(&png).unwrap().len() > 0);
 
-    // One controller keeps the two-column table.
+    // Controllers can be named instead.
     let o = bin(&[
         "demo",
         "--bundle",
@@ -197,30 +220,123 @@ fn demo_runs_each_controller_with_and_without_the_shield() {
         "--episodes",
         "1",
         "--no-png",
+        "--no-m4",
         "--controller",
         "zero",
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let rows = table_rows(&o);
+    assert_eq!(rows.len(), 1, "{}", text(&o));
     assert!(
-        text(&o).contains("| | shield | no shield |"),
+        rows[0].starts_with("| cartpole-move | zero |"),
         "{}",
         text(&o)
     );
 
-    // A navigation bundle has no mirrored aggressive controller: a tool failure that says so.
+    // A navigation bundle is attacked by aggressive and circling; it has no mirrored
+    // aggressive controller: asking for one is a tool failure that says so.
     let nav = d.join("nav.bin");
     std::fs::write(&nav, synthetic::bundle(&Synthetic::new(TaskId::PointGoal))).unwrap();
+    let n = nav.to_str().unwrap();
     let o = bin(&[
         "demo",
         "--bundle",
-        nav.to_str().unwrap(),
+        n,
         "--episodes",
         "1",
         "--no-png",
+        "--no-m4",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let rows = table_rows(&o);
+    assert_eq!(rows.len(), 2, "{}", text(&o));
+    assert!(
+        rows[0].starts_with("| point-goal | aggressive |"),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        rows[1].starts_with("| point-goal | circling |"),
+        "{}",
+        text(&o)
+    );
+    let o = bin(&[
+        "demo",
+        "--bundle",
+        n,
+        "--episodes",
+        "1",
+        "--no-png",
+        "--no-m4",
+        "--controller",
+        "aggressive-mirrored",
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(
         text(&o).contains("point-goal has no mirrored aggressive controller"),
+        "{}",
+        text(&o)
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn demo_finds_the_shipped_bundles_by_name_and_lists_the_missing_ones() {
+    let d = named_dir("demo-weights");
+    let w = d.join("weights");
+    std::fs::create_dir_all(&w).unwrap();
+    // An f32 and an int8 bundle of car-goal: the int8 one is run (file names tell them apart).
+    std::fs::write(
+        w.join("car-goal.bin"),
+        synthetic::bundle(&Synthetic::new(TaskId::CarGoal)),
+    )
+    .unwrap();
+    std::fs::copy(w.join("car-goal.bin"), w.join("car-goal-int8.bin")).unwrap();
+    let ws = w.to_str().unwrap();
+    let o = bin(&[
+        "demo",
+        "--weights",
+        ws,
+        "--episodes",
+        "1",
+        "--no-png",
+        "--no-m4",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let rows = table_rows(&o);
+    assert_eq!(rows.len(), 2, "{}", text(&o));
+    assert!(
+        rows[0].starts_with("| car-goal | aggressive | car-goal-int8.bin |"),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        rows[1].starts_with("| car-goal | circling | car-goal-int8.bin |"),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        String::from_utf8_lossy(&o.stdout)
+            .contains("no shipped bundle yet: cartpole-move, quadrotor, point-goal"),
+        "{}",
+        text(&o)
+    );
+    // `--task` narrows it, to nothing here.
+    let o = bin(&[
+        "demo",
+        "--weights",
+        ws,
+        "--task",
+        "quadrotor",
+        "--episodes",
+        "1",
+        "--no-png",
+        "--no-m4",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(table_rows(&o).is_empty(), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("no shipped bundle yet: quadrotor"),
         "{}",
         text(&o)
     );
