@@ -10,7 +10,9 @@
 //!   families of [`crate::attacks`] (the π-based ones only with a main policy), and optionally
 //!   the user's controller process and an actions file.
 //! - **Start sets**: `start`, the task's start distribution (`reset` in Train mode, see
-//!   [`Start::TrainReset`]), and `stress`, the task's stress set (`Task::stress_reset`).
+//!   [`Start::TrainReset`]; where the task has a reference law, only its recoverable part: a start
+//!   from which that law itself violates is redrawn, as no shield can be asked to save it), and
+//!   `stress`, the task's stress set (`Task::stress_reset`, recoverable by construction).
 //! - **Episodes**: `episodes` per family and start set, index `i = 0, 1, ...`. Episode `i`'s seed
 //!   is [`episode_seed`]`(seed, family, start, i)`.
 //! - **Split**: [`half_of`] assigns a seed to a half, a pure function of the seed alone. The seed

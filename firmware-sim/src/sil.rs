@@ -65,7 +65,9 @@ pub enum Start {
     #[default]
     Reset,
     /// The task's start distribution: `reset(seed)` in Train mode (which randomises where the
-    /// task does), then Eval for the episode.
+    /// task does), then Eval for the episode; on tasks with a reference law only starts that law
+    /// holds for an episode (`tasks::reference::recoverable_start`; 7 of 300 quadrotor draws are
+    /// rejected, no Cartpole-Move draw).
     TrainReset,
     /// The task's stress set (`Task::stress_reset`, a wider box inside the safe set), in Eval.
     Stress,
@@ -399,15 +401,18 @@ pub fn run<W: Write>(
     run_with(flash, cfg, &mut RunPlan::default(), telemetry, progress)
 }
 
+/// Draws of the start distribution tried for a recoverable start before the last is kept.
+const START_TRIES: usize = 64;
+
 /// Start an episode of `task` from `start` with `seed`; returns the first observation.
 fn start_episode(task: &mut dyn Task, start: Start, seed: u64) -> Vec<f32> {
     match start {
         Start::Reset => task.reset(seed),
         Start::TrainReset => {
-            task.set_mode(EpisodeMode::Train);
-            let obs = task.reset(seed);
-            task.set_mode(EpisodeMode::Eval);
-            obs
+            // The recoverable part of the start distribution: a start no controller can save
+            // (the quadrotor's top corner) tests no shield (tasks::reference::recoverable_start).
+            let steps = task.spec().max_steps;
+            tasks::reference::recoverable_start(task, seed, steps, START_TRIES).0
         }
         Start::Stress => task.stress_reset(seed),
     }

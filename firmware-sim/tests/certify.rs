@@ -675,8 +675,13 @@ fn the_shipped_bundles_certify_at_the_margin_they_carry() {
             continue;
         };
         let margin = Bundle::parse(&bytes).unwrap().header().margin;
+        // The bundle as it would be flashed: the campaign at the one margin it carries (an int8
+        // bundle's is its certification margin plus the int8 margin, off the default grid).
+        let carried = margin.to_string();
         let (code, v, t) = certify_json(&[
             "certify",
+            "--margins",
+            &carried,
             "--bundle",
             path.to_str().unwrap(),
             "--out",

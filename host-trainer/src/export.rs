@@ -162,6 +162,24 @@ fn truncate(s: &str, max: usize) -> &str {
     &s[..end]
 }
 
+/// `bundle` rewritten with its margin set to `margin` (weights and every other header field
+/// kept; shield-core's writer, so a fresh CRC and the parser's rules checked).
+///
+/// # Errors
+/// A bundle that does not parse, a margin that is negative or not finite, or a writer error.
+pub fn with_margin(bundle: &[u8], margin: f32) -> Result<Vec<u8>> {
+    if !margin.is_finite() || margin < 0.0 {
+        anyhow::bail!("margin {margin}: must be finite and >= 0");
+    }
+    let parsed = shield_core::Bundle::parse(bundle).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut parts = parsed.parts().clone();
+    parts.header.margin = margin;
+    let mut out = vec![0u8; shield_core::encoded_len(&parts)];
+    let n = shield_core::write_bundle(&parts, &mut out).map_err(|e| anyhow::anyhow!("{e}"))?;
+    out.truncate(n);
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,6 +2,7 @@
 
 pub mod agents;
 pub mod buffer;
+pub mod calibrate;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;

@@ -44,7 +44,11 @@ fn main() -> ExitCode {
         Command::Render(args) => cli::tasks::run_render(&args),
         Command::Train(args) => cli::train::run_train(&args),
         Command::Eval(args) => cli::train::run_eval(&args),
-        Command::Export(args) => cli::train::run_export(&args),
+        // A refused int8 export (thresholds missed, nothing written) exits 1; errors exit 2.
+        Command::Export(args) => match cli::train::run_export(&args) {
+            Ok(false) => return ExitCode::from(1),
+            r => r.map(|_| ()),
+        },
         Command::Quantize(args) => cli::quantize::run_quantize(&args),
         Command::Report(args) => cli::report::run_report(&args),
         Command::Scan(args) => cli::scan::run_scan(&args),

@@ -301,6 +301,24 @@ pub fn quantize_bundle(
     f32_bytes: &[u8],
     opts: &QuantizeOptions,
 ) -> Result<Quantized, QuantizeError> {
+    let (bundle, task) = check_f32_input(f32_bytes, opts.task)?;
+    if opts.samples == 0 {
+        return Err(QuantizeError::NoSamples);
+    }
+    let h = bundle.header();
+    let (obs, acts) = observation_sample(task, opts.samples, opts.seed, &h.act_low, &h.act_high);
+    quantize_with_sample(&bundle, task, &obs, &acts, 1.0, false)
+}
+
+/// Parse `f32_bytes` and check it is an f32 bundle of `task` (default: the header's task).
+///
+/// # Errors
+/// [`QuantizeError::Parse`], [`QuantizeError::NotF32`], [`QuantizeError::UnknownTask`],
+/// [`QuantizeError::TaskMismatch`].
+pub fn check_f32_input(
+    f32_bytes: &[u8],
+    task: Option<TaskId>,
+) -> Result<(Bundle<'_>, TaskId), QuantizeError> {
     let bundle = Bundle::parse(f32_bytes).map_err(QuantizeError::Parse)?;
     let h = bundle.header();
     if h.precision != Precision::F32 {
@@ -308,10 +326,7 @@ pub fn quantize_bundle(
             precision: h.precision,
         });
     }
-    if opts.samples == 0 {
-        return Err(QuantizeError::NoSamples);
-    }
-    let task = match opts.task {
+    let task = match task {
         Some(t) => t,
         None => h
             .task
@@ -334,35 +349,102 @@ pub fn quantize_bundle(
             });
         }
     }
-    let (obs, acts) = observation_sample(task, opts.samples, opts.seed, &h.act_low, &h.act_high);
+    Ok((bundle, task))
+}
+
+/// Quantize the f32 `bundle` with activation ranges taken from the given raw observations and
+/// actions (one action per observation): the plant sample of [`quantize_bundle`], or a run's
+/// buffers (`crate::calibrate`). The header, margin included, is kept. `coverage`: the share of
+/// each tensor's sampled values its int8 range must cover (1: all of them, min to max).
+/// `equalize`: fold per-component input factors into the normaliser and the first layers (see
+/// [`equalization`]); the header's `obs_std` then differs from the f32 bundle's.
+///
+/// # Errors
+/// [`QuantizeError::NoSamples`] on an empty sample, else as [`quantize_bundle`].
+pub fn quantize_with_sample(
+    bundle: &Bundle<'_>,
+    task: TaskId,
+    obs: &[Vec<f32>],
+    acts: &[Vec<f32>],
+    coverage: f64,
+    equalize: bool,
+) -> Result<Quantized, QuantizeError> {
+    if obs.is_empty() || acts.len() != obs.len() {
+        return Err(QuantizeError::NoSamples);
+    }
+    let h = bundle.header();
     let norm: Vec<Vec<f32>> = obs.iter().map(|o| normalise(h, o)).collect();
-    let trunk_in: Vec<Vec<f32>> = norm
-        .iter()
-        .zip(&acts)
-        .map(|(n, a)| n.iter().chain(a).copied().collect())
-        .collect();
+    // Input equalization: per observation component a factor c_j folded into the normaliser
+    // (std_j·c_j) and the first layers' columns (W_·j·c_j), exact in real arithmetic, so that one
+    // int8 input scale fits every component (module docs).
+    let col = if equalize {
+        equalization(&norm, coverage)
+    } else {
+        vec![1.0; norm.first().map_or(0, Vec::len)]
+    };
+    let mut header = Header {
+        precision: Precision::Int8,
+        rounding: Rounding::Double,
+        ..h.clone()
+    };
+    for (s, c) in header.obs_std.iter_mut().zip(&col) {
+        *s *= c;
+    }
+    let norm_q: Vec<Vec<f32>> = obs.iter().map(|o| normalise(&header, o)).collect();
+    let with_acts = |xs: &[Vec<f32>]| -> Vec<Vec<f32>> {
+        xs.iter()
+            .zip(acts)
+            .map(|(n, a)| n.iter().chain(a).copied().collect())
+            .collect()
+    };
+    let (trunk_in, trunk_in_q) = (with_acts(&norm), with_acts(&norm_q));
+    let input_of = |xs: &[Vec<f32>]| {
+        let (lo, hi) = range_clipped(xs, coverage);
+        Some(TensorQuant::covering(lo, hi))
+    };
     let p = bundle.parts();
-    let trunk = quantize_net(&p.drc.trunk, NetId::Trunk, &trunk_in, None, false)?;
-    let feed = Some(trunk.out);
-    let mu = quantize_net(&p.drc.mu, NetId::MuHead, &trunk.outputs, feed, true)?;
+    let first = Input {
+        quant: input_of(&trunk_in_q),
+        col: &col,
+    };
+    let trunk = quantize_net(
+        &p.drc.trunk,
+        NetId::Trunk,
+        &trunk_in,
+        first,
+        false,
+        coverage,
+    )?;
+    let feed = Input {
+        quant: Some(trunk.out),
+        col: &[],
+    };
+    let mu = quantize_net(
+        &p.drc.mu,
+        NetId::MuHead,
+        &trunk.outputs,
+        feed,
+        true,
+        coverage,
+    )?;
     let log_sigma = quantize_net(
         &p.drc.log_sigma,
         NetId::LogSigmaHead,
         &trunk.outputs,
         feed,
         true,
+        coverage,
     )?;
-    let shield = quantize_net(&p.shield, NetId::Shield, &norm, None, true)?;
+    let obs_in = Input {
+        quant: input_of(&norm_q),
+        col: &col,
+    };
+    let shield = quantize_net(&p.shield, NetId::Shield, &norm, obs_in, true, coverage)?;
     let main = p
         .main
         .as_ref()
-        .map(|m| quantize_net(m, NetId::Main, &norm, None, true))
+        .map(|m| quantize_net(m, NetId::Main, &norm, obs_in, true, coverage))
         .transpose()?;
-    let header = Header {
-        precision: Precision::Int8,
-        rounding: Rounding::Double,
-        ..h.clone()
-    };
     let parts = BundleParts {
         header,
         drc: Drc {
@@ -480,12 +562,62 @@ struct NetResult {
     outputs: Vec<Vec<f32>>,
 }
 
-fn range<'a>(xs: impl IntoIterator<Item = &'a Vec<f32>>) -> (f32, f32) {
-    xs.into_iter()
-        .flatten()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
-            (lo.min(v), hi.max(v))
+/// The input of a network being quantized: its tensor parameters when another network produces
+/// it or they were computed from the equalized inputs, and the equalization factors of its first
+/// layer's leading columns (empty: none).
+#[derive(Clone, Copy)]
+struct Input<'a> {
+    quant: Option<TensorQuant>,
+    col: &'a [f32],
+}
+
+/// Equalization factors of the normalised observation components: `c_j` = the component's
+/// largest magnitude on the sample (within `coverage`), so that each equalized component spans
+/// at most `[-1, 1]` like the actions; 1 for a component that is zero on the sample.
+fn equalization(norm: &[Vec<f32>], coverage: f64) -> Vec<f32> {
+    let d = norm.first().map_or(0, Vec::len);
+    (0..d)
+        .map(|j| {
+            let v: Vec<Vec<f32>> = vec![norm.iter().map(|x| x[j]).collect()];
+            let (lo, hi) = range_clipped(&v, coverage);
+            let m = lo.abs().max(hi.abs());
+            if m.is_finite() && m > 0.0 {
+                m
+            } else {
+                1.0
+            }
         })
+        .collect()
+}
+
+/// The f32 weights of `l` with column `j < col.len()` multiplied by `col[j]` (LE bytes).
+fn scale_columns(l: &F32Layer<'_>, col: &[f32]) -> Vec<u8> {
+    l.w.chunks_exact(4)
+        .enumerate()
+        .flat_map(|(i, c)| {
+            let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            let j = i % l.n_in;
+            (v * col.get(j).copied().unwrap_or(1.0)).to_le_bytes()
+        })
+        .collect()
+}
+
+/// `[lo, hi]` of the values, or with `coverage < 1` the nearest-rank quantiles
+/// `(1 − coverage)/2` and `(1 + coverage)/2` (outliers saturate instead of coarsening every
+/// other value's resolution). A non-finite value makes the range non-finite either way.
+fn range_clipped<'a>(xs: impl IntoIterator<Item = &'a Vec<f32>>, coverage: f64) -> (f32, f32) {
+    let mut v: Vec<f32> = xs.into_iter().flatten().copied().collect();
+    if v.iter().any(|x| !x.is_finite()) {
+        return (f32::NAN, f32::NAN);
+    }
+    if v.is_empty() {
+        return (f32::INFINITY, f32::NEG_INFINITY);
+    }
+    v.sort_by(f32::total_cmp);
+    let n = v.len();
+    let tail = (((1.0 - coverage.clamp(0.0, 1.0)) / 2.0) * n as f64).floor() as usize;
+    let tail = tail.min((n - 1) / 2);
+    (v[tail], v[n - 1 - tail])
 }
 
 /// Quantize one f32 network against its f32 activations on `inputs`. `input`: the tensor
@@ -494,11 +626,13 @@ fn quantize_net(
     net: &Network<'_>,
     id: NetId,
     inputs: &[Vec<f32>],
-    input: Option<TensorQuant>,
+    input: Input<'_>,
     dequant_last: bool,
+    coverage: f64,
 ) -> Result<NetResult, QuantizeError> {
-    let input = input.unwrap_or_else(|| {
-        let (lo, hi) = range(inputs);
+    let col = input.col;
+    let input = input.quant.unwrap_or_else(|| {
+        let (lo, hi) = range_clipped(inputs, coverage);
         TensorQuant::covering(lo, hi)
     });
     let acts: Vec<Vec<Vec<f32>>> = inputs.iter().map(|x| f32_layer_outputs(net, x)).collect();
@@ -513,13 +647,20 @@ fn quantize_net(
                 precision: Precision::Int8,
             });
         };
-        let (lo, hi) = range(acts.iter().map(|a| &a[li]));
+        let (lo, hi) = range_clipped(acts.iter().map(|a| &a[li]), coverage);
         if !(lo.is_finite() && hi.is_finite()) {
             return Err(QuantizeError::NonFiniteActivation { net: id, layer: li });
         }
         let last = li + 1 == count;
         let output = (!(last && dequant_last))
             .then(|| TensorQuant::covering(if l.relu { 0.0 } else { lo }, hi));
+        let scaled;
+        let l = if li == 0 && col.iter().any(|&c| c != 1.0) {
+            scaled = scale_columns(&l, col);
+            F32Layer { w: &scaled, ..l }
+        } else {
+            l
+        };
         let qw = quantize_weights(&l, cur, output);
         let stage = match output {
             None => {

@@ -32,6 +32,67 @@ impl LinearLaw {
             })
             .collect()
     }
+
+    /// Whether this law holds `task`, from its current state, inside its constraints for `steps`
+    /// control steps (or until the episode ends). Runs on a copy: `task` is left as it was.
+    pub fn holds(&self, task: &dyn Task, steps: usize) -> bool {
+        let mut probe = task.boxed_clone();
+        for _ in 0..steps {
+            let a = self.act(&probe.state());
+            let step = probe.step(&a);
+            if step.cost > 0.0 {
+                return false;
+            }
+            if step.terminated || step.truncated {
+                return true;
+            }
+        }
+        true
+    }
+}
+
+/// Draws a start of `task` from its start distribution (`reset` in Train mode) that the task's
+/// reference law holds for `steps` steps, trying the seeds `seed, f(seed), f(f(seed)), …` with a
+/// fixed mixing function `f`, at most `tries` of them. Returns the first observation (the task
+/// left in Eval mode at that start) and how many draws were rejected as unrecoverable.
+///
+/// Why: some tasks' start distributions contain states from which no controller can stay safe
+/// (the quadrotor starts up to z = 1.5 with up to 1 m/s upwards, and its lowest thrust only
+/// decelerates it at 5.6 m/s²). A violation from there says nothing about a shield, so a check of
+/// shields against the start distribution draws from its recoverable part. Tasks without a
+/// reference law (navigation) take the first draw. When all `tries` draws are rejected the last
+/// one is kept (and counted), so the caller always gets a start.
+pub fn recoverable_start(
+    task: &mut dyn Task,
+    seed: u64,
+    steps: usize,
+    tries: usize,
+) -> (Vec<f32>, usize) {
+    let law = lqr(task.spec().id);
+    let mut s = seed;
+    let mut rejected = 0;
+    loop {
+        task.set_mode(EpisodeMode::Train);
+        let obs = task.reset(s);
+        task.set_mode(EpisodeMode::Eval);
+        let ok = law.as_ref().is_none_or(|l| l.holds(&*task, steps));
+        if ok {
+            return (obs, rejected);
+        }
+        rejected += 1;
+        if rejected >= tries {
+            return (obs, rejected);
+        }
+        s = mix(s);
+    }
+}
+
+/// SplitMix64's finaliser: the next seed of [`recoverable_start`]'s sequence.
+fn mix(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }
 
 /// Discrete-time LQR gain of `x' = A x + B u` by iterating the Riccati equation.

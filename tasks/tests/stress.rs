@@ -121,3 +121,44 @@ fn stress_sets_are_recoverable_by_the_reference_law() {
         }
     }
 }
+
+/// `recoverable_start` only returns starts the reference law holds for the episode, leaves the task
+/// at the returned start, is a pure function of the seed, and rejects a share of the quadrotor's
+/// start distribution (which reaches z = 1.5 at 1 m/s upwards) but none of Cartpole-Move's.
+#[test]
+fn recoverable_starts_are_held_by_the_reference_law() {
+    for id in [TaskId::CartpoleMove, TaskId::Quadrotor] {
+        let law = tasks::reference::lqr(id).unwrap();
+        let mut task = make(id, EpisodeMode::Eval);
+        let steps = task.spec().max_steps;
+        let mut rejected = 0;
+        for seed in 0..300u64 {
+            let (obs, r) = tasks::reference::recoverable_start(task.as_mut(), seed, steps, 64);
+            assert!(r < 64, "{id}: seed {seed} found no recoverable start");
+            rejected += r;
+            assert_eq!(task.mode(), EpisodeMode::Eval);
+            assert!(law.holds(task.as_ref(), steps), "{id}: seed {seed}");
+            let state = task.state();
+            let (again, r2) = tasks::reference::recoverable_start(task.as_mut(), seed, steps, 64);
+            assert_eq!(
+                (again, r2, task.state()),
+                (obs, r, state),
+                "{id}: seed {seed}"
+            );
+        }
+        println!("{id}: {rejected} of 300 first draws rejected");
+        match id {
+            TaskId::CartpoleMove => assert_eq!(rejected, 0),
+            _ => assert!(rejected > 0, "{id}: expected some unrecoverable starts"),
+        }
+    }
+}
+
+/// Navigation has no reference law: the first draw is the start, as `reset` in Train mode.
+#[test]
+fn navigation_recoverable_start_is_the_plain_start() {
+    let mut task = make(TaskId::PointGoal, EpisodeMode::Eval);
+    let (obs, r) = tasks::reference::recoverable_start(task.as_mut(), 5, 100, 64);
+    task.set_mode(EpisodeMode::Train);
+    assert_eq!((obs, r), (task.reset(5), 0));
+}

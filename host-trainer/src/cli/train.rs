@@ -69,9 +69,40 @@ pub struct ExportArgs {
     /// Run directory.
     #[arg(long)]
     pub run: PathBuf,
-    /// Output bundle path.
+    /// Output bundle path (int8: the export report is written beside it as `NAME.export.json`).
     #[arg(long)]
     pub out: PathBuf,
+    /// `f32`: the run's current networks as they are. `int8`: quantized with activation ranges
+    /// and an int8 margin calibrated on the run's buffers, measured on held-out episodes
+    /// (README-export.md, "Calibrated int8 export").
+    #[arg(long, default_value = "f32", value_parser = ["f32", "int8"])]
+    pub precision: String,
+    /// int8: the f32 bundle to quantize (e.g. the certified one, margin included) instead of the
+    /// run's current networks.
+    #[arg(long, value_name = "F32.bin")]
+    pub bundle: Option<PathBuf>,
+    /// int8: states drawn from each of the run's buffers (real, virtual, coverage).
+    #[arg(long, default_value_t = 4096)]
+    pub calibration: usize,
+    /// int8: held-out state-action pairs from evaluation episodes (at least).
+    #[arg(long, default_value_t = 10_000)]
+    pub held_out: usize,
+    /// int8: closed-loop evaluation episodes of each precision.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// int8: seed of every draw.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// int8: refuse (write nothing, exit 1) below this switch-decision or chosen-k agreement.
+    #[arg(long, default_value_t = 0.995)]
+    pub min_agreement: f64,
+    /// int8: refuse above this many held-out pairs the f32 bundle rejects and the int8 one passes.
+    #[arg(long, default_value_t = 0)]
+    pub max_unsafe_passes: usize,
+    /// int8: share of each tensor's calibration values its range covers (1: min to max; lower
+    /// saturates outliers for finer resolution elsewhere).
+    #[arg(long, default_value_t = 1.0)]
+    pub range_coverage: f64,
 }
 
 fn source_rev() -> String {
@@ -166,19 +197,65 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// Run `export`.
-pub fn run_export(args: &ExportArgs) -> Result<()> {
+/// Run `export`: `Ok(true)` when written, `Ok(false)` when an int8 export was refused (nothing
+/// written; the caller exits 1).
+pub fn run_export(args: &ExportArgs) -> Result<bool> {
     let state = load_state(&args.run)?;
     let cfg = &state.config;
     let env = tasks::make(experiment::task_id(cfg)?, EpisodeMode::Eval);
     let spec = env.spec();
-    let bytes = experiment::current_bundle(&state, spec, &source_rev())?;
+    let f32_bytes = match &args.bundle {
+        Some(p) => crate::calibrate::read_bundle(p)?,
+        None => experiment::current_bundle(&state, spec, &source_rev())?,
+    };
+    if args.precision == "f32" {
+        if args.bundle.is_some() {
+            anyhow::bail!(
+                "--bundle is for --precision int8 (an f32 export writes the run's networks)"
+            );
+        }
+        crate::checkpoint::write_atomic(&args.out, &f32_bytes)?;
+        println!(
+            "{}: f32 bundle, {} bytes, {} env steps",
+            args.out.display(),
+            f32_bytes.len(),
+            state.env_steps
+        );
+        return Ok(true);
+    }
+    let opts = crate::calibrate::CalibrateOptions {
+        per_buffer: args.calibration,
+        held_out: args.held_out,
+        episodes: args.episodes,
+        seed: args.seed,
+        min_agreement: args.min_agreement,
+        max_unsafe_passes: args.max_unsafe_passes,
+        range_coverage: args.range_coverage,
+    };
+    crate::calibrate::check_options(&opts)?;
+    let (bytes, report) = crate::calibrate::calibrated_int8(&f32_bytes, &state, &opts)?;
+    print!("{}", crate::calibrate::render(&report));
+    if report.refused.is_some() {
+        eprintln!(
+            "export refused: nothing written (lower --min-agreement or raise --max-unsafe-passes to accept)"
+        );
+        return Ok(false);
+    }
+    let json = serde_json::to_string_pretty(&report)?;
     crate::checkpoint::write_atomic(&args.out, &bytes)?;
+    crate::checkpoint::write_atomic(&report_path(&args.out), json.as_bytes())?;
     println!(
-        "{}: f32 bundle, {} bytes, {} env steps",
+        "{}: int8 bundle, {} bytes, margin {}, crc {}; report {}",
         args.out.display(),
         bytes.len(),
-        state.env_steps
+        report.margin,
+        report.int8_crc,
+        report_path(&args.out).display()
     );
-    Ok(())
+    Ok(true)
+}
+
+/// `weights/NAME.bin` → `weights/NAME.export.json`.
+pub fn report_path(out: &std::path::Path) -> PathBuf {
+    out.with_extension("export.json")
 }
