@@ -134,9 +134,16 @@ fn cortex_m4_bench_decisions_are_bit_identical_and_counted() {
             all_unsafe,
         ));
     }
-    // The shipped Cartpole-Move bundle, once the lead has put it in weights/.
-    if let Ok(bytes) = std::fs::read(workspace().join("weights/cartpole-move.bin")) {
-        cases.push(("weights/cartpole-move.bin".into(), bytes, 20, None));
+    // Every shipped bundle of every task (f32 and int8), as `firmware-sim` would flash it.
+    for id in TaskId::ALL {
+        for name in [
+            format!("weights/{}.bin", id.name()),
+            format!("weights/{}-int8.bin", id.name()),
+        ] {
+            if let Ok(bytes) = std::fs::read(workspace().join(&name)) {
+                cases.push((name, bytes, 20, None));
+            }
+        }
     }
     for (name, bytes, count, all_unsafe) in cases {
         let job = Job {
