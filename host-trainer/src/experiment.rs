@@ -184,7 +184,7 @@ pub fn train(
         checkpoint::write_atomic(&out.join("config.toml"), s.config.to_toml()?.as_bytes())?;
         s
     };
-    flush_denormals(); // denormals halved PyTorch's speed late in a run (reference/drpo.md)
+    flush_denormals(); // subnormal activations late in a run cost tens of cycles each (docs/algorithm.md, "Numerics")
     let pool = Pool::new(state.config.threads);
     let start = Instant::now();
     let id = task_id(&state.config)?;

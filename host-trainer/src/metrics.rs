@@ -1,4 +1,4 @@
-//! The paper's metrics and the files that hold them: ER, ECV, CTV (reference/drpo.md,
+//! The paper's metrics and the files that hold them: ER, ECV, CTV (docs/algorithm.md,
 //! "Metrics"), one `metrics.csv` row per training episode, and `summary.json`.
 //!
 //! - ER: Σ r over an evaluation episode (raw task reward, before `reward_scale`).

@@ -209,7 +209,7 @@ impl DrpoAgent {
     // ------------------------------------------------------------ one update
 
     /// One critic update on `batch`, plus actor/shield/α every `actor_every`-th and λ every
-    /// `multiplier_every`-th (reference/drpo.md, "Schedule").
+    /// `multiplier_every`-th (docs/algorithm.md, "Schedule").
     ///
     /// `coverage` (coverage rollouts' transitions, see `rollout`) joins the batch of the DRC
     /// (eq. 12) and of the shield policy (eq. 17) only: the certificate and π_h must be right
