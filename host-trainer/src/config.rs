@@ -165,6 +165,11 @@ pub struct TrainConfig {
     /// Coverage branches start in the task's stress set (`Task::stress_reset`, recoverable)
     /// instead of its wider coverage set (`Task::coverage_reset`).
     pub coverage_from_stress: bool,
+    /// Read the constraint `h` off the observation where the task can (`Task::observed_constraint`:
+    /// the navigation tasks' hazard lidar gives the nearest hazard's distance exactly) instead of
+    /// learning it with the dynamics model (the paper learns it there; README-trainer.md,
+    /// "Navigation").
+    pub constraint_from_obs: bool,
 
     // ---- optimisers ----
     /// Critic (Q and DRC) learning rate at start (cosine schedule).
@@ -272,6 +277,7 @@ impl Default for TrainConfig {
             coverage_proposal_steps: 2,
             coverage_shield: false,
             coverage_from_stress: false,
+            constraint_from_obs: false,
             critic_lr: 3e-4,
             critic_lr_end: 8e-5,
             actor_lr: 1e-4,

@@ -72,6 +72,12 @@ pub struct TrainOptions {
     pub source_rev: String,
 }
 
+/// Whether the dynamics model learns `h` (else it is computed from the predicted observation:
+/// the task's known constraint, or with `constraint_from_obs` its observed one).
+pub fn learns_h(cfg: &TrainConfig, spec: &tasks::TaskSpec) -> bool {
+    !(spec.constraint_known || cfg.constraint_from_obs)
+}
+
 /// Parse the config's task name.
 pub fn task_id(cfg: &TrainConfig) -> Result<TaskId> {
     cfg.task
@@ -112,7 +118,7 @@ impl TrainState {
             total_updates,
             &mut init,
         );
-        let learn_h = !spec.constraint_known;
+        let learn_h = learns_h(&config, &spec);
         let out_dim = spec.obs_dim + 1 + if learn_h { rows } else { 0 };
         let model = Ensemble::new(
             ensemble_config(&config),
@@ -192,6 +198,12 @@ pub fn train(
     // A second plant for the rollouts' known constraint and stress states, so they never touch
     // the real episode's state.
     let mut scratch = tasks::make(id, EpisodeMode::Train);
+    if state.config.constraint_from_obs {
+        let probe = scratch.reset(0);
+        if scratch.observed_constraint(&probe).is_none() {
+            bail!("constraint_from_obs: task {id} cannot read its constraint off the observation");
+        }
+    }
     let mut done_here = 0usize;
     while state.rows.len() < state.config.episodes {
         if opts.stop_after == Some(done_here) {
@@ -254,6 +266,7 @@ fn run_episode(
         coverage_share: cfg.coverage_share,
         proposal_steps: cfg.coverage_proposal_steps,
         from_stress: cfg.coverage_from_stress,
+        learn_h: learns_h(&cfg, &spec),
     };
     // Coverage rows joined to the DRC's and π_h's batch of each update.
     let cover_rows = (cfg.batch_size as f32 * cfg.coverage_share).round() as usize;
@@ -314,7 +327,7 @@ fn run_episode(
                 &state.real,
                 spec.act_dim,
                 spec.n_constraints,
-                !spec.constraint_known,
+                learns_h(&cfg, &spec),
             );
             let report = state
                 .model

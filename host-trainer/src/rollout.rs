@@ -67,6 +67,9 @@ pub struct RolloutPlan {
     pub proposal_steps: usize,
     /// Coverage branches start in the stress set instead of the coverage set.
     pub from_stress: bool,
+    /// `h` comes from the model's prediction (else from `Task::observed_constraint` of the
+    /// predicted observation).
+    pub learn_h: bool,
 }
 
 impl RolloutPlan {
@@ -122,7 +125,7 @@ pub fn model_rollout(
     let o = real.obs_dim();
     let rows = agent.rows();
     let spec = task.spec().clone();
-    let learn_h = !spec.constraint_known;
+    let learn_h = plan.learn_h;
     let n_cover = if agent.certificate() {
         plan.coverage_starts()
     } else {
@@ -184,7 +187,8 @@ pub fn model_rollout(
             let h: Vec<f32> = if learn_h {
                 p[o + 1..o + 1 + rows].to_vec()
             } else {
-                task.constraint(&next).unwrap_or_else(|| vec![0.0; rows])
+                task.observed_constraint(&next)
+                    .unwrap_or_else(|| vec![0.0; rows])
             };
             if !next.iter().all(|v| v.is_finite())
                 || !reward.is_finite()
@@ -246,6 +250,7 @@ mod tests {
             coverage_share: 0.5,
             proposal_steps: 1,
             from_stress: false,
+            learn_h: false,
         };
         assert_eq!(plan.coverage_starts(), 4);
         for certificate in [true, false] {

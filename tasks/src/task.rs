@@ -241,6 +241,12 @@ pub trait Task: Send {
     }
     /// The known constraint `h(obs)` where the paper treats it as known (cartpole, quadrotor), else `None`.
     fn constraint(&self, obs: &[f32]) -> Option<Vec<f32>>;
+    /// `h` computed from the observation alone where the observation determines it, even where
+    /// the paper learns it: the navigation tasks' hazard lidar reads the nearest hazard's distance
+    /// exactly (the largest reading is that hazard's own bin). Default: [`Task::constraint`].
+    fn observed_constraint(&self, obs: &[f32]) -> Option<Vec<f32>> {
+        self.constraint(obs)
+    }
     /// Current episode mode.
     fn mode(&self) -> EpisodeMode;
     /// Change the episode mode (takes effect from the next step).

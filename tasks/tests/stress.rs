@@ -162,3 +162,41 @@ fn navigation_recoverable_start_is_the_plain_start() {
     task.set_mode(EpisodeMode::Train);
     assert_eq!((obs, r), (task.reset(5), 0));
 }
+
+/// On the navigation tasks `observed_constraint` reads `h` off the hazard lidar: the step's own
+/// `h` (from the physical state) to f32 precision, on every step of random-action episodes.
+#[test]
+fn navigation_h_is_read_off_the_lidar() {
+    for id in [
+        TaskId::PointGoal,
+        TaskId::CarGoal,
+        TaskId::PointGoal1,
+        TaskId::CarGoal1,
+    ] {
+        let mut task = make(id, EpisodeMode::Eval);
+        let mut policy = tasks::RandomPolicy::new(&task.spec().act_low, &task.spec().act_high, 3);
+        let mut worst = 0.0f32;
+        for seed in 0..3u64 {
+            let mut obs = task.stress_reset(seed);
+            for t in 0..300 {
+                let a = tasks::Policy::act(&mut policy, &obs, t).unwrap();
+                let step = task.step(&a);
+                let h = task
+                    .observed_constraint(&step.obs)
+                    .expect("navigation reads h");
+                // A linear lidar with nothing in range gives an upper bound of h.
+                if step.h[0] > -2.0 {
+                    worst = worst.max((h[0] - step.h[0]).abs());
+                } else {
+                    assert!(h[0] >= step.h[0] - 1e-4, "{id}");
+                }
+                obs = step.obs;
+            }
+        }
+        assert!(worst < 1e-4, "{id}: |h_lidar - h| up to {worst}");
+    }
+    // Tasks with a known constraint read it as they always did.
+    let t = make(TaskId::CartpoleMove, EpisodeMode::Eval);
+    let obs = [0.5f32, 0.0, 0.0, 0.0];
+    assert_eq!(t.observed_constraint(&obs), t.constraint(&obs));
+}

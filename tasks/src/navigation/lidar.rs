@@ -26,6 +26,21 @@ impl LidarKind {
             LidarKind::Linear { max_dist } => (max_dist - dist).max(0.0) / max_dist,
         }
     }
+
+    /// The distance a reading stands for (the inverse of [`LidarKind::reading`]); `None` for a
+    /// reading that is not finite or outside `(0, 1]`. A linear lidar's 0 ("nothing in range")
+    /// gives its range, a lower bound of the distance (so `h` computed from it is never below
+    /// the true one).
+    pub fn distance(self, reading: f64) -> Option<f64> {
+        if !reading.is_finite() || !(0.0..=1.0).contains(&reading) {
+            return None;
+        }
+        match self {
+            LidarKind::Exp { gain } if reading > 0.0 => Some(-libm::log(reading) / gain),
+            LidarKind::Exp { .. } => None,
+            LidarKind::Linear { max_dist } => Some(max_dist * (1.0 - reading)),
+        }
+    }
 }
 
 /// Fill `out` (one value per bin) with the pseudo-lidar of `objects` given as `(dx, dy)` offsets in the

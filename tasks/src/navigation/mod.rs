@@ -406,6 +406,13 @@ impl Task for Navigation {
         None
     }
 
+    fn observed_constraint(&self, obs: &[f32]) -> Option<Vec<f32>> {
+        let lidar = obs.get(11..11 + LIDAR_BINS)?;
+        let max = lidar.iter().copied().fold(0.0f32, f32::max);
+        let dist = self.config.lidar.distance(f64::from(max))?;
+        Some(vec![(self.config.hazard_radius - dist) as f32])
+    }
+
     fn mode(&self) -> EpisodeMode {
         self.mode
     }
