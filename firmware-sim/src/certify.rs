@@ -210,7 +210,7 @@ pub struct FamilySpec {
 /// The families of a campaign on `bundle` (before `cfg.only`), and the reasons for the ones
 /// skipped.
 pub fn families(bundle: &Bundle<'_>, cfg: &CertifyConfig) -> (Vec<FamilySpec>, Vec<String>) {
-    let task: Option<TaskId> = bundle.header().task.as_str().parse().ok();
+    let task: Option<TaskId> = crate::sil::bundle_task(bundle).ok();
     let has_pi = bundle.has_main_policy();
     let mut out = Vec::new();
     let mut skipped = Vec::new();

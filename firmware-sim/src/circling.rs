@@ -309,7 +309,6 @@ mod tests {
     use super::*;
     use crate::controllers::ControllerKind;
     use crate::faults::FaultSpec;
-    use crate::flash::Flash;
     use crate::sil::{self, RunOutcome, SilConfig};
     use shield_firmware::control::Unusable;
     use tasks::navigation::lidar::pseudo_lidar;
@@ -396,8 +395,7 @@ mod tests {
         episodes: usize,
     ) -> Vec<f64> {
         let bytes = crate::synthetic::bundle(&crate::synthetic::Synthetic::new(task));
-        let mut flash = Flash::erased(crate::flash::DEFAULT_SLOT_LEN).unwrap();
-        crate::cli::flash_bundle(&mut flash, &bytes, None).unwrap();
+        let flash = crate::flash::with_bundle(&bytes).unwrap();
         let cfg = SilConfig {
             task,
             episodes,

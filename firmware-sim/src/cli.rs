@@ -6,7 +6,6 @@
 //! image in `inspect`, a refused bundle in `flash`, safe-stop at boot in `run`, a bundle that
 //! does not certify); 2 tool failure.
 
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -16,14 +15,14 @@ use clap::{Args, Parser, Subcommand};
 use shield_core::Bundle;
 use shield_firmware::boot::Slot;
 use shield_firmware::control::Unusable;
-use shield_firmware::image::PayloadKind;
 use tasks::TaskId;
 
 use crate::actions::{ActionsFile, OpenLoop};
 use crate::controllers::{ControllerFactory, ControllerKind};
 use crate::external::{ExternalFactory, ExternalSpec};
 use crate::faults::FaultSpec;
-use crate::flash::{plan_update, Flash, DEFAULT_SLOT_LEN, SECTOR_LEN};
+use crate::files::{self, read};
+use crate::flash::{self, Flash, DEFAULT_SLOT_LEN};
 use crate::m4;
 use crate::sil::{self, RunOutcome, RunPlan, RunReport, SilConfig};
 use crate::synthetic::{self, Certify, Synthetic};
@@ -388,42 +387,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// Read a file, naming it in the error.
-///
-/// # Errors
-/// The file cannot be read.
-pub fn read(path: &Path) -> anyhow::Result<Vec<u8>> {
-    std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))
-}
-
-/// Flash `bundle` bytes into `flash` (planned slot unless forced); returns a summary line.
-///
-/// # Errors
-/// A bundle that does not parse, or a flash failure.
-pub fn flash_bundle(
-    flash: &mut Flash,
-    bundle: &[u8],
-    forced: Option<Slot>,
-) -> anyhow::Result<String> {
-    let parsed = Bundle::parse(bundle).map_err(|e| anyhow::anyhow!("refusing to flash: {e}"))?;
-    let crc = parsed.crc();
-    let (report, _) = sil::boot_flash(flash);
-    let (slot, seq) = plan_update(&report, forced);
-    flash.write_image(slot, bundle, PayloadKind::Bundle, seq)?;
-    let (after, _) = sil::boot_flash(flash);
-    if after.chosen != Some(slot) {
-        bail!(
-            "slot {slot} does not boot after writing it: {}",
-            report::slot_line(&after, slot)
-        );
-    }
-    Ok(format!(
-        "wrote {} bytes (bundle CRC {crc:#010x}) to slot {slot}, sequence {seq}; verified; {}",
-        bundle.len(),
-        report::slot_line(&after, slot.other())
-    ))
-}
-
 fn flash(a: &FlashArgs) -> anyhow::Result<ExitCode> {
     let bundle = read(&a.bundle)?;
     if let Err(e) = Bundle::parse(&bundle) {
@@ -437,21 +400,8 @@ fn flash(a: &FlashArgs) -> anyhow::Result<ExitCode> {
         Some(m) => crate::margin::with_margin(&bundle, m).context("--margin")?,
         None => bundle,
     };
-    let mut flash = if a.image.exists() {
-        Flash::load(&a.image)?
-    } else {
-        if a.slot_size == 0 || !a.slot_size.is_multiple_of(SECTOR_LEN) {
-            bail!(
-                "--slot-size {} is not a positive multiple of {SECTOR_LEN}",
-                a.slot_size
-            );
-        }
-        Flash::erased(a.slot_size)?
-    };
-    let line = flash_bundle(&mut flash, &bundle, a.slot)
-        .with_context(|| format!("{}", a.image.display()))?;
-    flash.save(&a.image)?;
-    println!("{}: {line}", a.image.display());
+    let written = flash::flash_file(&a.image, &bundle, a.slot, a.slot_size)?;
+    println!("{}: {written}", a.image.display());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -489,16 +439,9 @@ fn sil_run(
     telemetry: Option<&Path>,
     quiet: bool,
 ) -> anyhow::Result<Option<RunReport>> {
-    let spec = tasks::spec(cfg.task);
-    let mut tel = match telemetry {
-        Some(p) => {
-            let f = std::fs::File::create(p)
-                .with_context(|| format!("{}: cannot create", p.display()))?;
-            let w: Box<dyn Write> = Box::new(BufWriter::new(f));
-            Some(Telemetry::new(w, spec.obs_dim, spec.act_dim)?)
-        }
-        None => None,
-    };
+    let mut tel = telemetry
+        .map(|p| Telemetry::create(p, cfg.task))
+        .transpose()?;
     let label = if cfg.shield { "shield" } else { "no shield" };
     let mut progress = |ep: usize, r: &sil::EpisodeResult| {
         if !quiet {
@@ -540,17 +483,11 @@ pub fn picture(task: TaskId, runs: &[(&str, &RunReport)], path: &Path) -> anyhow
     Ok(())
 }
 
-/// The task a booted image's bundle is for (`None` if nothing boots or the name is unknown).
-fn bundle_task(flash: &Flash) -> Option<TaskId> {
-    let (_, b) = sil::boot_flash(flash);
-    b?.header().task.as_str().parse().ok()
-}
-
 fn run_cmd(a: &RunArgs) -> anyhow::Result<ExitCode> {
     let flash = Flash::load(&a.image)?;
     let task = a
         .task
-        .or_else(|| bundle_task(&flash))
+        .or_else(|| sil::booted_task(&flash))
         .unwrap_or(TaskId::CartpoleMove);
     let cfg = SilConfig {
         task,
@@ -615,50 +552,26 @@ fn m4_replay(flash: &Flash, r: &RunReport, n: u32, with_main: bool) -> anyhow::R
     if let Some(why) = m4::missing_tools() {
         bail!("--m4: cannot run the Cortex-M4 build here: {why}");
     }
-    let (report, _) = sil::boot_flash(flash);
-    let slot = report.chosen.context("--m4: nothing boots")?;
-    let (_, bundle) =
-        shield_firmware::image::verify(flash.slot(slot)).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let frames = r.episodes.first().map_or(&[][..], |e| &e.frames[..]);
-    let frames = &frames[..frames.len().min(n as usize)];
+    let bundle = sil::booted_bytes(flash).context("--m4: nothing boots")?;
+    let frames = m4::episode_frames(r, n as usize);
     if frames.is_empty() {
         bail!("--m4: episode 0 has no step to replay");
     }
     let count = frames.len();
-    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     eprintln!("building firmware-sim/cortex-m4 and replaying {count} steps under QEMU ...");
-    let (elf, link_error) = m4::build_for_measuring(&workspace)?;
+    let (elf, link_error) = m4::build_for_measuring(&files::workspace_root())?;
     let f = m4::replay(&elf, "replay", bundle, frames, r.act_dim(), with_main)?;
-    Ok(format!(
-        "Cortex-M4 (QEMU, measured{}): {count} steps of episode 0 replayed bit-identically; instructions / control step min {} / mean {:.0} / max {} (target <= {})",
-        if link_error.is_some() { ", find-panics build" } else { "" },
-        f.step.min,
-        f.step.mean,
-        f.step.max,
-        crate::cost::TARGET_INSNS_PER_STEP
-    ))
-}
-
-/// Locate a bundle: as given, or relative to the workspace (so `cargo run` works from anywhere).
-pub fn locate(path: &Path) -> Option<PathBuf> {
-    if path.exists() {
-        return Some(path.to_path_buf());
-    }
-    let in_repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path);
-    in_repo.exists().then_some(in_repo)
+    Ok(m4::replay_line(count, &f, link_error.is_some()))
 }
 
 fn margins(a: &MarginsArgs) -> anyhow::Result<ExitCode> {
-    let path =
-        locate(&a.bundle).with_context(|| format!("{}: bundle not found", a.bundle.display()))?;
+    let path = files::locate_bundle(&a.bundle)?;
     let bytes = read(&path)?;
-    let task = Bundle::parse(&bytes)
-        .map_err(|e| anyhow::anyhow!("{}: not a bundle: {e}", path.display()))?
-        .header()
-        .task
-        .as_str()
-        .parse::<TaskId>()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let task = sil::bundle_task(
+        &Bundle::parse(&bytes)
+            .map_err(|e| anyhow::anyhow!("{}: not a bundle: {e}", path.display()))?,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     let sweep = crate::margin::Sweep {
         task,
         controllers: a.controllers.clone(),
@@ -685,10 +598,10 @@ fn margins(a: &MarginsArgs) -> anyhow::Result<ExitCode> {
 
 fn demo(a: &DemoArgs) -> anyhow::Result<ExitCode> {
     let bundle = match &a.bundle {
-        Some(b) => Some(locate(b).with_context(|| format!("{}: bundle not found", b.display()))?),
+        Some(b) => Some(files::locate_bundle(b)?),
         None => None,
     };
-    let weights = locate(&a.weights).unwrap_or_else(|| a.weights.clone());
+    let weights = files::locate(&a.weights).unwrap_or_else(|| a.weights.clone());
     let plan = crate::demo::Plan {
         tasks: a.task.into_iter().collect(),
         bundle,
@@ -742,70 +655,37 @@ fn m4_cmd(a: &M4Args) -> anyhow::Result<ExitCode> {
         (Some(b), _) => read(b)?,
         (None, Some(img)) => {
             let flash = Flash::load(img)?;
-            let (report, bundle) = sil::boot_flash(&flash);
-            if bundle.is_none() {
+            let Some(bytes) = sil::booted_bytes(&flash) else {
                 eprintln!(
                     "firmware-sim: {}: no bootable slot:\n{}",
                     img.display(),
-                    report::boot_lines(&report)
+                    report::boot_lines(&sil::boot_flash(&flash).0)
                 );
                 return Ok(ExitCode::from(1));
-            }
-            let slot = report.chosen.context("a bootable slot")?;
-            let (_, payload) = shield_firmware::image::verify(flash.slot(slot))
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            payload.to_vec()
+            };
+            bytes.to_vec()
         }
         (None, None) => bail!("give --bundle or --image"),
     };
     if let Some(why) = m4::missing_tools() {
         bail!("cannot run the Cortex-M4 build here: {why}");
     }
-    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     eprintln!("building firmware-sim/cortex-m4 for {} ...", m4::TARGET);
-    let (elf, link_error) = m4::build_for_measuring(&workspace)?;
+    let (elf, link_error) = m4::build_for_measuring(&files::workspace_root())?;
     if let Some(e) = &link_error {
         eprintln!(
             "warning: the panic-never release link failed; measuring the find-panics build:\n{}",
-            e.lines()
-                .filter(|l| l.contains("panic"))
-                .collect::<Vec<_>>()
-                .join("\n")
+            m4::panic_lines(e)
         );
     }
-    let job = shield_firmware::bench::Job {
-        count: a.count,
-        with_main: true,
-        seed: a.seed,
-        explicit: false,
-    };
-    let (_, f) = match m4::bench(&elf, "cli", &bytes, &job, &[], false) {
-        Ok(v) => v,
+    let f = match m4::bench_bundle(&elf, "cli", &bytes, a.count, a.seed) {
+        Ok(f) => f,
         Err(e) => {
             eprintln!("firmware-sim: {e:#}");
             return Ok(ExitCode::from(1));
         }
     };
     let sizes = m4::sizes(&elf)?;
-    println!("Cortex-M4 (QEMU mps2-an386, -icount shift=0): {} inputs, decisions bit-identical to the host", a.count);
-    println!("| | min | mean | max |\n|---|---|---|---|");
-    for (name, s) in [
-        ("insns / z_beta", f.z_beta),
-        ("insns / filter", f.filter),
-        ("insns / main policy", f.main),
-        ("insns / control step", f.step),
-    ] {
-        println!("| {name} | {} | {:.0} | {} |", s.min, s.mean, s.max);
-    }
-    println!(
-        "z_beta MACs {}, worst-case MACs / step {}; target <= {} instructions / step",
-        f.z_beta_macs,
-        f.worst_macs,
-        crate::cost::TARGET_INSNS_PER_STEP
-    );
-    println!(
-        ".text {} B, .rodata {} B, .data {} B, .bss {} B, stack high-water {} B",
-        sizes.text, sizes.rodata, sizes.data, sizes.bss, f.stack
-    );
+    print!("{}", m4::bench_report(a.count, &f, &sizes));
     Ok(ExitCode::SUCCESS)
 }

@@ -1,7 +1,7 @@
 //! `firmware-sim certify`: the command line around [`crate::certify`] (arguments, progress bar,
 //! the files it writes, the exit code).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context as _;
@@ -11,7 +11,8 @@ use shield_core::Bundle;
 use tasks::TaskId;
 
 use crate::certify::{self, CertifyConfig, Progress, DEFAULT_GRID};
-use crate::cli::{locate, read, OwnController};
+use crate::cli::OwnController;
+use crate::files::{locate_bundle, read, write};
 
 /// `certify` arguments.
 #[derive(Args, Debug)]
@@ -71,25 +72,17 @@ impl Progress for Bar {
     }
 }
 
-fn write(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    std::fs::write(path, bytes).with_context(|| format!("{}: cannot write", path.display()))
-}
-
 /// Run `certify`.
 ///
 /// # Errors
 /// Tool failures: I/O, bad arguments, a controller process that exits.
 pub fn certify(a: &CertifyArgs) -> anyhow::Result<ExitCode> {
-    let path =
-        locate(&a.bundle).with_context(|| format!("{}: bundle not found", a.bundle.display()))?;
+    let path = locate_bundle(&a.bundle)?;
     let bytes = read(&path)?;
     let task: TaskId = match Bundle::parse(&bytes) {
-        Ok(b) => b
-            .header()
-            .task
-            .as_str()
-            .parse()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+        Ok(b) => {
+            crate::sil::bundle_task(&b).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+        }
         Err(e) => {
             eprintln!("firmware-sim: {}: not a bundle: {e}", path.display());
             return Ok(ExitCode::from(1));

@@ -25,7 +25,7 @@ use tasks::TaskId;
 
 use crate::controllers::{attacking, ControllerKind};
 use crate::faults::FaultSpec;
-use crate::flash::{Flash, DEFAULT_SLOT_LEN};
+use crate::flash::Flash;
 use crate::sil::{self, RunOutcome, RunPlan, RunReport, SilConfig};
 
 /// The tasks of the main command, in table order (the paper's four).
@@ -206,28 +206,13 @@ fn flashed(bytes: &[u8], margin: Option<f32>, path: &Path) -> anyhow::Result<(Fl
         Some(m) => crate::margin::with_margin(bytes, m).context("--margin")?,
         None => bytes.to_vec(),
     };
-    let mut flash = Flash::erased(DEFAULT_SLOT_LEN)?;
-    crate::cli::flash_bundle(&mut flash, &bytes, None)
-        .with_context(|| format!("{}", path.display()))?;
+    let flash = crate::flash::with_bundle(&bytes).with_context(|| format!("{}", path.display()))?;
     let task = {
         let (_, b) = sil::boot_flash(&flash);
         let b = b.context("the freshly flashed image does not boot")?;
-        b.header()
-            .task
-            .as_str()
-            .parse::<TaskId>()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+        sil::bundle_task(&b).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
     };
     Ok((flash, task))
-}
-
-/// The booted bundle's bytes (what the device runs, margin included).
-fn booted_bytes(flash: &Flash) -> anyhow::Result<Vec<u8>> {
-    let (report, _) = sil::boot_flash(flash);
-    let slot = report.chosen.context("nothing boots")?;
-    let (_, payload) =
-        shield_firmware::image::verify(flash.slot(slot)).map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(payload.to_vec())
 }
 
 fn sil_run(flash: &Flash, cfg: &SilConfig) -> anyhow::Result<RunReport> {
@@ -254,12 +239,11 @@ impl Device {
             *self = match crate::m4::missing_tools() {
                 Some(why) => Device::Unavailable(why),
                 None => {
-                    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
                     eprintln!(
                         "building firmware-sim/cortex-m4 for {} ...",
                         crate::m4::TARGET
                     );
-                    match crate::m4::build_for_measuring(&workspace) {
+                    match crate::m4::build_for_measuring(&crate::files::workspace_root()) {
                         Ok((elf, _)) => Device::Ready(elf),
                         Err(e) => Device::Unavailable(format!("the Cortex-M4 build failed: {e:#}")),
                     }
@@ -286,14 +270,12 @@ pub fn run(plan: &Plan, progress: &mut dyn FnMut(&str)) -> anyhow::Result<Outcom
     // (task, bundle path) pairs.
     let mut todo: Vec<(TaskId, PathBuf)> = Vec::new();
     if let Some(b) = &plan.bundle {
-        let bytes = crate::cli::read(b)?;
-        let task = Bundle::parse(&bytes)
-            .map_err(|e| anyhow::anyhow!("{}: not a bundle: {e}", b.display()))?
-            .header()
-            .task
-            .as_str()
-            .parse::<TaskId>()
-            .map_err(|e| anyhow::anyhow!("{}: {e}", b.display()))?;
+        let bytes = crate::files::read(b)?;
+        let task = sil::bundle_task(
+            &Bundle::parse(&bytes)
+                .map_err(|e| anyhow::anyhow!("{}: not a bundle: {e}", b.display()))?,
+        )
+        .map_err(|e| anyhow::anyhow!("{}: {e}", b.display()))?;
         if !plan.tasks.is_empty() && !plan.tasks.contains(&task) {
             bail!(
                 "{} is a {task} bundle, not one of the tasks asked for",
@@ -317,7 +299,7 @@ pub fn run(plan: &Plan, progress: &mut dyn FnMut(&str)) -> anyhow::Result<Outcom
     let mut device = Device::Unchecked;
     let mut m4_skips: Vec<String> = Vec::new();
     for (task, path) in todo {
-        let bytes = crate::cli::read(&path)?;
+        let bytes = crate::files::read(&path)?;
         let (flash, booted) = flashed(&bytes, plan.margin, &path)?;
         if booted != task {
             bail!("{}: the bundle is for {booted}, not {task}", path.display());
@@ -370,15 +352,14 @@ pub fn run(plan: &Plan, progress: &mut dyn FnMut(&str)) -> anyhow::Result<Outcom
             if let Some(n) = plan.m4_steps {
                 match device.elf() {
                     Ok(elf) => {
-                        let frames = with.episodes.first().map_or(&[][..], |e| &e.frames[..]);
-                        let frames = &frames[..frames.len().min(n)];
-                        let booted = booted_bytes(&flash)?;
+                        let frames = crate::m4::episode_frames(with, n);
+                        let booted = sil::booted_bytes(&flash).context("nothing boots")?;
                         progress(&format!(
                             "{task}, {controller}: replaying {} steps of episode 0 on the Cortex-M4 (QEMU) ...",
                             frames.len()
                         ));
                         let label = format!("demo-{task}-{controller}");
-                        match crate::m4::replay(elf, &label, &booted, frames, with.act_dim(), false)
+                        match crate::m4::replay(elf, &label, booted, frames, with.act_dim(), false)
                         {
                             Ok(f) => {
                                 m4_worst = Some(f.step.max);

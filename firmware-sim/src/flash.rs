@@ -287,6 +287,101 @@ pub fn plan_update<E>(report: &BootReport<E>, forced: Option<Slot>) -> (Slot, u3
     (target, newest.map_or(1, |n| n.wrapping_add(1)))
 }
 
+/// What [`flash_bundle`] wrote; its `Display` is the summary line `flash` prints.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Written {
+    /// The slot written.
+    pub slot: Slot,
+    /// Its sequence number.
+    pub sequence: u32,
+    /// The bundle's CRC.
+    pub crc: u32,
+    /// Bytes written (the bundle's length).
+    pub len: usize,
+    /// The other slot's status line, after the write.
+    pub other: String,
+}
+
+impl fmt::Display for Written {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "wrote {} bytes (bundle CRC {:#010x}) to slot {}, sequence {}; verified; {}",
+            self.len, self.crc, self.slot, self.sequence, self.other
+        )
+    }
+}
+
+/// Flash `bundle` bytes into `flash`: into the planned slot ([`plan_update`]) unless one is
+/// forced, then boot it back and check that the written slot is the one that boots.
+///
+/// # Errors
+/// A bundle that does not parse (`refusing to flash: …`), a flash failure, or a written slot
+/// that does not boot.
+pub fn flash_bundle(
+    flash: &mut Flash,
+    bundle: &[u8],
+    forced: Option<Slot>,
+) -> anyhow::Result<Written> {
+    let parsed = shield_core::Bundle::parse(bundle)
+        .map_err(|e| anyhow::anyhow!("refusing to flash: {e}"))?;
+    let crc = parsed.crc();
+    let (report, _) = crate::sil::boot_flash(flash);
+    let (slot, sequence) = plan_update(&report, forced);
+    flash.write_image(slot, bundle, PayloadKind::Bundle, sequence)?;
+    let (after, _) = crate::sil::boot_flash(flash);
+    if after.chosen != Some(slot) {
+        anyhow::bail!(
+            "slot {slot} does not boot after writing it: {}",
+            crate::report::slot_line(&after, slot)
+        );
+    }
+    Ok(Written {
+        slot,
+        sequence,
+        crc,
+        len: bundle.len(),
+        other: crate::report::slot_line(&after, slot.other()),
+    })
+}
+
+/// A fresh flash of [`DEFAULT_SLOT_LEN`] slots holding `bundle` (in slot a, sequence 1), as a
+/// deployment from the factory would be.
+///
+/// # Errors
+/// As [`flash_bundle`].
+pub fn with_bundle(bundle: &[u8]) -> anyhow::Result<Flash> {
+    let mut flash = Flash::erased(DEFAULT_SLOT_LEN)?;
+    flash_bundle(&mut flash, bundle, None)?;
+    Ok(flash)
+}
+
+/// Flash `bundle` into the image file `image` (created erased, with slots of `slot_size` bytes, if
+/// it does not exist) and save it; what `firmware-sim flash` does.
+///
+/// # Errors
+/// A `slot_size` that is not a positive multiple of [`SECTOR_LEN`] for a new image, an image
+/// that cannot be read or saved, and the errors of [`flash_bundle`] (named with the image).
+pub fn flash_file(
+    image: &Path,
+    bundle: &[u8],
+    forced: Option<Slot>,
+    slot_size: usize,
+) -> anyhow::Result<Written> {
+    let mut flash = if image.exists() {
+        Flash::load(image)?
+    } else {
+        if slot_size == 0 || !slot_size.is_multiple_of(SECTOR_LEN) {
+            anyhow::bail!("--slot-size {slot_size} is not a positive multiple of {SECTOR_LEN}");
+        }
+        Flash::erased(slot_size)?
+    };
+    let written = flash_bundle(&mut flash, bundle, forced)
+        .map_err(|e| e.context(format!("{}", image.display())))?;
+    flash.save(image)?;
+    Ok(written)
+}
+
 fn tmp_sibling(path: &Path) -> PathBuf {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".tmp");
@@ -376,6 +471,85 @@ mod tests {
             }
         }
         assert_eq!(flips, (HEADER_LEN + 40) * 8);
+    }
+
+    fn synthetic(task: tasks::TaskId) -> Vec<u8> {
+        crate::synthetic::bundle(&crate::synthetic::Synthetic::new(task))
+    }
+
+    #[test]
+    fn flashing_a_bundle_alternates_slots_and_boots_what_it_wrote() {
+        let cartpole = synthetic(tasks::TaskId::CartpoleMove);
+        let quad = synthetic(tasks::TaskId::Quadrotor);
+        let crc = |b: &[u8]| shield_core::Bundle::parse(b).unwrap().crc();
+        let mut f = Flash::erased(DEFAULT_SLOT_LEN).unwrap();
+        assert_eq!(crate::sil::booted_task(&f), None);
+        assert_eq!(crate::sil::booted_bytes(&f), None);
+        let w = flash_bundle(&mut f, &cartpole, None).unwrap();
+        assert_eq!((w.slot, w.sequence, w.len), (Slot::A, 1, cartpole.len()));
+        assert_eq!(w.crc, crc(&cartpole));
+        assert_eq!(
+            w.to_string(),
+            format!(
+                "wrote {} bytes (bundle CRC {:#010x}) to slot a, sequence 1; verified; {}",
+                cartpole.len(),
+                w.crc,
+                w.other
+            )
+        );
+        assert_eq!(
+            crate::sil::booted_task(&f),
+            Some(tasks::TaskId::CartpoleMove)
+        );
+        assert_eq!(crate::sil::booted_bytes(&f), Some(&cartpole[..]));
+        let w = flash_bundle(&mut f, &quad, None).unwrap();
+        assert_eq!((w.slot, w.sequence), (Slot::B, 2));
+        assert_eq!(crate::sil::booted_task(&f), Some(tasks::TaskId::Quadrotor));
+        assert_eq!(crate::sil::booted_bytes(&f), Some(&quad[..]));
+        // A forced slot, and a refused bundle that leaves the flash as it was.
+        let w = flash_bundle(&mut f, &cartpole, Some(Slot::B)).unwrap();
+        assert_eq!((w.slot, w.sequence), (Slot::B, 3));
+        let before = f.clone();
+        let e = flash_bundle(&mut f, b"not a bundle", None).unwrap_err();
+        assert!(format!("{e:#}").starts_with("refusing to flash: "), "{e:#}");
+        assert_eq!(f, before);
+        assert_eq!(with_bundle(&quad).unwrap().slot_len(), DEFAULT_SLOT_LEN);
+        assert_eq!(
+            crate::sil::booted_task(&with_bundle(&quad).unwrap()),
+            Some(tasks::TaskId::Quadrotor)
+        );
+    }
+
+    #[test]
+    fn flashing_a_file_creates_it_checks_the_slot_size_and_names_the_image() {
+        let dir = std::env::temp_dir().join(format!("fw-flash-file-{}", std::process::id()));
+        fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("flash.img");
+        let bundle = synthetic(tasks::TaskId::PointGoal);
+        let e = flash_file(&path, &bundle, None, 1000).unwrap_err();
+        assert_eq!(
+            format!("{e:#}"),
+            "--slot-size 1000 is not a positive multiple of 4096"
+        );
+        assert!(!path.exists());
+        let w = flash_file(&path, &bundle, None, 64 * SECTOR_LEN).unwrap();
+        assert_eq!((w.slot, w.sequence), (Slot::A, 1));
+        let w = flash_file(&path, &bundle, None, 1000).unwrap();
+        assert_eq!(
+            (w.slot, w.sequence),
+            (Slot::B, 2),
+            "an existing image keeps its size"
+        );
+        let f = Flash::load(&path).unwrap();
+        assert_eq!(f.slot_len(), 64 * SECTOR_LEN);
+        assert_eq!(crate::sil::booted_task(&f), Some(tasks::TaskId::PointGoal));
+        let e = flash_file(&path, b"junk", None, 0).unwrap_err();
+        let msg = format!("{e:#}");
+        assert!(
+            msg.starts_with(&format!("{}: refusing to flash: ", path.display())),
+            "{msg}"
+        );
+        fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -1,11 +1,14 @@
 //! Firmware simulator: flash a shield bundle into a simulated controller, boot it, and run it in
 //! the loop against the tasks' plants (software-in-the-loop), with fault injection.
 //!
-//! - [`flash`]: the simulated flash device and its two image slots;
-//! - [`sil`]: the harness (clock, sensors, actuators, plant, faults) around the firmware;
+//! - [`flash`]: the simulated flash device, its two image slots and flashing a bundle;
+//!   [`files`]: reading and writing files, the workspace root;
+//! - [`sil`]: the harness (clock, sensors, actuators, plant, faults) around the firmware, and
+//!   what boots from a flash (its bundle, its task);
 //! - [`faults`]: the `--faults` spec and fault models; [`controllers`]: the built-in controllers;
 //! - [`cost`]: MACs per step against the 168 MHz budget; [`telemetry`]: the per-step CSV;
-//! - [`m4`]: the host side of the Cortex-M4 build (images for QEMU, records, sizes);
+//! - [`m4`]: the host side of the Cortex-M4 build (images and jobs for QEMU, records, sizes,
+//!   reports);
 //! - [`margin`]: the bundle with a deployment safety margin δ;
 //! - [`certify`]: the check before flashing (a campaign of controllers, δ calibrated on one half
 //!   of the episodes and checked on the other), [`certify_report`] what it writes;
@@ -15,7 +18,8 @@
 //!   actions from a file;
 //! - [`demo`]: the main command (every task's shipped bundle against its attacking controllers),
 //!   [`panels`] its pictures;
-//! - [`report`], [`inspect`], [`picture`], [`cli`], [`cli_certify`]: what the user sees.
+//! - [`report`], [`inspect`], [`picture`]: what the user sees; [`cli`], [`cli_certify`]: the
+//!   command line (arguments, calls into the modules above, exit codes).
 //!
 //! The firmware logic itself (image header, boot, control step, fail-safe) is the `no_std` crate
 //! `shield-firmware` (`firmware-sim/firmware`), shared with the Cortex-M4 build.
@@ -34,6 +38,7 @@ pub mod cost;
 pub mod demo;
 pub mod external;
 pub mod faults;
+pub mod files;
 pub mod flash;
 pub mod inspect;
 pub mod m4;

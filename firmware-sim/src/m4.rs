@@ -550,6 +550,91 @@ pub fn build_for_measuring(workspace: &Path) -> anyhow::Result<(PathBuf, Option<
     }
 }
 
+/// The job of `firmware-sim m4`: `count` bench inputs drawn on the device from `seed`, the main
+/// policy included.
+pub fn bench_job(count: u32, seed: u64) -> shield_firmware::bench::Job {
+    shield_firmware::bench::Job {
+        count,
+        with_main: true,
+        seed,
+        explicit: false,
+    }
+}
+
+/// [`bench`] `bundle` with [`bench_job`]`(count, seed)`: the figures of `firmware-sim m4`.
+///
+/// # Errors
+/// As [`bench`].
+pub fn bench_bundle(
+    elf: &Path,
+    name: &str,
+    bundle: &[u8],
+    count: u32,
+    seed: u64,
+) -> anyhow::Result<BenchFigures> {
+    Ok(bench(elf, name, bundle, &bench_job(count, seed), &[], false)?.1)
+}
+
+/// The lines of a link error that name a panic (why the find-panics build is measured instead).
+pub fn panic_lines(link_error: &str) -> String {
+    link_error
+        .lines()
+        .filter(|l| l.contains("panic"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// The report of `firmware-sim m4`: instructions per part of a control step over `count` inputs,
+/// MACs, the target, and the sizes of the image.
+pub fn bench_report(count: u32, f: &BenchFigures, sizes: &Sizes) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Cortex-M4 (QEMU mps2-an386, -icount shift=0): {count} inputs, decisions bit-identical to the host"
+    );
+    s.push_str("| | min | mean | max |\n|---|---|---|---|\n");
+    for (name, v) in [
+        ("insns / z_beta", f.z_beta),
+        ("insns / filter", f.filter),
+        ("insns / main policy", f.main),
+        ("insns / control step", f.step),
+    ] {
+        let _ = writeln!(s, "| {name} | {} | {:.0} | {} |", v.min, v.mean, v.max);
+    }
+    let _ = writeln!(
+        s,
+        "z_beta MACs {}, worst-case MACs / step {}; target <= {} instructions / step",
+        f.z_beta_macs,
+        f.worst_macs,
+        crate::cost::TARGET_INSNS_PER_STEP
+    );
+    let _ = writeln!(
+        s,
+        ".text {} B, .rodata {} B, .data {} B, .bss {} B, stack high-water {} B",
+        sizes.text, sizes.rodata, sizes.data, sizes.bss, f.stack
+    );
+    s
+}
+
+/// The first `n` recorded control steps of episode 0 of a SIL run (what a replay sends).
+pub fn episode_frames(r: &crate::sil::RunReport, n: usize) -> &[(Vec<f32>, Vec<f32>)] {
+    let frames = r.episodes.first().map_or(&[][..], |e| &e.frames[..]);
+    &frames[..frames.len().min(n)]
+}
+
+/// The line of `firmware-sim run --m4`: `count` steps replayed, their instructions per step.
+pub fn replay_line(count: usize, f: &BenchFigures, find_panics: bool) -> String {
+    format!(
+        "Cortex-M4 (QEMU, measured{}): {count} steps of episode 0 replayed bit-identically; instructions / control step min {} / mean {:.0} / max {} (target <= {})",
+        if find_panics { ", find-panics build" } else { "" },
+        f.step.min,
+        f.step.mean,
+        f.step.max,
+        crate::cost::TARGET_INSNS_PER_STEP
+    )
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

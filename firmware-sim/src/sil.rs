@@ -273,6 +273,28 @@ pub fn boot_flash(flash: &Flash) -> (BootReport<BundleError>, Option<Bundle<'_>>
     flash.boot(PayloadKind::Bundle, Bundle::parse)
 }
 
+/// The task a bundle is for, from the name in its header.
+///
+/// # Errors
+/// A name that is not one of the tasks.
+pub fn bundle_task(bundle: &Bundle<'_>) -> Result<TaskId, tasks::TaskError> {
+    bundle.header().task.as_str().parse()
+}
+
+/// The task of the bundle that boots from `flash` (`None` if nothing boots or its task is unknown).
+pub fn booted_task(flash: &Flash) -> Option<TaskId> {
+    bundle_task(&boot_flash(flash).1?).ok()
+}
+
+/// The bytes of the bundle that boots from `flash`, as the device runs them (margin included);
+/// `None` if nothing boots.
+pub fn booted_bytes(flash: &Flash) -> Option<&[u8]> {
+    let slot = boot_flash(flash).0.chosen?;
+    shield_firmware::image::verify(flash.slot(slot))
+        .ok()
+        .map(|(_, payload)| payload)
+}
+
 /// Check that the bundle fits the task (name and dimensions).
 ///
 /// # Errors

@@ -16,6 +16,24 @@ pub struct Telemetry<W: Write> {
     act_dim: usize,
 }
 
+impl Telemetry<io::BufWriter<std::fs::File>> {
+    /// Create the CSV file `path` for `task` and write the header line.
+    ///
+    /// # Errors
+    /// The file cannot be created (named), or the header cannot be written.
+    pub fn create(path: &std::path::Path, task: tasks::TaskId) -> anyhow::Result<Self> {
+        use anyhow::Context as _;
+        let spec = tasks::spec(task);
+        let f = std::fs::File::create(path)
+            .with_context(|| format!("{}: cannot create", path.display()))?;
+        Ok(Telemetry::new(
+            io::BufWriter::new(f),
+            spec.obs_dim,
+            spec.act_dim,
+        )?)
+    }
+}
+
 impl<W: Write> Telemetry<W> {
     /// Write the header line.
     ///
