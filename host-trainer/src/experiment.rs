@@ -31,7 +31,8 @@ use tasks::{EpisodeMode, Task, TaskId};
 /// Everything a run needs to continue exactly where it stopped.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TrainState {
-    /// The resolved configuration.
+    /// The resolved configuration (as TOML text in the checkpoint: `config_text`).
+    #[serde(with = "crate::config_text")]
     pub config: TrainConfig,
     /// Agent networks and optimisers.
     pub agent: DrpoAgent,
