@@ -35,6 +35,9 @@ enum Command {
     Report(cli::report::ReportArgs),
     /// Where a bundle's certificate says "safe", along each constraint direction of its task.
     Scan(cli::scan::ScanArgs),
+    /// Run a grid (algorithms × seeds) as separate train processes, emit it as a Slurm array,
+    /// or collect run folders into results.md, results.csv and curves.png.
+    Experiment(cli::experiment::ExperimentArgs),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +55,7 @@ fn main() -> ExitCode {
         Command::Quantize(args) => cli::quantize::run_quantize(&args),
         Command::Report(args) => cli::report::run_report(&args),
         Command::Scan(args) => cli::scan::run_scan(&args),
+        Command::Experiment(args) => cli::experiment::run_experiment(&args),
     };
     cli::exit_code(result)
 }

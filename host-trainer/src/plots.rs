@@ -1,5 +1,6 @@
 //! `curves.png`: evaluation ER, evaluation ECV and CTV against environment steps, three panels
-//! side by side as in the paper's Figure 4.
+//! side by side as in the paper's Figure 4; one run's ([`write_curves`]) or a grid's, a mean
+//! line and a confidence band per algorithm ([`write_bands`]).
 
 use crate::metrics::EpisodeRow;
 use anyhow::{anyhow, Result};
@@ -8,42 +9,59 @@ use std::path::Path;
 
 type Getter = fn(&EpisodeRow) -> f64;
 
-/// Draw the three curves of `rows` into a PNG at `path` (`title` above the panels).
-pub fn write_curves(path: &Path, title: &str, rows: &[EpisodeRow]) -> Result<()> {
+/// The three panels of Figure 4, left to right: title, the metrics column, the single-run colour.
+pub const PANELS: [(&str, Getter, RGBColor); 3] = [
+    ("ER (evaluation return)", |r| r.eval_er, BLUE),
+    ("ECV (evaluation violations)", |r| r.eval_ecv, RED),
+    ("CTV (cumulative training violations)", |r| r.ctv, BLACK),
+];
+
+/// The y range of a panel: the values' span padded by 5 % (a unit range when empty or flat).
+fn padded_range(ys: impl IntoIterator<Item = f64>) -> std::ops::Range<f64> {
+    let (mut lo, mut hi) = ys
+        .into_iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+            (a.min(y), b.max(y))
+        });
+    if !lo.is_finite() || !hi.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    if hi - lo < 1e-9 {
+        hi = lo + 1.0;
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad)..(hi + pad)
+}
+
+/// A white PNG canvas of `size` at `path` with `title` on top; the area below the title.
+fn canvas<'a>(
+    path: &'a Path,
+    size: (u32, u32),
+    title: &str,
+) -> Result<DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>> {
     tasks::font::register();
-    let root = BitMapBackend::new(path, (1500, 450)).into_drawing_area();
+    let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE)
         .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
     let root = root
         .titled(title, (tasks::font::FAMILY, 22))
         .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
-    let panels = root.split_evenly((1, 3));
-    let series: [(&str, Getter, RGBColor); 3] = [
-        ("ER (evaluation return)", |r| r.eval_er, BLUE),
-        ("ECV (evaluation violations)", |r| r.eval_ecv, RED),
-        ("CTV (cumulative training violations)", |r| r.ctv, BLACK),
-    ];
+    Ok(root)
+}
+
+/// Draw the three curves of `rows` into a PNG at `path` (`title` above the panels).
+pub fn write_curves(path: &Path, title: &str, rows: &[EpisodeRow]) -> Result<()> {
+    let root = canvas(path, (1500, 450), title)?;
+    let areas = root.split_evenly((1, 3));
     let x_max = rows.iter().map(|r| r.env_steps).max().unwrap_or(1).max(1) as f64;
-    for (area, (name, get, color)) in panels.iter().zip(series) {
-        let ys: Vec<f64> = rows.iter().map(get).collect();
-        let (mut lo, mut hi) = ys
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
-                (a.min(y), b.max(y))
-            });
-        if !lo.is_finite() || !hi.is_finite() {
-            (lo, hi) = (0.0, 1.0);
-        }
-        if hi - lo < 1e-9 {
-            hi = lo + 1.0;
-        }
-        let pad = 0.05 * (hi - lo);
+    for (area, (name, get, color)) in areas.iter().zip(PANELS) {
+        let y_range = padded_range(rows.iter().map(get));
         let mut chart = ChartBuilder::on(area)
             .caption(name, (tasks::font::FAMILY, 18))
             .margin(12)
             .x_label_area_size(35)
             .y_label_area_size(55)
-            .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
+            .build_cartesian_2d(0.0..x_max, y_range)
             .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
         chart
             .configure_mesh()
@@ -65,6 +83,108 @@ pub fn write_curves(path: &Path, title: &str, rows: &[EpisodeRow]) -> Result<()>
     }
     root.present()
         .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
+    Ok(())
+}
+
+/// One algorithm's curves over seeds: per point, `(mean, lower, upper)` of each of the
+/// [`PANELS`] (the interval's ends; `lower = upper = mean` where there is no interval).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MeanBand {
+    /// Legend text.
+    pub label: String,
+    /// Environment steps of each point.
+    pub steps: Vec<f64>,
+    /// ER, ECV and CTV, one `(mean, lower, upper)` per point.
+    pub series: [Vec<(f64, f64, f64)>; 3],
+}
+
+/// Colours of the grid figure's algorithms, in table order (then repeated).
+const BAND_COLORS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+/// The grid figure (the paper's Figure 4 over seeds): the three [`PANELS`] side by side, in each
+/// a mean line and a shaded confidence band per algorithm, the legend in the ER panel.
+pub fn write_bands(path: &Path, title: &str, bands: &[MeanBand]) -> Result<()> {
+    let err = |e: &dyn std::fmt::Display| anyhow!("plot {}: {e}", path.display());
+    let root = canvas(path, (1500, 480), title)?;
+    let areas = root.split_evenly((1, 3));
+    let x_max = bands
+        .iter()
+        .flat_map(|b| b.steps.iter().copied())
+        .fold(1.0f64, f64::max);
+    for (k, (area, (name, _, _))) in areas.iter().zip(PANELS).enumerate() {
+        let y_range = padded_range(
+            bands
+                .iter()
+                .flat_map(|b| b.series[k].iter().flat_map(|&(_, lo, hi)| [lo, hi])),
+        );
+        let mut chart = ChartBuilder::on(area)
+            .caption(name, (tasks::font::FAMILY, 18))
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..x_max, y_range)
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("environment steps")
+            .draw()
+            .map_err(|e| err(&e))?;
+        for (i, b) in bands.iter().enumerate() {
+            let color = BAND_COLORS[i % BAND_COLORS.len()];
+            let pts = &b.series[k];
+            let mut outline: Vec<(f64, f64)> =
+                b.steps.iter().zip(pts).map(|(&x, p)| (x, p.2)).collect();
+            outline.extend(b.steps.iter().zip(pts).rev().map(|(&x, p)| (x, p.1)));
+            if pts.len() > 1 && pts.iter().any(|p| p.2 > p.1) {
+                chart
+                    .draw_series(std::iter::once(Polygon::new(
+                        outline,
+                        color.mix(0.2).filled(),
+                    )))
+                    .map_err(|e| err(&e))?;
+            }
+            let line = chart
+                .draw_series(LineSeries::new(
+                    b.steps.iter().zip(pts).map(|(&x, p)| (x, p.0)),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| err(&e))?;
+            if k == 0 {
+                line.label(b.label.as_str()).legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            }
+            if pts.len() == 1 {
+                chart
+                    .draw_series(std::iter::once(Circle::new(
+                        (b.steps[0], pts[0].0),
+                        3,
+                        color.filled(),
+                    )))
+                    .map_err(|e| err(&e))?;
+            }
+        }
+        if k == 0 && !bands.is_empty() {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperLeft)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font((tasks::font::FAMILY, 14))
+                .draw()
+                .map_err(|e| err(&e))?;
+        }
+    }
+    root.present().map_err(|e| err(&e))?;
     Ok(())
 }
 

@@ -4,6 +4,7 @@
 
 use std::process::ExitCode;
 
+pub mod experiment;
 pub mod quantize;
 pub mod report;
 pub mod scan;
