@@ -376,6 +376,46 @@ fn merge_into(config: &mut toml::Table, layer: &toml::Table, source: &str) -> Re
     Ok(())
 }
 
+/// The range a real-valued config key must lie in (every one: finite).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Allowed {
+    /// Any finite number.
+    Finite,
+    /// Finite and ≥ 0.
+    AtLeastZero,
+    /// Finite and > 0.
+    Positive,
+    /// In [0, 1].
+    Unit,
+    /// In (0, 1].
+    UnitPositive,
+}
+
+impl Allowed {
+    /// Whether `v` is allowed.
+    pub fn contains(self, v: f32) -> bool {
+        v.is_finite()
+            && match self {
+                Allowed::Finite => true,
+                Allowed::AtLeastZero => v >= 0.0,
+                Allowed::Positive => v > 0.0,
+                Allowed::Unit => (0.0..=1.0).contains(&v),
+                Allowed::UnitPositive => v > 0.0 && v <= 1.0,
+            }
+    }
+
+    /// The range in words, as the error message says it.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Allowed::Finite => "a finite number",
+            Allowed::AtLeastZero => "a finite number >= 0",
+            Allowed::Positive => "a finite number > 0",
+            Allowed::Unit => "in [0, 1]",
+            Allowed::UnitPositive => "in (0, 1]",
+        }
+    }
+}
+
 impl TrainConfig {
     /// Resolve preset + task + overrides into a checked config (derived fields still unset;
     /// call [`TrainConfig::resolve_derived`] once the task's dimensions are known).
@@ -433,9 +473,16 @@ impl TrainConfig {
         self.reward_scale * r + self.alive_bonus
     }
 
-    /// Reject values that cannot run, with what to fix.
+    /// Reject values that cannot run, with what to fix: every real-valued key must be finite and
+    /// in its range ([`TrainConfig::real_ranges`]), every count that divides or sizes something
+    /// at least 1, and the pairs of bounds ordered.
     pub fn validate(&self) -> Result<()> {
         let c = self;
+        for (k, v, allowed) in c.real_ranges() {
+            if !allowed.contains(v) {
+                bail!("config: {k} must be {}, got {v}", allowed.describe());
+            }
+        }
         let positive = [
             ("episodes", c.episodes),
             // learning starts after the warm-up, so at least one real transition precedes it
@@ -465,20 +512,18 @@ impl TrainConfig {
                 c.model_members
             );
         }
-        if !(0.0..=1.0).contains(&c.coverage_share) {
-            bail!(
-                "config: coverage_share must be in [0, 1], got {}",
-                c.coverage_share
-            );
-        }
-        if !(0.0..=1.0).contains(&c.real_ratio) {
-            bail!("config: real_ratio must be in [0, 1], got {}", c.real_ratio);
-        }
         if c.log_std_min >= c.log_std_max || c.policy_log_std_min >= c.policy_log_std_max {
             bail!("config: log-std bounds must satisfy min < max");
         }
         if c.lambda_max <= 1.0 {
             bail!("config: lambda_max must exceed 1 (λ regresses to λ_max − 1)");
+        }
+        if c.multiplier_clamp_low >= c.multiplier_clamp_high {
+            bail!(
+                "config: multiplier_clamp_low ({}) must be below multiplier_clamp_high ({})",
+                c.multiplier_clamp_low,
+                c.multiplier_clamp_high
+            );
         }
         if c.hidden > 256 {
             bail!(
@@ -487,6 +532,51 @@ impl TrainConfig {
             );
         }
         Ok(())
+    }
+
+    /// Every real-valued key with its value and allowed range (`target_entropy` only when set).
+    pub fn real_ranges(&self) -> Vec<(&'static str, f32, Allowed)> {
+        use Allowed::{AtLeastZero, Finite, Positive, Unit, UnitPositive};
+        let c = self;
+        let mut v = vec![
+            ("gamma", c.gamma, UnitPositive),
+            ("tau", c.tau, UnitPositive),
+            ("init_alpha", c.init_alpha, Positive),
+            ("alpha_lr", c.alpha_lr, AtLeastZero),
+            ("policy_log_std_min", c.policy_log_std_min, Finite),
+            ("policy_log_std_max", c.policy_log_std_max, Finite),
+            ("real_ratio", c.real_ratio, Unit),
+            ("model_lr", c.model_lr, AtLeastZero),
+            ("model_weight_decay", c.model_weight_decay, AtLeastZero),
+            ("coverage_share", c.coverage_share, Unit),
+            ("critic_lr", c.critic_lr, AtLeastZero),
+            ("critic_lr_end", c.critic_lr_end, AtLeastZero),
+            ("actor_lr", c.actor_lr, AtLeastZero),
+            ("actor_lr_end", c.actor_lr_end, AtLeastZero),
+            ("multiplier_lr", c.multiplier_lr, AtLeastZero),
+            ("multiplier_lr_end", c.multiplier_lr_end, AtLeastZero),
+            ("weight_decay", c.weight_decay, AtLeastZero),
+            ("grad_clip", c.grad_clip, Positive),
+            ("phi_inv_beta", c.phi_inv_beta, Finite),
+            ("log_std_min", c.log_std_min, Finite),
+            ("log_std_max", c.log_std_max, Finite),
+            ("target_noise_clip", c.target_noise_clip, AtLeastZero),
+            ("target_clip", c.target_clip, AtLeastZero),
+            ("constraint_scale", c.constraint_scale, Positive),
+            ("constraint_offset", c.constraint_offset, AtLeastZero),
+            ("reward_scale", c.reward_scale, Finite),
+            ("alive_bonus", c.alive_bonus, Finite),
+            ("train_threshold", c.train_threshold, Finite),
+            ("eval_threshold", c.eval_threshold, Finite),
+            ("lambda_max", c.lambda_max, Finite),
+            ("multiplier_clamp_low", c.multiplier_clamp_low, Finite),
+            ("multiplier_clamp_high", c.multiplier_clamp_high, Finite),
+            ("multiplier_threshold", c.multiplier_threshold, Finite),
+        ];
+        if let Some(t) = c.target_entropy {
+            v.push(("target_entropy", t, Finite));
+        }
+        v
     }
 
     /// The config as TOML text (what `config.toml` holds).
@@ -602,6 +692,55 @@ mod tests {
         assert!(format!("{e:#}").contains("unknown config key \"hiden\""));
         let e = TrainConfig::resolve("quick", "cartpole-move", &["hidden=abc".into()]);
         assert!(e.is_err());
+    }
+
+    #[test]
+    fn every_real_key_must_be_finite_and_in_range() {
+        let set = |kv: &str| {
+            TrainConfig::resolve("quick", "cartpole-move", &[kv.to_string()])
+                .map_err(|e| format!("{e:#}"))
+        };
+        assert_eq!(
+            set("critic_lr=nan").unwrap_err(),
+            "config: critic_lr must be a finite number >= 0, got NaN"
+        );
+        assert_eq!(
+            set("gamma=inf").unwrap_err(),
+            "config: gamma must be in (0, 1], got inf"
+        );
+        assert_eq!(
+            set("lambda_max=inf").unwrap_err(),
+            "config: lambda_max must be a finite number, got inf"
+        );
+        assert_eq!(
+            set("constraint_scale=0").unwrap_err(),
+            "config: constraint_scale must be a finite number > 0, got 0"
+        );
+        assert_eq!(
+            set("real_ratio=nan").unwrap_err(),
+            "config: real_ratio must be in [0, 1], got NaN"
+        );
+        assert_eq!(
+            set("target_entropy=-inf").unwrap_err(),
+            "config: target_entropy must be a finite number, got -inf"
+        );
+        assert_eq!(
+            set("multiplier_clamp_low=200").unwrap_err(),
+            "config: multiplier_clamp_low (200) must be below multiplier_clamp_high (100)"
+        );
+        // Every real key: NaN is refused, naming the key; the presets' own values all pass.
+        let base = TrainConfig::resolve("quick", "cartpole-move", &[]).unwrap();
+        let mut keys: Vec<&str> = base.real_ranges().iter().map(|r| r.0).collect();
+        keys.push("target_entropy");
+        for k in keys {
+            let e = set(&format!("{k}=nan")).unwrap_err();
+            assert!(e.starts_with(&format!("config: {k} must be ")), "{k}: {e}");
+        }
+        for preset in ["paper", "quick", "deploy"] {
+            for task in tasks::TaskId::ALL {
+                TrainConfig::resolve(preset, task.name(), &[]).unwrap();
+            }
+        }
     }
 
     #[test]
