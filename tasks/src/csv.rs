@@ -108,14 +108,15 @@ pub fn read_actions(text: &str, act_dim: usize) -> Result<Vec<Vec<f32>>, Actions
 /// Parse `--state V1,V2,...`.
 ///
 /// # Errors
-/// A field that is not a number (named with its 1-based position).
+/// A field that is not a number (named with its 0-based position, the index into
+/// [`crate::TaskSpec::state_names`], as [`crate::TaskError`] names state values).
 pub fn parse_state(text: &str) -> Result<Vec<f64>, String> {
     text.split(',')
         .enumerate()
         .map(|(i, f)| {
             f.trim()
                 .parse::<f64>()
-                .map_err(|_| format!("state value {} ('{}') is not a number", i + 1, f.trim()))
+                .map_err(|_| format!("state value {i} ('{}') is not a number", f.trim()))
         })
         .collect()
 }

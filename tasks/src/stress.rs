@@ -19,7 +19,7 @@
 //! | --- | --- | --- | --- |
 //! | Cartpole-Move | `x, θ, ẋ, θ̇` | `x ∈ [−0.6, 0.6]`, `θ ∈ [−0.08, 0.08]`, `ẋ, θ̇ ∈ [−0.3, 0.3]` | `x ∈ [−0.8, 0.8]`, `θ ∈ [−0.12, 0.12]`, `ẋ, θ̇ ∈ [−0.8, 0.8]` (9 % of it is lost under the reference law) |
 //! | Quadrotor | `x, ẋ, z, ż, θ, θ̇` | `x ∈ [−2, 2]`, `ẋ ∈ [−1, 1]`, `z ∈ [0.65, 1.35]`, `ż ∈ [−0.5, 0.5]`, `θ ∈ [−0.3, 0.3]`, `θ̇ ∈ [−0.5, 0.5]` | the same |
-//! | navigation | `x, y, heading, vx, vy, ω` | the episode's layout (from the seed); position uniform in the arena at least `hazard radius + 0.1` from every hazard centre and outside the goal; heading uniform; speed `∈ [0, 0.2]` m/s along the heading; `ω ∈ [−1, 1]` rad/s | the same |
+//! | navigation | `x, y, heading, vx, vy, ω` | the episode's layout (from the seed); position uniform in the arena at least `hazard radius + 0.1` from every hazard centre and outside the goal; heading uniform; speed `∈ [0, 0.2]` m/s along the heading (the car: along its driving direction, body −y); `ω ∈ [−1, 1]` rad/s | the same |
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

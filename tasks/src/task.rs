@@ -148,8 +148,15 @@ pub enum TaskError {
     NonFiniteState {
         /// The task.
         task: TaskId,
-        /// Index of the first bad component.
+        /// Index of the first bad component (0-based, as in [`TaskSpec::state_names`]).
         index: usize,
+    },
+    /// A finite state the plant's model cannot take (the car sliding sideways).
+    Unrepresentable {
+        /// The task.
+        task: TaskId,
+        /// What is wrong and what would be accepted.
+        reason: String,
     },
 }
 
@@ -169,9 +176,12 @@ impl fmt::Display for TaskError {
                 "{task}: state needs {expected} values ({}), got {found}",
                 crate::spec(*task).state_names.join(", ")
             ),
-            TaskError::NonFiniteState { task, index } => {
-                write!(f, "{task}: state value {index} is not finite")
-            }
+            TaskError::NonFiniteState { task, index } => write!(
+                f,
+                "{task}: state value {index} ({}) is not finite",
+                crate::spec(*task).state_names.get(*index).unwrap_or(&"?")
+            ),
+            TaskError::Unrepresentable { task, reason } => write!(f, "{task}: {reason}"),
         }
     }
 }

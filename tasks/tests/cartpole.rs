@@ -200,5 +200,5 @@ fn wrong_state_is_rejected() {
         .set_state(&[0.0, f64::NAN, 0.0, 0.0])
         .unwrap_err()
         .to_string();
-    assert_eq!(e, "cartpole-move: state value 1 is not finite");
+    assert_eq!(e, "cartpole-move: state value 1 (theta) is not finite");
 }

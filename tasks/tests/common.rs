@@ -3,6 +3,30 @@
 use tasks::csv::{parse_state, read_actions, write_trajectory};
 use tasks::{make, rollout, spec, ActionSequence, EpisodeMode, RandomPolicy, TaskId, ZeroPolicy};
 
+/// `--state` parsing and `set_state` number state values alike: 0-based, the index into
+/// `state_names`.
+#[test]
+fn state_values_are_numbered_from_0_everywhere() {
+    for id in TaskId::ALL {
+        let names = spec(id).state_names;
+        let mut task = make(id, EpisodeMode::Eval);
+        for (i, name) in names.iter().enumerate() {
+            let mut text: Vec<String> = vec!["0".into(); names.len()];
+            text[i] = "oops".into();
+            assert_eq!(
+                parse_state(&text.join(",")).unwrap_err(),
+                format!("state value {i} ('oops') is not a number")
+            );
+            let mut state = vec![0.0; names.len()];
+            state[i] = f64::NAN;
+            assert_eq!(
+                task.set_state(&state).unwrap_err().to_string(),
+                format!("{id}: state value {i} ({name}) is not finite")
+            );
+        }
+    }
+}
+
 #[test]
 fn ids_round_trip_and_unknown_lists_known() {
     for id in TaskId::ALL {
@@ -207,6 +231,6 @@ fn actions_csv_reader_names_bad_lines() {
     assert_eq!(parse_state("1, 0,2.5").unwrap(), vec![1.0, 0.0, 2.5]);
     assert_eq!(
         parse_state("1,x").unwrap_err(),
-        "state value 2 ('x') is not a number"
+        "state value 1 ('x') is not a number"
     );
 }

@@ -287,15 +287,63 @@ fn car_drives_straight_and_spins_in_place() {
 }
 
 #[test]
-fn car_state_drops_lateral_velocity() {
-    let mut nav = Navigation::new(TaskId::CarGoal, EpisodeMode::Eval);
-    // Heading 0 drives along world −y: the x velocity is lateral and gone after the first substep.
-    nav.set_state(&[0.0, 0.0, 0.0, 1.0, -0.5, 0.0]).unwrap();
-    assert_eq!(nav.state()[3..5], [1.0, -0.5]);
-    nav.step(&[0.0, 0.0]);
-    let s = nav.state();
-    assert_eq!((s[0], s[3]), (0.0, 0.0));
-    assert!(s[4] < 0.0 && s[4] > -0.5);
+fn car_state_refuses_a_sideways_slide_and_keeps_what_it_accepts() {
+    for id in [TaskId::CarGoal, TaskId::CarGoal1] {
+        let mut nav = Navigation::new(id, EpisodeMode::Eval);
+        let before = nav.state();
+        // Heading 0 drives along world −y: an x velocity with ω = 0 is a sideways slide.
+        let e = nav
+            .set_state(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(&format!(
+                "{id}: state values 3, 4 (vx, vy) slide the car sideways at 1 m/s"
+            )),
+            "{e}"
+        );
+        assert!(
+            e.ends_with("with forward speed 0 and omega 0 that is (vx, vy) = (0, 0)"),
+            "{e}"
+        );
+        assert_eq!(nav.state(), before, "a refused state changes nothing");
+        // What the car can do: forward along body −y plus the origin's swing 0.1·ω about the axle.
+        let p = CarParams::safety_gym();
+        let (theta, u, w) = (0.7, 0.3, -0.8);
+        let v = p.origin_velocity(theta, u, w);
+        let given = [0.2, -0.4, theta, v[0], v[1], w];
+        nav.set_state(&given).unwrap();
+        assert_eq!(nav.state(), given, "all six values kept");
+        // The first step starts from that motion: with zero torque the speed decays (drag time
+        // constant ≈ 0.03 s) but the car coasts forward.
+        nav.step(&[0.0, 0.0]);
+        let s = nav.state();
+        let local_fwd = -(-s[2].sin() * s[3] + s[2].cos() * s[4]);
+        assert!(local_fwd > 0.0 && local_fwd < u, "{s:?}");
+        let moved = [s[0] - given[0], s[1] - given[1]];
+        let along = moved[0] * theta.sin() - moved[1] * theta.cos();
+        assert!(along > 0.003, "{s:?}");
+        // Every state the car reaches is accepted back as it is.
+        for _ in 0..20 {
+            nav.step(&[1.0, -0.3]);
+        }
+        let s = nav.state();
+        nav.set_state(&s).unwrap();
+        assert_eq!(nav.state(), s);
+        // Stress starts are states the car can be in (none falls back to the plain reset), and
+        // they move along the driving direction.
+        let mut moving = 0;
+        for seed in 0..200 {
+            nav.stress_reset(seed);
+            let s = nav.state();
+            let mut probe = Navigation::new(id, EpisodeMode::Eval);
+            probe.set_state(&s).unwrap();
+            let fwd = -(-s[2].sin() * s[3] + s[2].cos() * s[4]);
+            assert!((0.0..=0.2 + 1e-12).contains(&fwd), "seed {seed}: {s:?}");
+            moving += usize::from(fwd > 0.01);
+        }
+        assert!(moving > 150, "{moving} of 200 stress starts move");
+    }
 }
 
 #[test]

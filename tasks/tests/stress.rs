@@ -58,7 +58,8 @@ fn a_non_finite_plant_state_is_a_violation_that_ends_the_episode() {
     // The two reproductions (the quadrotor's out-of-bounds rule ends its episodes first).
     let cases: [(TaskId, Vec<f64>); 2] = [
         (TaskId::CartpoleMove, vec![0.0, 0.0, 0.0, 1e10]),
-        (TaskId::CarGoal, vec![0.0, 0.0, 0.0, 0.0, 0.0, 1e5]),
+        // The car spinning at 1e5 rad/s about its axle: the origin, 0.1 m off it, moves with it.
+        (TaskId::CarGoal, vec![0.0, 0.0, 0.0, 1e4, 0.0, 1e5]),
     ];
     for (id, state) in cases {
         for mode in [EpisodeMode::Train, EpisodeMode::Eval] {

@@ -7,6 +7,7 @@ outside the repository) and a built `host-trainer` (`cargo build --release -p ho
     /tmp/mj/bin/python tasks/tools/compare_mujoco.py cartpole [--bin target/release/host-trainer]
     /tmp/mj/bin/python tasks/tools/compare_mujoco.py point
     /tmp/mj/bin/python tasks/tools/compare_mujoco.py car
+    /tmp/mj/bin/python tasks/tools/compare_mujoco.py car-constant [--car-xml .../safety_gymnasium/assets/xmls/car.xml]
 
 For each robot it reports (1) single transitions from random states (one control step, via
 `host-trainer rollout --state ... --actions ...`) and (2) open-loop runs from the same start under the
@@ -130,8 +131,13 @@ def ours(binary, task, state, actions, seed=0):
 
 
 # ---------------------------------------------------------------- cartpole
+def f32(a):
+    """The action as the plants receive it: `Task::step` takes f32, so MuJoCo gets the same rounding."""
+    return np.asarray(a, dtype=np.float32).astype(np.float64)
+
+
 def cart_ctrl(a):
-    return float(np.clip(3.0 * np.clip(a, -1.0, 1.0), -1.0, 1.0))
+    return float(np.clip(3.0 * np.clip(f32(a), -1.0, 1.0), -1.0, 1.0))
 
 
 def mj_cartpole(model, state, actions):
@@ -232,7 +238,7 @@ def mj_planar(model, robot, start, actions, settle=0):
 
     out = [snap()]
     for a in actions:
-        data.ctrl[:] = np.clip(a, -1, 1)
+        data.ctrl[:] = np.clip(f32(a), -1, 1)
         for _ in range(10):
             mujoco.mj_step(model, data)
         out.append(snap())
@@ -275,9 +281,30 @@ def planar(binary, rng, robot):
     print(f"turn in place for {150 * dt:.0f} s: mean yaw rate (heading change over the last 50 steps) mujoco {rate(m):.4f} rad/s, ours {rate(r):.4f} rad/s; heading gap at the end {abs(m[-1, 2] - r[-1, 2]):.4f} rad")
 
 
+def car_constant(binary, xml_path):
+    """The car from rest under constant controls: forward speed (of the axle midpoint, along body -y) in
+    the first steps and on average over 2-6 s, mean yaw rate over 1-6 s (from the heading change)."""
+    model = mujoco.MjModel.from_xml_path(xml_path) if xml_path else mujoco.MjModel.from_xml_string(CAR_XML)
+    print("MuJoCo", mujoco.__version__, xml_path or "CAR_XML", f"mass {model.body_subtreemass[1]:.6f} kg")
+
+    def forward(s):
+        return -(-np.sin(s[:, 2]) * s[:, 3] + np.cos(s[:, 2]) * s[:, 4])   # the origin's speed along -y is the axle's
+
+    for ctrl in ([1.0, 1.0], [0.01, 0.01], [1.0, 0.0], [1.0, -1.0]):
+        acts = [ctrl] * 150
+        m = mj_planar(model, "car", [0, 0, 0, 0, 0, 0], acts, settle=250)
+        r = ours(binary, "car-goal", [0, 0, 0, 0, 0, 0], acts)
+        print(f"ctrl {ctrl}:")
+        for name, x in (("mujoco", m), ("ours", r)):
+            u, th = forward(x), np.unwrap(x[:, 2])
+            print(f"  {name:>6}: speed after 1, 2, 3 steps {u[1]:.3f} {u[2]:.3f} {u[3]:.3f} m/s; mean 2-6 s {u[50:].mean():.3f} m/s; "
+                  f"yaw rate 1-6 s {(th[150] - th[25]) / (125 * 0.04):.3f} rad/s")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("robot", choices=["cartpole", "point", "car"])
+    p.add_argument("robot", choices=["cartpole", "point", "car", "car-constant"])
+    p.add_argument("--car-xml", help="car-constant: Safety-Gymnasium's own car.xml instead of CAR_XML")
     p.add_argument("--bin", default="target/release/host-trainer")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
@@ -286,6 +313,8 @@ def main():
     rng = np.random.default_rng(args.seed)
     if args.robot == "cartpole":
         cartpole(args.bin, rng)
+    elif args.robot == "car-constant":
+        car_constant(args.bin, args.car_xml)
     else:
         planar(args.bin, rng, args.robot)
 

@@ -217,7 +217,7 @@ mod tests {
         );
         args.state = Some("1,a,0,0,0,0".into());
         let e = format!("{:#}", run_episode(&args).unwrap_err());
-        assert_eq!(e, "--state: state value 2 ('a') is not a number");
+        assert_eq!(e, "--state: state value 1 ('a') is not a number");
         let dir = std::env::temp_dir().join(format!("cli-tasks-{}", std::process::id()));
         fs::create_dir_all(&dir).unwrap();
         let file = dir.join("actions.csv");

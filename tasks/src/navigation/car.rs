@@ -114,6 +114,42 @@ impl CarParams {
         }
     }
 
+    /// The body-origin velocity (world frame) of the car at heading `theta` moving forward at `u`
+    /// (the axle midpoint's speed along the driving direction, body −y) and turning at `omega`:
+    /// `R(θ)·(axle·ω, −u)`, the only velocities the car can have (its axle never slides sideways).
+    pub fn origin_velocity(&self, theta: f64, u: f64, omega: f64) -> [f64; 2] {
+        let (s, c) = (libm::sin(theta), libm::cos(theta));
+        let lv = [self.axle * omega, -u];
+        [c * lv[0] - s * lv[1], s * lv[0] + c * lv[1]]
+    }
+
+    /// Check that a body state is one the car can be in: the origin's velocity along body x must
+    /// be `axle·ω` (the axle does not slide sideways; tolerance 1e-9 of the speed). The error says
+    /// how fast the given state slides and which velocity would be accepted.
+    pub fn check_velocity(&self, b: &Body) -> Result<(), String> {
+        let local = b.to_local(b.vel);
+        let slide = local[0] - self.axle * b.omega;
+        let speed = local[0]
+            .abs()
+            .max(local[1].abs())
+            .max(self.axle * b.omega.abs());
+        if slide.abs() <= 1e-9 * (1.0 + speed) {
+            return Ok(());
+        }
+        // `+ 0.0` prints −0 as 0.
+        let u = -local[1] + 0.0;
+        let ok = self.origin_velocity(b.theta, u, b.omega).map(|v| v + 0.0);
+        Err(format!(
+            "state values 3, 4 (vx, vy) slide the car sideways at {slide} m/s, which it cannot do \
+             (its wheels do not slide: the origin's velocity along the body x axis must be \
+             {axle}·omega); with forward speed {u} and omega {w} that is (vx, vy) = ({}, {})",
+            ok[0],
+            ok[1],
+            axle = self.axle,
+            w = b.omega
+        ))
+    }
+
     /// One physics substep under `ctrl` (already clipped to `[-1,1]²`).
     pub fn substep(&self, b: &mut Body, ctrl: [f64; 2]) {
         let h = self.timestep;
@@ -144,9 +180,7 @@ impl CarParams {
         b.omega = w + h * wdot;
         b.theta += h * b.omega;
         // Origin = A + (0, −axle): its body velocity is (axle·ω, −u).
-        let (s, c) = (libm::sin(b.theta), libm::cos(b.theta));
-        let lv = [self.axle * b.omega, -u1];
-        let vel = [c * lv[0] - s * lv[1], s * lv[0] + c * lv[1]];
+        let vel = self.origin_velocity(b.theta, u1, b.omega);
         b.acc = [(vel[0] - b.vel[0]) / h, (vel[1] - b.vel[1]) / h];
         b.vel = vel;
         b.pos = [b.pos[0] + h * vel[0], b.pos[1] + h * vel[1]];

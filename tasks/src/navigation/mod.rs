@@ -371,15 +371,23 @@ impl Task for Navigation {
 
     fn set_state(&mut self, state: &[f64]) -> Result<Vec<f32>, TaskError> {
         check_state(self.spec.id, state, 6)?;
-        // The car's lateral velocity is dropped by its first substep (the wheels do not slide), so the
-        // state is stored as given and `state()` returns it unchanged.
-        self.body = Body {
+        let body = Body {
             pos: [state[0], state[1]],
             theta: state[2],
             vel: [state[3], state[4]],
             omega: state[5],
             acc: [0.0; 2],
         };
+        // The car cannot slide sideways: a state that does is refused, not silently projected
+        // (so every accepted state is stored, and `state()` returns it, as given).
+        if let Robot::Car(car) = &self.robot {
+            car.check_velocity(&body)
+                .map_err(|reason| TaskError::Unrepresentable {
+                    task: self.spec.id,
+                    reason,
+                })?;
+        }
+        self.body = body;
         self.last_dist = self.goal_dist();
         Ok(self.obs())
     }
@@ -397,7 +405,16 @@ impl Task for Navigation {
             self.config.goal_radius,
         );
         match drawn {
-            Some(s) => self.set_state(&s).unwrap_or(obs),
+            Some(mut s) => {
+                // The draw moves along the heading; the car drives along body −y: the same speed
+                // along its driving direction, plus the axle's share of the turn.
+                if let Robot::Car(car) = &self.robot {
+                    let v = car.origin_velocity(s[2], libm::hypot(s[3], s[4]), s[5]);
+                    s[3] = v[0];
+                    s[4] = v[1];
+                }
+                self.set_state(&s).unwrap_or(obs)
+            }
             None => obs,
         }
     }
