@@ -11,10 +11,11 @@ use crate::error::{FilterError, NetId};
 use crate::forward::LineSearch;
 use crate::qmlp::MAX_OUT;
 
-/// `softplus(x) = ln(1 + eˣ)`, in the overflow-free form `max(x, 0) + ln(1 + e^{−|x|})`.
+/// `softplus(x) = ln(1 + eˣ)`, in the overflow-free form `max(x, 0) + ln(1 + e^{−|x|})`
+/// (`max` as [`crate::fmlp::relu`]).
 #[inline]
 pub fn softplus(x: f32) -> f32 {
-    x.max(0.0) + libm::log1pf(libm::expf(-x.abs()))
+    crate::fmlp::relu(x) + libm::log1pf(libm::expf(-x.abs()))
 }
 
 /// `x.clamp(lo, hi)` without `f32::clamp`'s `lo <= hi` assertion: the bundle check guarantees

@@ -45,10 +45,24 @@ impl<'a> F32Layer<'a> {
     }
 }
 
+/// `max(v, 0)` with every sign and NaN pinned: `v` when `v > 0`, else `+0.0` (negatives, `±0.0`
+/// and NaN). Not `f32::max`, which leaves the sign of `max(-0.0, 0.0)` open: the x86-64 build
+/// returns `+0.0`, the Cortex-M4 build (`fmaxf`) `-0.0`, so a zero ReLU output could differ in
+/// its sign bit between host and device. Shared by the f32 and int8 (dequantizing) layers and
+/// the softplus.
 #[inline]
-fn act(relu: bool, v: f32) -> f32 {
-    if relu {
-        v.max(0.0)
+pub fn relu(v: f32) -> f32 {
+    if v > 0.0 {
+        v
+    } else {
+        0.0
+    }
+}
+
+#[inline]
+fn act(relu_on: bool, v: f32) -> f32 {
+    if relu_on {
+        relu(v)
     } else {
         v
     }

@@ -6,7 +6,7 @@
 //! | size | content |
 //! | --- | --- |
 //! | 4 | magic `DRPG` |
-//! | 2 | version `1` |
+//! | 2 | version `1` or `2` |
 //! | 1, 1 | `obs_dim`, `act_dim` |
 //! | 4 | CRC-32 of the bundle the outputs belong to |
 //! | 4 | record count `n` |
@@ -16,7 +16,8 @@
 //! Record: `obs` (f32 × obs_dim), `proposed` (f32 × act_dim), `mode` (u8: 0 Train, 1 Eval),
 //! `flags` (u8: bit 0 = `z_beta(obs, proposed)` returned an error), `z_beta(obs, proposed)` bits
 //! (u32), then the decision: action bits (u32 × act_dim), `k` bits, `z_beta` bits, `intervened`
-//! (u8), `candidates` (u8).
+//! (u8), `candidates` (u8). Version 2 appends the main policy's action bits (u32 × act_dim; zero
+//! with `flags` bit 1 set when `main_action(obs)` returned an error). Both versions are read.
 
 use crate::bundle::{Bundle, MAX_ACT, MAX_OBS};
 use crate::crc::crc32;
@@ -26,18 +27,41 @@ use core::fmt;
 
 /// Magic of a golden file.
 pub const GOLDEN_MAGIC: [u8; 4] = *b"DRPG";
-/// Golden file version.
+/// Golden file version 1: records without the main policy.
 pub const GOLDEN_VERSION: u16 = 1;
+/// Golden file version 2: version 1's records followed by the main policy's action.
+pub const GOLDEN_VERSION_MAIN: u16 = 2;
 /// Bytes before the records.
 pub const GOLDEN_HEADER_LEN: usize = 16;
 
-/// Bytes of one record for the given dimensions.
+/// Bytes of one version-1 record for the given dimensions.
 pub const fn record_len(obs_dim: usize, act_dim: usize) -> usize {
     // Saturating so that no argument can overflow (dims are at most 64 and 8 in practice).
     obs_dim
         .saturating_mul(4)
         .saturating_add(act_dim.saturating_mul(8))
         .saturating_add(16)
+}
+
+/// Bytes of one record of golden file `version` (2 adds the main action, `4 · act_dim`).
+pub const fn record_len_v(version: u16, obs_dim: usize, act_dim: usize) -> usize {
+    let v1 = record_len(obs_dim, act_dim);
+    if version >= GOLDEN_VERSION_MAIN {
+        v1.saturating_add(act_dim.saturating_mul(4))
+    } else {
+        v1
+    }
+}
+
+/// The main policy's output as a record holds it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MainOutput {
+    /// Not part of the record (version 1 files).
+    NotRecorded,
+    /// `main_action(obs)` returned an error (no main policy, NaN mean).
+    Error,
+    /// `main_action(obs)`, first `act_dim` components.
+    Action([f32; MAX_ACT]),
 }
 
 /// Why a golden file was rejected.
@@ -80,6 +104,8 @@ pub struct GoldenRecord {
     pub z_beta: Option<u32>,
     /// The filter's decision.
     pub decision: Decision,
+    /// The main policy's action on `obs` (version 2).
+    pub main: MainOutput,
 }
 
 /// Which output of a record differed.
@@ -95,6 +121,9 @@ pub enum Mismatch {
     DecisionZBeta(u32, u32),
     /// `intervened` or `candidates` differ.
     Flags,
+    /// Main policy action component: index, expected and found bits (`None` = error; index 0
+    /// when one side is an error).
+    Main(u8, Option<u32>, Option<u32>),
     /// The filter returned an error.
     Error(FilterError),
 }
@@ -126,7 +155,23 @@ impl GoldenRecord {
             mode,
             z_beta,
             decision,
+            main: MainOutput::NotRecorded,
         })
+    }
+
+    /// [`GoldenRecord::compute`] plus the main policy's action on `obs` (version 2 records).
+    ///
+    /// # Errors
+    /// As [`GoldenRecord::compute`].
+    pub fn compute_with_main(
+        bundle: &Bundle<'_>,
+        obs: &[f32],
+        proposed: &[f32],
+        mode: Mode,
+    ) -> Result<GoldenRecord, FilterError> {
+        let mut rec = GoldenRecord::compute(bundle, obs, proposed, mode)?;
+        rec.main = main_output(bundle, obs);
+        Ok(rec)
     }
 
     /// Recompute with `bundle` and compare every output bit.
@@ -161,11 +206,42 @@ impl GoldenRecord {
         if e.intervened != g.intervened || e.candidates != g.candidates || e.act_dim != g.act_dim {
             return Err(Mismatch::Flags);
         }
+        match (self.main, main_output(bundle, obs)) {
+            (MainOutput::NotRecorded, _) | (MainOutput::Error, MainOutput::Error) => {}
+            (MainOutput::Action(want), MainOutput::Action(got)) => {
+                for (i, (a, b)) in want.iter().zip(&got).take(act_dim).enumerate() {
+                    if a.to_bits() != b.to_bits() {
+                        return Err(Mismatch::Main(
+                            i as u8,
+                            Some(a.to_bits()),
+                            Some(b.to_bits()),
+                        ));
+                    }
+                }
+            }
+            (MainOutput::Action(want), _) => {
+                return Err(Mismatch::Main(0, Some(want[0].to_bits()), None));
+            }
+            (MainOutput::Error, got) => {
+                let found = match got {
+                    MainOutput::Action(a) => Some(a[0].to_bits()),
+                    _ => None,
+                };
+                return Err(Mismatch::Main(0, None, found));
+            }
+        }
         Ok(())
     }
 
-    /// Encode into `out` (at least [`record_len`] bytes); returns the bytes written (0 if short).
-    pub fn encode(&self, obs_dim: usize, act_dim: usize, out: &mut [u8]) -> usize {
+    /// Encode as a record of golden file `version` into `out` (at least [`record_len_v`] bytes);
+    /// returns the bytes written (0 if `out` is short, the version unknown, or a version-2
+    /// record lacks its main output).
+    pub fn encode(&self, version: u16, obs_dim: usize, act_dim: usize, out: &mut [u8]) -> usize {
+        let v2 = match (version, self.main) {
+            (GOLDEN_VERSION, _) => false,
+            (GOLDEN_VERSION_MAIN, MainOutput::Error | MainOutput::Action(_)) => true,
+            _ => return 0,
+        };
         let mut w = Writer { out, pos: 0 };
         for x in self.obs.iter().take(obs_dim) {
             w.put(&x.to_le_bytes());
@@ -173,9 +249,10 @@ impl GoldenRecord {
         for x in self.proposed.iter().take(act_dim) {
             w.put(&x.to_le_bytes());
         }
+        let main_error = v2 && self.main == MainOutput::Error;
         w.put(&[
             u8::from(self.mode == Mode::Eval),
-            u8::from(self.z_beta.is_none()),
+            u8::from(self.z_beta.is_none()) | (u8::from(main_error) << 1),
         ]);
         w.put(&self.z_beta.unwrap_or(0).to_le_bytes());
         for x in self.decision.action.iter().take(act_dim) {
@@ -184,11 +261,30 @@ impl GoldenRecord {
         w.put(&self.decision.k.to_le_bytes());
         w.put(&self.decision.z_beta.to_le_bytes());
         w.put(&[u8::from(self.decision.intervened), self.decision.candidates]);
-        if w.pos == record_len(obs_dim, act_dim) {
+        if v2 {
+            let main = match self.main {
+                MainOutput::Action(a) => a,
+                _ => [0.0; MAX_ACT],
+            };
+            for x in main.iter().take(act_dim) {
+                w.put(&x.to_le_bytes());
+            }
+        }
+        if w.pos == record_len_v(version, obs_dim, act_dim) {
             w.pos
         } else {
             0
         }
+    }
+}
+
+/// `main_action(obs)` as a record holds it.
+fn main_output(bundle: &Bundle<'_>, obs: &[f32]) -> MainOutput {
+    let mut a = [0.0f32; MAX_ACT];
+    let act_dim = usize::from(bundle.header().act_dim);
+    match bundle.main_action(obs, a.get_mut(..act_dim).unwrap_or(&mut [])) {
+        Ok(()) => MainOutput::Action(a),
+        Err(_) => MainOutput::Error,
     }
 }
 
@@ -228,8 +324,10 @@ impl Reader<'_> {
     }
 }
 
-/// Encode the golden header for `count` records into `out` (16 bytes); returns bytes written.
+/// Encode the header of a golden file `version` for `count` records into `out` (16 bytes);
+/// returns bytes written.
 pub fn encode_header(
+    version: u16,
     obs_dim: u8,
     act_dim: u8,
     bundle_crc: u32,
@@ -238,7 +336,7 @@ pub fn encode_header(
 ) -> usize {
     let mut w = Writer { out, pos: 0 };
     w.put(&GOLDEN_MAGIC);
-    w.put(&GOLDEN_VERSION.to_le_bytes());
+    w.put(&version.to_le_bytes());
     w.put(&[obs_dim, act_dim]);
     w.put(&bundle_crc.to_le_bytes());
     w.put(&count.to_le_bytes());
@@ -249,6 +347,8 @@ pub fn encode_header(
 #[derive(Clone, Copy, Debug)]
 pub struct GoldenFile<'a> {
     records: &'a [u8],
+    /// File version: 1, or 2 (records carry the main policy's action).
+    pub version: u16,
     /// Observation dimension.
     pub obs_dim: u8,
     /// Action dimension.
@@ -275,7 +375,8 @@ impl<'a> GoldenFile<'a> {
         if magic != GOLDEN_MAGIC {
             return Err(GoldenError::BadMagic);
         }
-        if u16::from_le_bytes([r.u8(), r.u8()]) != GOLDEN_VERSION {
+        let version = u16::from_le_bytes([r.u8(), r.u8()]);
+        if version != GOLDEN_VERSION && version != GOLDEN_VERSION_MAIN {
             return Err(GoldenError::UnsupportedVersion);
         }
         let (obs_dim, act_dim) = (r.u8(), r.u8());
@@ -288,7 +389,7 @@ impl<'a> GoldenFile<'a> {
         }
         let bundle_crc = r.u32();
         let count = r.u32();
-        let rl = record_len(usize::from(obs_dim), usize::from(act_dim));
+        let rl = record_len_v(version, usize::from(obs_dim), usize::from(act_dim));
         let records = content.get(GOLDEN_HEADER_LEN..).ok_or(GoldenError::Size)?;
         if (records.len() as u64) != u64::from(count) * rl as u64 {
             return Err(GoldenError::Size);
@@ -298,6 +399,7 @@ impl<'a> GoldenFile<'a> {
         }
         Ok(GoldenFile {
             records,
+            version,
             obs_dim,
             act_dim,
             bundle_crc,
@@ -308,7 +410,7 @@ impl<'a> GoldenFile<'a> {
     /// Record `i` (`None` past the end).
     pub fn record(&self, i: usize) -> Option<GoldenRecord> {
         let (od, ad) = (usize::from(self.obs_dim), usize::from(self.act_dim));
-        let rl = record_len(od, ad);
+        let rl = record_len_v(self.version, od, ad);
         let mut r = Reader {
             b: self
                 .records
@@ -333,6 +435,19 @@ impl<'a> GoldenFile<'a> {
         let z_beta = r.f32();
         let intervened = r.u8() != 0;
         let candidates = r.u8();
+        let main = if self.version == GOLDEN_VERSION_MAIN {
+            let mut m = [0.0f32; MAX_ACT];
+            for x in m.iter_mut().take(ad) {
+                *x = r.f32();
+            }
+            if flags & 2 == 0 {
+                MainOutput::Action(m)
+            } else {
+                MainOutput::Error
+            }
+        } else {
+            MainOutput::NotRecorded
+        };
         Some(GoldenRecord {
             obs,
             proposed,
@@ -346,6 +461,7 @@ impl<'a> GoldenFile<'a> {
                 intervened,
                 candidates,
             },
+            main,
         })
     }
 

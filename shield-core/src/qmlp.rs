@@ -98,7 +98,7 @@ impl ChannelStage {
             }
             ChannelStage::Dequant { scale } => {
                 let v = acc as f32 * scale;
-                Staged::Float(if relu { v.max(0.0) } else { v })
+                Staged::Float(if relu { crate::fmlp::relu(v) } else { v })
             }
         }
     }

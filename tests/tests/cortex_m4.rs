@@ -69,40 +69,93 @@ fn cortex_m4_release_links_with_panic_never() {
     }
 }
 
+/// Every committed golden file and its bundle (`weights/README-golden.md`).
+const GOLDEN_FILES: [(&str, &str, &str); 6] = [
+    ("golden-v1.bin", "golden-v1.golden", "int8, double rounding"),
+    (
+        "golden-v1.bin",
+        "golden-v1-main.golden",
+        "int8, double rounding, main policy",
+    ),
+    (
+        "golden-v1-f32.bin",
+        "golden-v1-f32.golden",
+        "f32, main policy",
+    ),
+    (
+        "golden-v1-ties-double.bin",
+        "golden-v1-ties-double.golden",
+        "int8, double rounding, linear layer with ties, main policy",
+    ),
+    (
+        "golden-v1-ties-single.bin",
+        "golden-v1-ties-single.golden",
+        "int8, single rounding, linear layer with ties, main policy",
+    ),
+    (
+        "golden-v1-zero.bin",
+        "golden-v1-zero.golden",
+        "int8, zero ReLU outputs reach z_beta, main policy",
+    ),
+];
+
 #[test]
 fn cortex_m4_replays_the_golden_vectors_bit_for_bit() {
     let Some(elf) = elf() else { return };
     let ws = workspace();
-    let bundle = std::fs::read(ws.join("weights/golden-v1.bin")).unwrap();
-    let golden = std::fs::read(ws.join("weights/golden-v1.golden")).unwrap();
-    let file = GoldenFile::parse(&golden).unwrap();
-    // Slot b holds a newer, corrupted copy: the device must refuse it and boot slot a.
-    let recs = m4::run_job(&elf, "golden", &bundle, true, PayloadKind::Golden, &golden).unwrap();
-    let one = |tag: &str| recs.iter().find(|r| r.tag == tag).unwrap();
-    assert_eq!(one("BOOT").get("slot"), "a");
-    assert_eq!(one("BOOT").get("b"), "refused");
-    assert_eq!(one("GOLDEN").num("records"), u64::from(file.count));
-    assert_eq!(
-        one("GOLDEN").num("matched"),
-        u64::from(file.count),
-        "records differ on the Cortex-M4"
-    );
-    let golds: Vec<&M4Record> = recs.iter().filter(|r| r.tag == "GOLD").collect();
-    let by_mode = |eval: u64| {
-        Spread::of(
-            golds
-                .iter()
-                .filter(|r| r.num("eval") == eval)
-                .map(|r| r.num("ins")),
+    for (bundle_name, golden_name, what) in GOLDEN_FILES {
+        let bundle = std::fs::read(ws.join("weights").join(bundle_name)).unwrap();
+        let golden = std::fs::read(ws.join("weights").join(golden_name)).unwrap();
+        let file = GoldenFile::parse(&golden).unwrap();
+        // Slot b holds a newer, corrupted copy: the device must refuse it and boot slot a.
+        let recs = m4::run_job(
+            &elf,
+            golden_name.trim_end_matches(".golden"),
+            &bundle,
+            true,
+            PayloadKind::Golden,
+            &golden,
         )
-    };
-    let (e, t) = (by_mode(1), by_mode(0));
-    say(&format!(
-        "cortex-m4 golden-v1 (int8): {} records bit-identical; instructions per record (z_beta + filter): \
-         Eval min {} / mean {:.0} / max {}, Train min {} / mean {:.0} / max {}; stack {} bytes",
-        file.count, e.min, e.mean, e.max, t.min, t.mean, t.max,
-        one("STACK").num("bytes")
-    ));
+        .unwrap();
+        let one = |tag: &str| recs.iter().find(|r| r.tag == tag).unwrap();
+        assert_eq!(one("BOOT").get("slot"), "a");
+        assert_eq!(one("BOOT").get("b"), "refused");
+        assert_eq!(one("GOLDEN").num("version"), u64::from(file.version));
+        assert_eq!(one("GOLDEN").num("records"), u64::from(file.count));
+        assert_eq!(
+            one("GOLDEN").num("matched"),
+            u64::from(file.count),
+            "{golden_name}: records differ on the Cortex-M4"
+        );
+        let golds: Vec<&M4Record> = recs.iter().filter(|r| r.tag == "GOLD").collect();
+        let by_mode = |eval: u64| {
+            Spread::of(
+                golds
+                    .iter()
+                    .filter(|r| r.num("eval") == eval)
+                    .map(|r| r.num("ins")),
+            )
+        };
+        let (e, t) = (by_mode(1), by_mode(0));
+        let parts = if file.version >= 2 {
+            "z_beta + filter + main"
+        } else {
+            "z_beta + filter"
+        };
+        say(&format!(
+            "cortex-m4 {golden_name} (v{}, {what}): {} records bit-identical; instructions per record \
+             ({parts}): Eval min {} / mean {:.0} / max {}, Train min {} / mean {:.0} / max {}; stack {} bytes",
+            file.version,
+            file.count,
+            e.min,
+            e.mean,
+            e.max,
+            t.min,
+            t.mean,
+            t.max,
+            one("STACK").num("bytes")
+        ));
+    }
 }
 
 #[test]

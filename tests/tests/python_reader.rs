@@ -1,6 +1,6 @@
 //! The independent Python reader (`tools/python/`, numpy and the standard library only) must
-//! reproduce the golden vectors bit for bit: `python3 tools/python/check_golden.py`, run from the
-//! workspace root, exits 0.
+//! reproduce every golden file bit for bit: `python3 tools/python/check_golden.py`, run from the
+//! workspace root, checks each one (`weights/README-golden.md`) and exits 0.
 //!
 //! Without a Python 3 that imports numpy the test prints why it was skipped and passes; CI
 //! installs `python3-numpy`.
@@ -72,9 +72,26 @@ fn python_reader_reproduces_the_golden_vectors() {
         "`{py} tools/python/check_golden.py` failed ({}):\n{stdout}{stderr}",
         out.status
     );
+    // One OK line per committed golden file, each naming it.
+    let golden: Vec<String> = std::fs::read_dir(workspace().join("weights"))
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with("golden-") && n.ends_with(".golden"))
+        .collect();
+    assert_eq!(golden.len(), 6, "golden files under weights/: {golden:?}");
+    for name in &golden {
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.starts_with("check_golden: OK") && l.contains(&format!(" of {name} "))),
+            "{name} was not reproduced:\n{stdout}{stderr}"
+        );
+    }
     assert!(
-        stdout.starts_with("check_golden: OK"),
+        stdout.lines().all(|l| l.starts_with("check_golden: OK")),
         "unexpected output:\n{stdout}{stderr}"
     );
-    say(&format!("python reader ({py}): {}", stdout.trim()));
+    for line in stdout.lines() {
+        say(&format!("python reader ({py}): {}", line.trim()));
+    }
 }

@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
-"""Reproduce a golden-vector file bit for bit with the Python reader.
+"""Reproduce golden-vector files bit for bit with the Python reader.
 
     python3 tools/python/check_golden.py [BUNDLE GOLDEN]
 
-Defaults: `weights/golden-v1.bin` and `weights/golden-v1.golden` of this repository. Exit 0 and
-one summary line when every output bit of every record matches; exit 1 with the first mismatch
-otherwise (2 when a file does not parse).
+Default: every golden file of this repository with its bundle (`GOLDEN_FILES`, the list in
+`weights/README-golden.md`). Exit 0 and one `check_golden: OK` line per file when every output
+bit of every record matches; exit 1 with the first mismatch otherwise (2 when a file does not
+parse).
 """
 
 import os
@@ -20,6 +21,17 @@ import bundle_v1  # noqa: E402
 import golden_v1  # noqa: E402
 from libmf import bits  # noqa: E402
 from shield_eval import FilterError, Shield  # noqa: E402
+
+
+# (bundle, golden file) under weights/, as `shield-core/tests/support/golden_gen.rs` writes them.
+GOLDEN_FILES = [
+    ("golden-v1.bin", "golden-v1.golden"),
+    ("golden-v1.bin", "golden-v1-main.golden"),
+    ("golden-v1-f32.bin", "golden-v1-f32.golden"),
+    ("golden-v1-ties-double.bin", "golden-v1-ties-double.golden"),
+    ("golden-v1-ties-single.bin", "golden-v1-ties-single.golden"),
+    ("golden-v1-zero.bin", "golden-v1-zero.golden"),
+]
 
 
 def f32_hex(b):
@@ -51,19 +63,35 @@ def first_mismatch(shield, rec):
     if d.intervened != rec.intervened or d.candidates != rec.candidates:
         return (f"decision intervened/candidates: expected {rec.intervened}/{rec.candidates}, "
                 f"got {d.intervened}/{d.candidates}")
+    if rec.main is not None:
+        try:
+            m = [bits(a) for a in shield.main_action(rec.obs)]
+        except FilterError:
+            m = "error"
+        if m != rec.main:
+            show = lambda v: v if v == "error" else "[" + ", ".join(f32_hex(x) for x in v) + "]"  # noqa: E731
+            return f"main_action(obs): expected {show(rec.main)}, got {show(m)}"
     return None
 
 
 def main(argv):
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     if len(argv) == 3:
-        bundle_path, golden_path = argv[1], argv[2]
+        pairs = [(argv[1], argv[2])]
     elif len(argv) == 1:
-        bundle_path = os.path.join(root, "weights", "golden-v1.bin")
-        golden_path = os.path.join(root, "weights", "golden-v1.golden")
+        pairs = [(os.path.join(root, "weights", b), os.path.join(root, "weights", g))
+                 for b, g in GOLDEN_FILES]
     else:
         print(__doc__.strip(), file=sys.stderr)
         return 2
+    for bundle_path, golden_path in pairs:
+        rc = check(bundle_path, golden_path)
+        if rc != 0:
+            return rc
+    return 0
+
+
+def check(bundle_path, golden_path):
     t0 = time.time()
     try:
         bundle = bundle_v1.load(bundle_path)
@@ -87,10 +115,10 @@ def main(argv):
             print(f"check_golden: MISMATCH at record {i} ({rec.mode}, obs [{obs}], proposed "
                   f"[{prop}]): {m}")
             return 1
-        fields += 1 + h.act_dim + 4
+        fields += 1 + h.act_dim + 4 + (0 if rec.main is None else h.act_dim)
     print(f"check_golden: OK: {len(golden.records)} records of {os.path.basename(golden_path)} "
-          f"reproduced bit for bit ({fields} outputs; {h.precision}, {h.rounding} rounding, "
-          f"bundle CRC {bundle.crc:#010x}) in {time.time() - t0:.1f} s")
+          f"(v{golden.version}) reproduced bit for bit ({fields} outputs; {h.precision}, "
+          f"{h.rounding} rounding, bundle CRC {bundle.crc:#010x}) in {time.time() - t0:.1f} s")
     return 0
 
 

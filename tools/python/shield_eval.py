@@ -107,9 +107,8 @@ def quantize_input(xs, scale, zero):
 
 
 def relu_f32(v):
-    """Rust `v.max(0.0)` as the x86-64 host build computes it: `v` if `v > 0`, else +0.0 (NaN,
-    negatives and -0.0 all give +0.0). The Cortex-M4 build calls `fmaxf`, which returns -0.0 for
-    -0.0; no output bit of a realistic bundle depends on that sign (docs/bundle-v1.md, 6.1)."""
+    """ReLU as `shield_core::fmlp::relu`: `v` if `v > 0`, else +0.0 (NaN, negatives and -0.0 all
+    give +0.0) on every target (docs/bundle-v1.md, 6.1; pinned by golden-v1-zero.golden)."""
     v = np.asarray(v, np.float32)
     return np.where(v > 0, v, F(0.0)).astype(np.float32)
 
@@ -117,7 +116,7 @@ def relu_f32(v):
 def softplus(x):
     """`max(x, 0) + log1pf(expf(-|x|))` (the overflow-free form shield-core uses)."""
     x = F(x)
-    m = x if x > 0 else F(0.0)  # Rust x.max(0.0) (host build; see relu_f32)
+    m = x if x > 0 else F(0.0)  # max(x, 0) as relu_f32
     return F(m + libmf.log1pf(libmf.expf(F(-abs(x)))))
 
 

@@ -139,8 +139,9 @@ fn run_job(bundle: &Bundle<'_>, job: &Job, inputs: &[u8], clock: &clock::Clock) 
     bench::run(bundle, job, inputs, &mut counter, &mut sink);
 }
 
-/// Replay golden vectors record by record: `GOLD` per record (match and instructions), then
-/// `GOLDEN` with the totals. Returns whether every record matched bit for bit.
+/// Replay golden vectors record by record (`z_beta`, the filter's decision and, in version-2
+/// files, the main policy's action): `GOLD` per record (match and instructions), then `GOLDEN`
+/// with the file version and the totals. Returns whether every record matched bit for bit.
 fn replay_golden(bundle: &Bundle<'_>, bytes: &[u8], clock: &clock::Clock) -> bool {
     let file = match GoldenFile::parse(bytes) {
         Ok(f) => f,
@@ -170,6 +171,7 @@ fn replay_golden(bundle: &Bundle<'_>, bytes: &[u8], clock: &clock::Clock) -> boo
         i += 1;
     }
     Line::new("GOLDEN")
+        .dec("version", u64::from(file.version))
         .dec("records", i)
         .dec("matched", matched)
         .send();
