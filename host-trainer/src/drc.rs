@@ -9,9 +9,10 @@
 //! The maths lives in small pure functions (tested on hand examples and against finite
 //! differences); the network wrapper only wires them to [`Mlp`]s.
 
-use crate::nn::{sigmoid, softplus, Activation, Matrix, Mlp, MlpCache, MlpGrads};
+use crate::nn::{sigmoid, Activation, Matrix, Mlp, MlpCache, MlpGrads};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
+use shield_core::rules;
 
 // ---------------------------------------------------------------- pure maths
 
@@ -84,13 +85,14 @@ pub fn normal_quantile(p: f64) -> f64 {
     x - u / (1.0 + x * u / 2.0)
 }
 
-/// Soft clamp of a raw log σ into `[min, max]`: `l = max − softplus(max − l); l = min +
-/// softplus(l − min)`. Returns the clamped value and its derivative with respect to the raw input.
+/// Soft clamp of a raw log σ into `[min, max]`: the device's rule
+/// ([`shield_core::rules::soft_clamp`], so training and certificate see the same bits), with its
+/// derivative with respect to the raw input, `σ(u − min)·σ(max − raw)` (`σ` the logistic
+/// function, `u` the upper half of the clamp).
 pub fn soft_clamp(raw: f32, min: f32, max: f32) -> (f32, f32) {
-    let upper = max - softplus(max - raw);
-    let d_upper = sigmoid(max - raw);
-    let value = min + softplus(upper - min);
-    (value, sigmoid(upper - min) * d_upper)
+    let upper = rules::soft_clamp_upper(raw, max);
+    let value = rules::soft_clamp(raw, min, max);
+    (value, sigmoid(upper - min) * sigmoid(max - raw))
 }
 
 /// Scale a raw constraint value as the authors do: `h·constraint_scale`, plus
@@ -134,19 +136,6 @@ pub fn drc_loss_element(mu: f32, log_sigma: f32, y: f32, target_clip: f32) -> (f
     let d_mu = (mu - y) / var;
     let d_log_sigma = 1.0 - spread / var;
     (loss, d_mu, d_log_sigma)
-}
-
-/// `Z_β` of one state-action (eq. 13): the max over rows of `μ + Φ⁻¹(β)·σ`; returns the value and
-/// the row that attains it (the only row a gradient of the max flows into).
-pub fn z_beta_max(mu: &[f32], log_sigma: &[f32], phi_inv_beta: f32) -> (f32, usize) {
-    let mut best = (f32::NEG_INFINITY, 0);
-    for (r, (&m, &l)) in mu.iter().zip(log_sigma).enumerate() {
-        let z = m + phi_inv_beta * l.exp();
-        if z > best.0 {
-            best = (z, r);
-        }
-    }
-    best
 }
 
 // ---------------------------------------------------------------- network
@@ -383,7 +372,8 @@ pub fn drc_loss(
     (total * f64::from(scale)) as f32
 }
 
-/// `Z_β` per sample (max over rows) of the cache, and the gradient of `mean_b Z_β` written into
+/// `Z_β` per sample of the cache (max over rows of `μ + Φ⁻¹(β)·σ`, eq. 13:
+/// [`shield_core::rules::z_beta_rows`], the device's rule, NaN rows included), and the gradient of `mean_b Z_β` written into
 /// `d_mu`, `d_log_std` (one-hot on the arg-max row: `1/n` into μ, `Φ⁻¹(β)·σ/n` into log σ),
 /// each scaled by `weights[b]` when given (λ(s) in eq. 19). Returns the per-sample `Z_β`.
 pub fn z_beta_batch(
@@ -401,11 +391,15 @@ pub fn z_beta_batch(
     let inv_n = 1.0 / n as f32;
     let mut z = Vec::with_capacity(n);
     for b in 0..n {
-        let (zb, r) = z_beta_max(cache.mu.row(b), cache.log_std.row(b), phi_inv_beta);
+        let (zb, r) = rules::z_beta_rows(cache.mu.row(b), cache.log_std.row(b), phi_inv_beta);
         z.push(zb);
         let w = weights.map_or(1.0, |w| w[b]) * inv_n;
         d_mu.set(b, r, w);
-        d_log_std.set(b, r, w * phi_inv_beta * cache.log_std.get(b, r).exp());
+        d_log_std.set(
+            b,
+            r,
+            w * phi_inv_beta * rules::sigma(cache.log_std.get(b, r)),
+        );
     }
     z
 }
@@ -452,7 +446,7 @@ mod tests {
             let (v, d) = soft_clamp(raw, -4.0, 4.0);
             // the formula's exact range: [min, max + softplus(min − max)] (≈ max + 3.4e-4)
             assert!(
-                (-4.0..=4.0 + softplus(-8.0) + 1e-6).contains(&v),
+                (-4.0..=4.0 + rules::softplus(-8.0) + 1e-6).contains(&v),
                 "{raw} -> {v}"
             );
             assert!((0.0..=1.0).contains(&d));
@@ -521,7 +515,7 @@ mod tests {
 
     #[test]
     fn z_beta_is_the_max_over_rows() {
-        let (z, r) = z_beta_max(&[0.0, 1.0, -1.0], &[0.0, -10.0, 1.0], 2.0);
+        let (z, r) = rules::z_beta_rows(&[0.0, 1.0, -1.0], &[0.0, -10.0, 1.0], 2.0);
         // rows: 0 + 2·1 = 2, 1 + 2·e^-10 ≈ 1, −1 + 2e ≈ 4.44
         assert_eq!(r, 2);
         assert!((z - (-1.0 + 2.0 * 1f32.exp())).abs() < 1e-6);

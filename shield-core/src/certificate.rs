@@ -10,13 +10,9 @@ use crate::bundle::{Bundle, Header, MAX_ACT};
 use crate::error::{FilterError, NetId};
 use crate::forward::LineSearch;
 use crate::qmlp::MAX_OUT;
+use crate::rules;
 
-/// `softplus(x) = ln(1 + eˣ)`, in the overflow-free form `max(x, 0) + ln(1 + e^{−|x|})`
-/// (`max` as [`crate::fmlp::relu`]).
-#[inline]
-pub fn softplus(x: f32) -> f32 {
-    crate::fmlp::relu(x) + libm::log1pf(libm::expf(-x.abs()))
-}
+pub use crate::rules::{soft_clamp, softplus};
 
 /// `x.clamp(lo, hi)` without `f32::clamp`'s `lo <= hi` assertion: the bundle check guarantees
 /// `lo < hi`, but the optimiser cannot see that, and the release firmware links with a panic
@@ -33,25 +29,16 @@ pub(crate) fn clamp_to(x: f32, lo: f32, hi: f32) -> f32 {
     }
 }
 
-/// The two-softplus soft clamp of log σ into `[min, max]` (smooth, 1-Lipschitz, order as in the
-/// authors' code: upper bound first).
-#[inline]
-pub fn soft_clamp(l: f32, min: f32, max: f32) -> f32 {
-    let l = max - softplus(max - l);
-    min + softplus(l - min)
-}
-
 /// `max_rows μ + Φ⁻¹(β)·σ`. A NaN in any row makes the result NaN (which never passes a check).
+/// The rules are [`crate::rules`]' (shared with the trainer): [`soft_clamp`] of the raw log σ,
+/// [`rules::row_quantile`], [`rules::max_rows`].
 pub fn combine(h: &Header, mu: &[f32], log_sigma: &[f32]) -> f32 {
-    let mut z = f32::NEG_INFINITY;
-    for (m, l) in mu.iter().zip(log_sigma).take(usize::from(h.rows)) {
-        let sigma = libm::expf(soft_clamp(*l, h.log_std_min, h.log_std_max));
-        let zr = m + h.phi_inv_beta * sigma;
-        if !z.is_nan() && (zr.is_nan() || zr > z) {
-            z = zr;
-        }
-    }
-    z
+    let rows = mu.iter().zip(log_sigma).take(usize::from(h.rows));
+    rules::max_rows(rows.map(|(m, l)| {
+        let l = soft_clamp(*l, h.log_std_min, h.log_std_max);
+        rules::row_quantile(*m, l, h.phi_inv_beta)
+    }))
+    .0
 }
 
 /// Squash pre-tanh means into the action bounds; clamped so rounding never leaves the box.

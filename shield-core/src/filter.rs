@@ -1,7 +1,8 @@
 //! The action filter: the training-time switch and the evaluation-time line search.
 //!
-//! - **Train** (paper §4, authors' code): certify the proposed `a`; if `z_beta + δ > train_threshold`
-//!   execute `a_h = π_h(s)` instead.
+//! - **Train** (paper §4, authors' code): certify the proposed `a`; unless `z_beta + δ <=
+//!   train_threshold` execute `a_h = π_h(s)` instead ([`crate::rules::train_switch`], the trainer's
+//!   switch too).
 //! - **Eval**: candidates `a_k = k·a + (1 − k)·a_h` for `k = 1, (N−1)/N, …, 0`; the first (largest
 //!   `k`) with `z_beta + δ <= eval_threshold` wins; if none passes, `a_h`.
 //!
@@ -19,6 +20,7 @@ use crate::certificate::combine;
 use crate::error::FilterError;
 pub use crate::forward::{LineSearch, BLOCK};
 use crate::qmlp::MAX_OUT;
+use crate::rules;
 
 /// Which rule the filter applies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -161,16 +163,16 @@ impl Bundle<'_> {
         {
             *d = crate::certificate::clamp_to(*p, *lo, *hi);
         }
-        let passes = |z: f32, thr: f32| z + h.margin <= thr; // false for NaN
+        let passes = |z: f32, thr: f32| rules::passes(z, h.margin, thr); // false for NaN
 
         match mode {
             Mode::Train => {
                 let z = z1(&a);
-                if passes(z, h.train_threshold) {
-                    Ok(decision(a, 1.0, z, false, 1))
-                } else {
+                if rules::train_switch(z, h.margin, h.train_threshold) {
                     shield(&mut a_h)?;
                     Ok(decision(a_h, 0.0, z, true, 1))
+                } else {
+                    Ok(decision(a, 1.0, z, false, 1))
                 }
             }
             Mode::Eval => {

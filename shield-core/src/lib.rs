@@ -19,6 +19,8 @@
 //! - [`requant`]: bit-exact TFLM requantization (`srdhm`, `rdbpot`, `requantize`, [`Rounding`]);
 //! - [`qmlp`]: int8 dense layers (`qmlp::reference::dense_i8` is the spec);
 //! - [`fmlp`]: f32 dense layers (the reference for quantization error);
+//! - [`rules`]: the scalar rules shared with the trainer (soft clamp, β-quantile, max over rows,
+//!   threshold test and training switch);
 //! - [`certificate`]: `z_beta` (max over rows of `μ + Φ⁻¹(β)·σ`), `shield_action`, `main_action`;
 //! - [`filter`]: [`Mode`], [`Decision`], the train switch and the eval line search;
 //! - [`golden`]: reader and replayer of golden vectors (for host tests and the Cortex-M4 firmware);
@@ -47,6 +49,7 @@ mod forward;
 pub mod golden;
 pub mod qmlp;
 pub mod requant;
+pub mod rules;
 
 pub use bundle::{
     bundle_len, encoded_len, write_bundle, write_bundle_unchecked, Bundle, BundleParts, Drc,

@@ -688,8 +688,8 @@ impl DrpoAgent {
     // ------------------------------------------------------------ acting
 
     /// Training action for one observation: `a ~ π(s)`; with the shield on, the switch replaces
-    /// it by the deterministic `π_h(s)` when `Z_β(s, a; π_h) > train_threshold`. Returns the
-    /// executed action and whether the switch intervened.
+    /// it by the deterministic `π_h(s)` unless `Z_β(s, a; π_h) <= train_threshold` ([`switch`]).
+    /// Returns the executed action and whether the switch intervened.
     pub fn act(&self, obs: &[f32], rng: &mut Rng) -> (Vec<f32>, bool) {
         let o = Matrix::from_vec(1, self.obs_dim, obs.to_vec());
         let (a, mask) = self.switched_actions(&o, rng);
@@ -790,7 +790,10 @@ fn q_step(
 }
 
 /// The training switch: row `b` of `actions` is replaced by row `b` of `shield_actions` exactly
-/// when `z[b] > threshold`. Returns the executed actions and the replaced-row mask.
+/// when the device's filter in `Mode::Train` would replace it with margin 0 (the bundle the
+/// trainer exports has margin 0): [`shield_core::rules::train_switch`], i.e. unless
+/// `z[b] <= threshold` (a NaN certificate is replaced). Returns the executed actions and the
+/// replaced-row mask.
 pub fn switch(
     actions: &Matrix,
     z: &[f32],
@@ -798,7 +801,10 @@ pub fn switch(
     shield_actions: &Matrix,
 ) -> (Matrix, Vec<bool>) {
     let mut out = actions.clone();
-    let mask: Vec<bool> = z.iter().map(|&z| z > threshold).collect();
+    let mask: Vec<bool> = z
+        .iter()
+        .map(|&z| shield_core::rules::train_switch(z, 0.0, threshold))
+        .collect();
     for (b, &m) in mask.iter().enumerate() {
         if m {
             out.row_mut(b).copy_from_slice(shield_actions.row(b));
