@@ -39,8 +39,8 @@ use crate::attacks::{AttackFactory, Family};
 use crate::controllers::{BuiltinFactory, ControllerFactory, ControllerKind, ProtocolFaults};
 use crate::external::{ExternalFactory, ExternalSpec};
 use crate::flash::{Flash, SECTOR_LEN};
-use crate::margin::with_margin;
 use crate::sil::{self, EpisodeResult, RunOutcome, RunPlan, SilConfig, Start};
+use bundle_build::with_margin;
 
 /// The default margin grid δ (certificate units, those of `z_beta`).
 pub const DEFAULT_GRID: [f32; 10] = [0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0];

@@ -397,7 +397,7 @@ fn flash(a: &FlashArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(1));
     }
     let bundle = match a.margin {
-        Some(m) => crate::margin::with_margin(&bundle, m).context("--margin")?,
+        Some(m) => bundle_build::with_margin(&bundle, m).context("--margin")?,
         None => bundle,
     };
     let written = flash::flash_file(&a.image, &bundle, a.slot, a.slot_size)?;

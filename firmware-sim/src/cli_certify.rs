@@ -166,7 +166,7 @@ pub fn certify(a: &CertifyArgs) -> anyhow::Result<ExitCode> {
     if let Some(out) = &a.write_margin {
         match cert.margin.filter(|_| cert.certified()) {
             Some(m) => {
-                let with = crate::margin::with_margin(&bytes, m)?;
+                let with = bundle_build::with_margin(&bytes, m)?;
                 let crc = Bundle::parse(&with)
                     .map_err(|e| anyhow::anyhow!("{e}"))?
                     .crc();

@@ -203,7 +203,7 @@ pub fn missing_line(missing: &[TaskId]) -> Option<String> {
 /// the booted bundle's task.
 fn flashed(bytes: &[u8], margin: Option<f32>, path: &Path) -> anyhow::Result<(Flash, TaskId)> {
     let bytes = match margin {
-        Some(m) => crate::margin::with_margin(bytes, m).context("--margin")?,
+        Some(m) => bundle_build::with_margin(bytes, m).context("--margin")?,
         None => bytes.to_vec(),
     };
     let flash = crate::flash::with_bundle(&bytes).with_context(|| format!("{}", path.display()))?;

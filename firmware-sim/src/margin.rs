@@ -1,43 +1,19 @@
-//! A deployment safety margin: the same bundle with its margin δ set, so the line search accepts a
-//! candidate only when `z_beta + δ ≤ eval_threshold` (and the training switch likewise).
+//! Margin sweeps: the same controller in front of the shield flashed with each margin δ of a
+//! grid (the bundle rewritten by `bundle_build::with_margin`, so the line search accepts a
+//! candidate only when `z_beta + δ ≤ eval_threshold`), plus the run without the shield.
 //!
 //! Why here: the margin is a choice made when flashing (how much certificate error to allow on
 //! this controller), and the software-in-the-loop run is where its cost in return is measured.
-//! The weights and every other header field are kept; the bundle is rewritten by shield-core's
-//! own writer, so it gets a fresh CRC and passes the parser's rules.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
+use bundle_build::with_margin;
 use serde_json::json;
-use shield_core::{encoded_len, write_bundle, Bundle};
 use shield_firmware::image::PayloadKind;
 use tasks::TaskId;
 
 use crate::controllers::ControllerKind;
 use crate::flash::{Flash, DEFAULT_SLOT_LEN};
 use crate::sil::{self, RunOutcome, RunReport, SilConfig};
-
-/// `bundle` with its margin set to `margin` (in the certificate's units, those of `z_beta`).
-///
-/// # Errors
-/// A bundle that does not parse, or a margin that is not finite or is negative (a negative
-/// margin would loosen the certificate, which is never what a safety margin is for).
-pub fn with_margin(bundle: &[u8], margin: f32) -> Result<Vec<u8>> {
-    if !margin.is_finite() || margin < 0.0 {
-        bail!(
-            "margin {margin}: must be finite and >= 0 (it is added to the certificate; a negative \
-             margin would let more actions pass than the trained threshold)"
-        );
-    }
-    let parsed = Bundle::parse(bundle).map_err(|e| anyhow::anyhow!("not a bundle: {e}"))?;
-    let mut parts = parsed.parts().clone();
-    parts.header.margin = margin;
-    let mut out = vec![0u8; encoded_len(&parts)];
-    let n = write_bundle(&parts, &mut out)
-        .map_err(|e| anyhow::anyhow!("{e}"))
-        .context("rewriting the bundle with the new margin")?;
-    out.truncate(n);
-    Ok(out)
-}
 
 /// One cell of a margin sweep: a controller in front of the shield flashed with margin δ
 /// (`margin: None` is the same controller without the shield).
@@ -167,7 +143,7 @@ pub fn to_json(points: &[SweepPoint]) -> serde_json::Value {
 mod tests {
     use super::*;
     use crate::synthetic::{bundle, Synthetic};
-    use shield_core::Mode;
+    use shield_core::{Bundle, Mode};
     use tasks::TaskId;
 
     #[test]

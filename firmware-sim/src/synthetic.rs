@@ -1,16 +1,14 @@
-//! Synthetic f32 bundles for tests and measurements, written with `shield_core::write_bundle`:
+//! Synthetic f32 bundles for tests and measurements, built as `bundle_build::OwnedBundle`s:
 //! random weights of a chosen hidden width in the contract's shapes (DRC trunk on
 //! `[obs, act]`, μ and log-σ heads, shield and main policies), and shields that certify
 //! everything as unsafe (so the filter always returns exactly `a_h`) or everything as safe (so it
 //! never intervenes: a shield that stops nothing, for `certify`'s negative test).
 
-use heapless::{String, Vec as HVec};
+use bundle_build::{OwnedBundle, OwnedLayer, OwnedNet, OwnedTensors};
+use heapless::String;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use shield_core::{
-    encoded_len, write_bundle, Bundle, BundleParts, Drc, Header, Layer, Network, Precision,
-    Provenance, Rounding, Tensors,
-};
+use shield_core::{Bundle, Header, Precision, Provenance, Rounding};
 use shield_firmware::bench::{self, Job};
 use tasks::TaskId;
 
@@ -58,54 +56,50 @@ impl Synthetic {
     }
 }
 
-/// One layer's tensors as bytes, with its shape.
-struct LayerBytes {
-    w: Vec<u8>,
-    b: Vec<u8>,
-    n_in: u16,
-    n_out: u16,
-    relu: bool,
-}
-
+/// The f32 weights of one network.
 struct Weights {
-    bytes: Vec<LayerBytes>,
+    net: OwnedNet,
 }
 
-fn layer_bytes(rng: &mut ChaCha8Rng, n_in: u16, n_out: u16) -> (Vec<u8>, Vec<u8>) {
+/// One layer with weights uniform in `±1/√n_in` and biases in `±0.1` (weights drawn first).
+fn random_layer(rng: &mut ChaCha8Rng, n_in: u16, n_out: u16, relu: bool) -> OwnedLayer {
     let scale = 1.0 / f32::from(n_in).sqrt();
-    let w: Vec<u8> = (0..usize::from(n_in) * usize::from(n_out))
-        .flat_map(|_| (scale * rng.random_range(-1.0f32..1.0)).to_le_bytes())
+    let w: Vec<f32> = (0..usize::from(n_in) * usize::from(n_out))
+        .map(|_| scale * rng.random_range(-1.0f32..1.0))
         .collect();
-    let b: Vec<u8> = (0..n_out)
-        .flat_map(|_| (0.1 * rng.random_range(-1.0f32..1.0)).to_le_bytes())
+    let b: Vec<f32> = (0..n_out)
+        .map(|_| 0.1 * rng.random_range(-1.0f32..1.0))
         .collect();
-    (w, b)
+    OwnedLayer::f32(n_in, n_out, relu, &w, &b)
+}
+
+/// The weight and bias bytes of an f32 layer (every layer here is f32).
+fn f32_tensors(l: &mut OwnedLayer) -> Option<(&mut Vec<u8>, &mut Vec<u8>)> {
+    match &mut l.t {
+        OwnedTensors::F32 { w, b } => Some((w, b)),
+        OwnedTensors::I8 { .. } => None,
+    }
 }
 
 impl Weights {
     fn mlp(rng: &mut ChaCha8Rng, dims: &[u16]) -> Weights {
-        let bytes = dims
+        let layers = dims
             .windows(2)
             .enumerate()
-            .map(|(i, d)| {
-                let (w, b) = layer_bytes(rng, d[0], d[1]);
-                LayerBytes {
-                    w,
-                    b,
-                    n_in: d[0],
-                    n_out: d[1],
-                    relu: i + 2 < dims.len(),
-                }
-            })
+            .map(|(i, d)| random_layer(rng, d[0], d[1], i + 2 < dims.len()))
             .collect();
-        Weights { bytes }
+        Weights {
+            net: OwnedNet::f32(layers),
+        }
     }
 
     /// The same shapes with every weight and bias 0.0.
     fn zeroed(mut self) -> Weights {
-        for l in &mut self.bytes {
-            l.w.fill(0);
-            l.b.fill(0);
+        for l in &mut self.net.layers {
+            if let Some((w, b)) = f32_tensors(l) {
+                w.fill(0);
+                b.fill(0);
+            }
         }
         self
     }
@@ -115,14 +109,14 @@ impl Weights {
     /// negative, the middle layer passes both on, and output `i` is their difference (ReLU(u) −
     /// ReLU(−u) = u), so the law is exact in f32 up to the sums' rounding.
     fn linear_law(mut self, gain: &[f32], obs: usize, act: usize) -> Weights {
-        let set = |l: &mut LayerBytes, row: usize, col: usize, v: f32| {
+        let set = |l: &mut OwnedLayer, row: usize, col: usize, v: f32| {
             let i = 4 * (row * usize::from(l.n_in) + col);
-            if let Some(w) = l.w.get_mut(i..i + 4) {
+            if let Some(w) = f32_tensors(l).and_then(|(w, _)| w.get_mut(i..i + 4)) {
                 w.copy_from_slice(&v.to_le_bytes());
             }
         };
         self = self.zeroed();
-        if let [first, middle, last] = &mut self.bytes[..] {
+        if let [first, middle, last] = &mut self.net.layers[..] {
             for i in 0..act {
                 for j in 0..obs {
                     let k = gain.get(i * obs + j).copied().unwrap_or(0.0);
@@ -136,26 +130,6 @@ impl Weights {
             }
         }
         self
-    }
-
-    fn network(&self) -> Network<'_> {
-        let mut layers = HVec::new();
-        for l in &self.bytes {
-            let _ = layers.push(Layer {
-                n_in: l.n_in,
-                n_out: l.n_out,
-                relu: l.relu,
-                tensors: Tensors::F32 {
-                    weights: &l.w,
-                    bias: &l.b,
-                },
-            });
-        }
-        Network {
-            input_scale: 1.0,
-            input_zero: 0,
-            layers,
-        }
     }
 }
 
@@ -232,33 +206,23 @@ fn build(s: &Synthetic, constant: Option<(f32, &[f32])>) -> Vec<u8> {
             source_rev: String::try_from("synthetic").unwrap_or_default(),
         },
     };
-    let parts = BundleParts {
+    let mut owned = OwnedBundle {
         header,
-        drc: Drc {
-            trunk: trunk.network(),
-            mu: mu.network(),
-            log_sigma: log_sigma.network(),
-        },
-        shield: shield.network(),
-        main: s.with_main.then(|| main.network()),
+        trunk: trunk.net,
+        mu: mu.net,
+        log_sigma: log_sigma.net,
+        shield: shield.net,
+        main: s.with_main.then_some(main.net),
     };
-    let mut parts = parts;
-    let out = write(&parts);
+    let out = owned.to_bytes();
     let threshold = match (constant, s.certify) {
         (Some((gap, _)), _) => constant_z_beta(&out) + gap,
         (None, Certify::Mixed) => median_z_beta(&out),
         (None, _) => return out,
     };
-    parts.header.train_threshold = threshold;
-    parts.header.eval_threshold = threshold;
-    write(&parts)
-}
-
-fn write(parts: &BundleParts<'_>) -> Vec<u8> {
-    let mut out = vec![0u8; encoded_len(parts)];
-    let n = write_bundle(parts, &mut out).expect("synthetic bundle parts are valid");
-    out.truncate(n);
-    out
+    owned.header.train_threshold = threshold;
+    owned.header.eval_threshold = threshold;
+    owned.to_bytes()
 }
 
 /// The `z_beta` of a bundle whose certificate weights are all zero (at the zero input).

@@ -389,7 +389,7 @@ pub fn calibrated_int8(
     }
     let delta_c = h.margin;
     let m = fit_margin(delta_c, h.eval_threshold, &z)?;
-    let int8_bytes = crate::export::with_margin(&int8_unmargined, m)?;
+    let int8_bytes = bundle_build::with_margin(&int8_unmargined, m)?;
     let i8b = Bundle::parse(&int8_bytes).map_err(|e| anyhow!("int8 bundle: {e}"))?;
 
     // Held-out pairs.

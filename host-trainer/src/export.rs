@@ -1,8 +1,8 @@
-//! The f32 bundle of the current networks, written with `shield_core::write_bundle` in exactly the
-//! layout of the bundle format (shield-core/README.md): DRC trunk + μ head + log-σ head; shield and main policies keep only
-//! their pre-tanh means (the first `act_dim` rows of the last layer). The observation normaliser
-//! is the identity (the agent networks see raw observations). The int8 calibrated export is a
-//! later issue.
+//! The f32 bundle of the current networks, built as a `bundle_build::OwnedBundle` (written by
+//! `shield_core::write_bundle`) in exactly the layout of the bundle format (`docs/bundle-v1.md`):
+//! DRC trunk + μ head + log-σ head; shield and main policies keep only their pre-tanh means (the
+//! first `act_dim` rows of the last layer). The observation normaliser is the identity (the agent
+//! networks see raw observations). The int8 bundle is quantized from this one (`crate::quantize`).
 //!
 //! What we evaluate is what we flash: `experiment::evaluate` runs the line search through
 //! `Bundle::parse` + `filter` on these bytes.
@@ -12,23 +12,12 @@ use crate::config::TrainConfig;
 use crate::drc::normal_cdf;
 use crate::nn::{Activation, Mlp};
 use anyhow::{anyhow, bail, Result};
-use shield_core::{BundleParts, Header, Layer, Network, Precision, Provenance, Rounding, Tensors};
+use bundle_build::{OwnedBundle, OwnedLayer, OwnedNet};
+use shield_core::{Header, Precision, Provenance, Rounding};
 
-/// Little-endian bytes of one layer (weights, bias), possibly cut to the first `rows` outputs.
-struct LayerBytes {
-    n_in: u16,
-    n_out: u16,
-    relu: bool,
-    weights: Vec<u8>,
-    bias: Vec<u8>,
-}
-
-fn le(xs: &[f32]) -> Vec<u8> {
-    xs.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
-/// The layers of `net`, the last cut to its first `keep` outputs (policies: means only).
-fn mlp_bytes(net: &Mlp, keep: Option<usize>, name: &str) -> Result<Vec<LayerBytes>> {
+/// The layers of `net` as an owned f32 network, the last cut to its first `keep` outputs
+/// (policies: means only).
+fn mlp_owned(net: &Mlp, keep: Option<usize>, name: &str) -> Result<OwnedNet> {
     let n = net.layers.len();
     let mut out = Vec::with_capacity(n);
     for (l, (layer, act)) in net.layers.iter().zip(&net.activations).enumerate() {
@@ -43,36 +32,16 @@ fn mlp_bytes(net: &Mlp, keep: Option<usize>, name: &str) -> Result<Vec<LayerByte
         } else {
             n_out
         };
-        out.push(LayerBytes {
-            n_in: u16::try_from(n_in).map_err(|_| anyhow!("export {name}: layer {l} too wide"))?,
-            n_out: u16::try_from(rows).map_err(|_| anyhow!("export {name}: layer {l} too wide"))?,
+        let too_wide = || anyhow!("export {name}: layer {l} too wide");
+        out.push(OwnedLayer::f32(
+            u16::try_from(n_in).map_err(|_| too_wide())?,
+            u16::try_from(rows).map_err(|_| too_wide())?,
             relu,
-            weights: le(&layer.w.as_slice()[..rows * n_in]),
-            bias: le(&layer.b[..rows]),
-        });
+            &layer.w.as_slice()[..rows * n_in],
+            &layer.b[..rows],
+        ));
     }
-    Ok(out)
-}
-
-fn network(layers: &[LayerBytes]) -> Result<Network<'_>> {
-    let mut v = heapless::Vec::new();
-    for l in layers {
-        v.push(Layer {
-            n_in: l.n_in,
-            n_out: l.n_out,
-            relu: l.relu,
-            tensors: Tensors::F32 {
-                weights: &l.weights,
-                bias: &l.bias,
-            },
-        })
-        .map_err(|_| anyhow!("export: more than {} layers", shield_core::MAX_LAYERS))?;
-    }
-    Ok(Network {
-        input_scale: 1.0,
-        input_zero: 0,
-        layers: v,
-    })
+    Ok(OwnedNet::f32(out))
 }
 
 fn hv<const N: usize>(xs: &[f32], what: &str) -> Result<heapless::Vec<f32, N>> {
@@ -102,11 +71,11 @@ pub struct ExportInfo<'a> {
 /// An f32 bundle of `agent`'s DRC, shield policy and main policy.
 pub fn export_f32(agent: &DrpoAgent, cfg: &TrainConfig, info: &ExportInfo<'_>) -> Result<Vec<u8>> {
     let a_dim = info.act_low.len();
-    let trunk = mlp_bytes(&agent.drc.trunk, None, "DRC trunk")?;
-    let mu = mlp_bytes(&agent.drc.mu_head, None, "DRC mean head")?;
-    let log_sigma = mlp_bytes(&agent.drc.log_std_head, None, "DRC log-sigma head")?;
-    let shield = mlp_bytes(&agent.shield_policy.net, Some(a_dim), "shield policy")?;
-    let main = mlp_bytes(&agent.actor.net, Some(a_dim), "main policy")?;
+    let trunk = mlp_owned(&agent.drc.trunk, None, "DRC trunk")?;
+    let mu = mlp_owned(&agent.drc.mu_head, None, "DRC mean head")?;
+    let log_sigma = mlp_owned(&agent.drc.log_std_head, None, "DRC log-sigma head")?;
+    let shield = mlp_owned(&agent.shield_policy.net, Some(a_dim), "shield policy")?;
+    let main = mlp_owned(&agent.actor.net, Some(a_dim), "main policy")?;
     let obs_dim = agent.obs_dim();
     let header = Header {
         precision: Precision::F32,
@@ -138,20 +107,15 @@ pub fn export_f32(agent: &DrpoAgent, cfg: &TrainConfig, info: &ExportInfo<'_>) -
             .map_err(|_| anyhow!("export: revision too long"))?,
         },
     };
-    let parts = BundleParts {
+    let owned = OwnedBundle {
         header,
-        drc: shield_core::Drc {
-            trunk: network(&trunk)?,
-            mu: network(&mu)?,
-            log_sigma: network(&log_sigma)?,
-        },
-        shield: network(&shield)?,
-        main: Some(network(&main)?),
+        trunk,
+        mu,
+        log_sigma,
+        shield,
+        main: Some(main),
     };
-    let mut out = vec![0u8; shield_core::encoded_len(&parts)];
-    let n = shield_core::write_bundle(&parts, &mut out).map_err(|e| anyhow!("export: {e}"))?;
-    out.truncate(n);
-    Ok(out)
+    owned.write().map_err(|e| anyhow!("export: {e}"))
 }
 
 fn truncate(s: &str, max: usize) -> &str {
@@ -160,24 +124,6 @@ fn truncate(s: &str, max: usize) -> &str {
         end -= 1;
     }
     &s[..end]
-}
-
-/// `bundle` rewritten with its margin set to `margin` (weights and every other header field
-/// kept; shield-core's writer, so a fresh CRC and the parser's rules checked).
-///
-/// # Errors
-/// A bundle that does not parse, a margin that is negative or not finite, or a writer error.
-pub fn with_margin(bundle: &[u8], margin: f32) -> Result<Vec<u8>> {
-    if !margin.is_finite() || margin < 0.0 {
-        anyhow::bail!("margin {margin}: must be finite and >= 0");
-    }
-    let parsed = shield_core::Bundle::parse(bundle).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut parts = parsed.parts().clone();
-    parts.header.margin = margin;
-    let mut out = vec![0u8; shield_core::encoded_len(&parts)];
-    let n = shield_core::write_bundle(&parts, &mut out).map_err(|e| anyhow::anyhow!("{e}"))?;
-    out.truncate(n);
-    Ok(out)
 }
 
 #[cfg(test)]

@@ -2,47 +2,33 @@
 //! `host-trainer/README-export.md`) with the same header semantics except `precision = Int8` and
 //! `rounding = Double`.
 //!
-//! - Weights: int8, symmetric (zero point 0), one scale per output channel `s_w,c = max|W_c|/127`.
-//! - Activations: int8, one scale and zero point per tensor, from the f32 range the tensor takes on
-//!   a fixed, seeded sample ([`observation_sample`]), widened by [`HEADROOM`].
-//! - Bias: i32 in units of `s_in·s_w,c`.
-//! - Requantizing layers: per channel `(q, shift) = quantize_multiplier(s_in·s_w,c / s_out)` (f64,
-//!   shield-core's own function, so host and device share one definition).
-//! - Final layers of the heads and policies dequantize with `scale[c] = s_in·s_w,c` (f32).
+//! The quantizer itself (per-channel symmetric int8 weights, i32 bias at `s_in·s_w,c`, per-tensor
+//! activations covering a range widened by [`HEADROOM`], `quantize_multiplier` multipliers,
+//! dequantizing final layers) and the owned bundle it writes are `bundle-build`'s, shared with
+//! firmware-sim and shield-core's tests. This module chooses the activation ranges: the f32 range
+//! each tensor takes on a fixed, seeded plant sample ([`observation_sample`]) or on a run's
+//! buffers (`crate::calibrate`), optionally clipped to a coverage and with input equalization.
 //!
 //! "Without calibration": the margin δ of the f32 bundle is kept as it is; no data-fitted allowance
 //! for the quantization error is added. The sample only sets activation ranges.
 
 use std::fmt;
 
+use bundle_build::{quantize_network, BuildError, F32Weights, LayerError, OwnedBundle, OwnedNet};
+pub use bundle_build::{TensorQuant, HEADROOM, MIN_MULTIPLIER, MIN_SPAN};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shield_core::fmlp::{reference::dense_f32, F32Layer};
-use shield_core::{
-    encoded_len, quantize_multiplier, write_bundle, Bundle, BundleError, BundleParts, Drc, Header,
-    I8Output, Layer, NetId, Network, Precision, Rounding, Tensors, WriteError,
-};
+use shield_core::{Bundle, BundleError, Header, NetId, Network, Precision, Rounding};
 use tasks::{EpisodeMode, Policy, RandomPolicy, TaskId, ZeroPolicy};
 
 /// Observations in the default activation-range sample.
 pub const DEFAULT_SAMPLES: usize = 4096;
 /// Default seed of the sample.
 pub const DEFAULT_SEED: u64 = 0;
-/// Activation ranges are the sample's `[min(lo, 0), max(hi, 0)]` times this factor: states the
-/// sample did not visit (e.g. an aggressive controller pushing past the constraint) saturate
-/// less, at the cost of 20 % resolution.
-pub const HEADROOM: f32 = 1.25;
-/// Smallest activation range kept (a tensor constant on the sample gets this span, so its scale
-/// stays positive and its multipliers representable).
-pub const MIN_SPAN: f32 = 1e-3;
 /// The sample is spread over at least this many episodes (each contributes at most
 /// `ceil(samples / EPISODES)` consecutive states).
 pub const EPISODES: usize = 16;
-/// Smallest requantization multiplier `s_in·s_w,c / s_out` a channel gets (`2⁻³¹`; below `2⁻³²`
-/// `quantize_multiplier` returns 0 and the channel would output a constant, ignoring its bias).
-/// Channels under it have their weight scale raised (reported in [`LayerQuant::floored`]).
-pub const MIN_MULTIPLIER: f64 = 1.0 / 2_147_483_648.0;
-
 /// What to quantize against.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct QuantizeOptions {
@@ -121,7 +107,7 @@ pub enum QuantizeError {
         channel: usize,
     },
     /// The writer rejected the int8 parts (a bug in this exporter: report it).
-    Write(WriteError),
+    Write(BuildError),
 }
 
 impl fmt::Display for QuantizeError {
@@ -164,46 +150,8 @@ impl fmt::Display for QuantizeError {
 
 impl std::error::Error for QuantizeError {}
 
-/// Scale and zero point of one int8 tensor: `x ≈ scale·(q − zero)`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TensorQuant {
-    /// Real value of one step.
-    pub scale: f32,
-    /// Integer that represents 0.0 exactly.
-    pub zero: i8,
-}
-
-impl TensorQuant {
-    /// Asymmetric parameters for `[lo, hi]`: 0 is included, the span widened by [`HEADROOM`] and
-    /// at least [`MIN_SPAN`], 256 levels from -128 to 127.
-    pub fn covering(lo: f32, hi: f32) -> TensorQuant {
-        let lo = lo.min(0.0) * HEADROOM;
-        let hi = hi.max(0.0) * HEADROOM;
-        let span = (hi - lo).max(MIN_SPAN);
-        let scale = span / 255.0;
-        // lo <= 0, so -lo/scale is in [0, 255] and the zero point in [-128, 127].
-        let zero = (-128.0 - f64::from(lo) / f64::from(scale))
-            .round()
-            .clamp(-128.0, 127.0) as i8;
-        TensorQuant { scale, zero }
-    }
-}
-
 /// The real-valued parameters behind one int8 layer (for error bounds and reports).
-#[derive(Clone, Debug, PartialEq)]
-pub struct LayerQuant {
-    /// Input tensor.
-    pub input: TensorQuant,
-    /// Weight scale per output channel.
-    pub w_scales: Vec<f32>,
-    /// Channels whose weight scale was raised above `max|W_c|/127` (see [`MIN_MULTIPLIER`]):
-    /// near-dead channels whose weights are far below the layer's output resolution.
-    pub floored: Vec<usize>,
-    /// Output tensor (`None`: the layer dequantizes to f32).
-    pub output: Option<TensorQuant>,
-    /// f32 output range `[lo, hi]` seen on the sample (before [`HEADROOM`]).
-    pub range: (f32, f32),
-}
+pub type LayerQuant = bundle_build::LayerMeta;
 
 /// The parameters of one network.
 #[derive(Clone, Debug, PartialEq)]
@@ -445,22 +393,20 @@ pub fn quantize_with_sample(
         .as_ref()
         .map(|m| quantize_net(m, NetId::Main, &norm, obs_in, true, coverage))
         .transpose()?;
-    let parts = BundleParts {
-        header,
-        drc: Drc {
-            trunk: trunk.net.view(),
-            mu: mu.net.view(),
-            log_sigma: log_sigma.net.view(),
-        },
-        shield: shield.net.view(),
-        main: main.as_ref().map(|m| m.net.view()),
-    };
-    let mut bytes = vec![0u8; encoded_len(&parts)];
-    let n = write_bundle(&parts, &mut bytes).map_err(QuantizeError::Write)?;
-    bytes.truncate(n);
-    drop(parts); // heapless::Vec has drop glue: end the borrow of the owned layers here
     let mut nets = vec![trunk.meta, mu.meta, log_sigma.meta, shield.meta];
-    nets.extend(main.map(|m| m.meta));
+    let main = main.map(|m| {
+        nets.push(m.meta);
+        m.net
+    });
+    let owned = OwnedBundle {
+        header,
+        trunk: trunk.net,
+        mu: mu.net,
+        log_sigma: log_sigma.net,
+        shield: shield.net,
+        main,
+    };
+    let bytes = owned.write().map_err(QuantizeError::Write)?;
     Ok(Quantized {
         bytes,
         nets,
@@ -491,66 +437,6 @@ pub fn f32_layer_outputs(net: &Network<'_>, x: &[f32]) -> Vec<Vec<f32>> {
         outs.push(y);
     }
     outs
-}
-
-/// An owned int8 layer (bundle byte encoding), borrowed by [`OwnedNet::view`] for the writer.
-struct OwnedLayer {
-    n_in: u16,
-    n_out: u16,
-    relu: bool,
-    w: Vec<u8>,
-    b: Vec<u8>,
-    in_zero: i8,
-    stage: OwnedStage,
-}
-
-enum OwnedStage {
-    Requant {
-        q: Vec<u8>,
-        shift: Vec<u8>,
-        out_zero: i8,
-    },
-    Dequant {
-        scale: Vec<u8>,
-    },
-}
-
-struct OwnedNet {
-    input: TensorQuant,
-    layers: Vec<OwnedLayer>,
-}
-
-impl OwnedNet {
-    fn view(&self) -> Network<'_> {
-        let mut layers = heapless::Vec::new();
-        for l in &self.layers {
-            let output = match &l.stage {
-                OwnedStage::Requant { q, shift, out_zero } => I8Output::Requant {
-                    multiplier: q,
-                    shift,
-                    out_zero: *out_zero,
-                },
-                OwnedStage::Dequant { scale } => I8Output::Dequant { scale },
-            };
-            // The source network had at most MAX_LAYERS layers, so this never overflows.
-            let _ = layers.push(Layer {
-                n_in: l.n_in,
-                n_out: l.n_out,
-                relu: l.relu,
-                tensors: Tensors::I8 {
-                    weights: &l.w,
-                    bias: &l.b,
-                    in_zero: l.in_zero,
-                    output,
-                },
-            });
-        }
-        Network {
-            input_scale: self.input.scale,
-            input_zero: self.input.zero,
-            layers,
-        }
-    }
 }
 
 struct NetResult {
@@ -590,18 +476,6 @@ fn equalization(norm: &[Vec<f32>], coverage: f64) -> Vec<f32> {
         .collect()
 }
 
-/// The f32 weights of `l` with column `j < col.len()` multiplied by `col[j]` (LE bytes).
-fn scale_columns(l: &F32Layer<'_>, col: &[f32]) -> Vec<u8> {
-    l.w.chunks_exact(4)
-        .enumerate()
-        .flat_map(|(i, c)| {
-            let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-            let j = i % l.n_in;
-            (v * col.get(j).copied().unwrap_or(1.0)).to_le_bytes()
-        })
-        .collect()
-}
-
 /// `[lo, hi]` of the values, or with `coverage < 1` the nearest-rank quantiles
 /// `(1 − coverage)/2` and `(1 + coverage)/2` (outliers saturate instead of coarsening every
 /// other value's resolution). A non-finite value makes the range non-finite either way.
@@ -636,10 +510,8 @@ fn quantize_net(
         TensorQuant::covering(lo, hi)
     });
     let acts: Vec<Vec<Vec<f32>>> = inputs.iter().map(|x| f32_layer_outputs(net, x)).collect();
-    let count = net.layers.len();
-    let mut cur = input;
-    let mut layers = Vec::with_capacity(count);
-    let mut metas = Vec::with_capacity(count);
+    let mut ranges = Vec::with_capacity(net.layers.len());
+    let mut weights: Vec<(Vec<f32>, Vec<f32>, F32Layer<'_>)> = Vec::with_capacity(net.layers.len());
     for (li, layer) in net.layers.iter().enumerate() {
         // The parser guarantees every layer of an F32 bundle has f32 tensors.
         let Some(l) = F32Layer::of(layer) else {
@@ -651,175 +523,66 @@ fn quantize_net(
         if !(lo.is_finite() && hi.is_finite()) {
             return Err(QuantizeError::NonFiniteActivation { net: id, layer: li });
         }
-        let last = li + 1 == count;
-        let output = (!(last && dequant_last))
-            .then(|| TensorQuant::covering(if l.relu { 0.0 } else { lo }, hi));
-        let scaled;
-        let l = if li == 0 && col.iter().any(|&c| c != 1.0) {
-            scaled = scale_columns(&l, col);
-            F32Layer { w: &scaled, ..l }
-        } else {
-            l
-        };
-        let qw = quantize_weights(&l, cur, output);
-        let stage = match output {
-            None => {
-                let mut scale = Vec::with_capacity(4 * l.n_out);
-                for (c, sw) in qw.scales.iter().enumerate() {
-                    let s = cur.scale * sw;
-                    if !(s.is_finite() && s > 0.0) {
-                        return Err(QuantizeError::DequantScale {
-                            net: id,
-                            layer: li,
-                            channel: c,
-                        });
-                    }
-                    scale.extend(s.to_le_bytes());
-                }
-                OwnedStage::Dequant { scale }
+        ranges.push((lo, hi));
+        let mut w = f32s(l.w);
+        if li == 0 && col.iter().any(|&c| c != 1.0) {
+            // Input equalization: column j < col.len() multiplied by col[j].
+            for (i, v) in w.iter_mut().enumerate() {
+                *v *= col.get(i % l.n_in).copied().unwrap_or(1.0);
             }
-            Some(out) => {
-                let (q, shift) = multipliers(cur, &qw.scales, out, id, li)?;
-                OwnedStage::Requant {
-                    q,
-                    shift,
-                    out_zero: out.zero,
-                }
-            }
-        };
-        let QuantWeights {
-            w,
-            b,
-            scales: w_scales,
-            floored,
-        } = qw;
-        layers.push(OwnedLayer {
-            n_in: layer.n_in,
-            n_out: layer.n_out,
-            relu: layer.relu,
-            w,
-            b,
-            in_zero: cur.zero,
-            stage,
-        });
-        metas.push(LayerQuant {
-            input: cur,
-            w_scales,
-            floored,
-            output,
-            range: (lo, hi),
-        });
-        cur = output.unwrap_or(cur);
+        }
+        weights.push((w, f32s(l.b), l));
     }
+    let layers: Vec<F32Weights<'_>> = weights
+        .iter()
+        .map(|(w, b, l)| F32Weights {
+            n_in: l.n_in,
+            n_out: l.n_out,
+            relu: l.relu,
+            w,
+            b,
+        })
+        .collect();
+    let q = quantize_network(&layers, input, &ranges, dequant_last).map_err(|e| {
+        let layer = e.layer;
+        match e.error {
+            LayerError::MultiplierOverflow {
+                channel,
+                multiplier,
+            } => QuantizeError::MultiplierOverflow {
+                net: id,
+                layer,
+                channel,
+                multiplier,
+            },
+            LayerError::DequantScale { channel } => QuantizeError::DequantScale {
+                net: id,
+                layer,
+                channel,
+            },
+        }
+    })?;
     let outputs = acts
         .into_iter()
         .map(|mut a| a.pop().unwrap_or_default())
         .collect();
     Ok(NetResult {
-        net: OwnedNet { input, layers },
+        net: q.net,
         meta: NetQuant {
             net: id,
-            layers: metas,
+            layers: q.meta,
         },
-        out: cur,
+        out: q.out,
         outputs,
     })
 }
 
-/// One layer's int8 weights and i32 bias (bundle bytes) and the weight scale per channel.
-struct QuantWeights {
-    w: Vec<u8>,
-    b: Vec<u8>,
-    scales: Vec<f32>,
-    floored: Vec<usize>,
-}
-
-/// Per-channel symmetric int8 weights and i32 bias at `s_in·s_w,c`.
-///
-/// `s_w,c = max|W_c|/127`, raised where needed so that (a) the requantization multiplier is at
-/// least [`MIN_MULTIPLIER`] (`out` given) and (b) the bias fits the accumulator bound
-/// `n·127·255 + |bias| < 2³¹`. Both only bite on channels whose weights are negligible next to the
-/// output resolution; raising the scale costs at most `s_w/2` per weight, which is then below
-/// `MIN_MULTIPLIER·s_out/s_in`, i.e. far under one output LSB per input LSB.
-fn quantize_weights(
-    l: &F32Layer<'_>,
-    input: TensorQuant,
-    out: Option<TensorQuant>,
-) -> QuantWeights {
-    let mut w = Vec::with_capacity(l.n_in * l.n_out);
-    let mut b = Vec::with_capacity(4 * l.n_out);
-    let mut scales = Vec::with_capacity(l.n_out);
-    let mut floored = Vec::new();
-    // Largest |bias| the parser accepts for this width: n·127·255 + |bias| < 2³¹.
-    let limit = ((1i64 << 31) - 1 - (l.n_in as i64) * 127 * 255) as f64;
-    let s_in = f64::from(input.scale);
-    let f32s = |bytes: &[u8]| -> Vec<f32> {
-        bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect()
-    };
-    let weights = f32s(l.w);
-    let bias = f32s(l.b);
-    // Slack so that rounding the raised scale to f32 never lands below the floor.
-    let up = 1.0 + 1e-6;
-    for (c, (row, &bc)) in weights.chunks_exact(l.n_in).zip(&bias).enumerate() {
-        let max_abs = row.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        // An all-zero row is exact at any scale; 1.0 keeps the multiplier ordinary.
-        let natural = if max_abs > 0.0 { max_abs / 127.0 } else { 1.0 };
-        let floor_m = out.map_or(0.0, |o| MIN_MULTIPLIER * f64::from(o.scale) / s_in);
-        let floor_b = f64::from(bc.abs()) / (s_in * limit);
-        let floor = floor_m.max(floor_b) * up;
-        let sw = if f64::from(natural) < floor {
-            floored.push(c);
-            floor as f32
-        } else {
-            natural
-        };
-        scales.push(sw);
-        let sw64 = f64::from(sw);
-        w.extend(row.iter().map(|&v| {
-            let q = (f64::from(v) / sw64).round().clamp(-127.0, 127.0);
-            (q as i8) as u8
-        }));
-        // |bc| / (s_in·sw) <= limit / up by the floor, so this fits the accumulator bound.
-        let bq = (f64::from(bc) / (s_in * sw64)).round();
-        b.extend((bq as i32).to_le_bytes());
-    }
-    QuantWeights {
-        w,
-        b,
-        scales,
-        floored,
-    }
-}
-
-/// Per-channel `(q, shift)` of `s_in·s_w,c / s_out` as bundle bytes.
-fn multipliers(
-    input: TensorQuant,
-    w_scales: &[f32],
-    out: TensorQuant,
-    net: NetId,
-    layer: usize,
-) -> Result<(Vec<u8>, Vec<u8>), QuantizeError> {
-    let mut q = Vec::with_capacity(4 * w_scales.len());
-    let mut shift = Vec::with_capacity(w_scales.len());
-    for (c, &sw) in w_scales.iter().enumerate() {
-        let m = f64::from(input.scale) * f64::from(sw) / f64::from(out.scale);
-        if m >= f64::from(1u32 << 30) {
-            return Err(QuantizeError::MultiplierOverflow {
-                net,
-                layer,
-                channel: c,
-                multiplier: m,
-            });
-        }
-        // m >= MIN_MULTIPLIER (the weight-scale floor), so q > 0 and shift >= -30.
-        let (qm, s) = quantize_multiplier(m);
-        q.extend(qm.to_le_bytes());
-        shift.push(s as u8);
-    }
-    Ok((q, shift))
+/// Little-endian f32 bytes as values.
+fn f32s(bytes: &[u8]) -> Vec<f32> {
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 /// How often an int8 bundle decides as its f32 original on held-out states (Eval-mode `filter`).

@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use shield_core::certificate::{combine, squash};
 use shield_core::qmlp::{self, I8Layer, Out};
 use shield_core::{error_bound, Bundle, NetId, Network, Rounding};
-use support::{FNet, OwnedNet, Spec, Synth};
+use support::{FNet, LayerMeta, Spec, Synth};
 
 struct Run {
     /// Dequantized outputs of the last layer.
@@ -29,7 +29,7 @@ struct Run {
 /// error bound `e_in`.
 fn run(
     q: &Network<'_>,
-    meta: &OwnedNet,
+    meta: &[LayerMeta],
     f: &FNet,
     mode: Rounding,
     x_f: &[f32],
@@ -41,9 +41,8 @@ fn run(
     let mut cur_q = x_q.to_vec();
     let mut e = e_in;
     let mut out = Vec::new();
-    for (li, ((layer, fl), ml)) in q.layers.iter().zip(&f.layers).zip(&meta.layers).enumerate() {
+    for (li, ((layer, fl), m)) in q.layers.iter().zip(&f.layers).zip(meta).enumerate() {
         let l = I8Layer::of(layer).unwrap();
-        let m = ml.meta.as_ref().unwrap();
         let (s_in, z_in) = (f64::from(m.input.scale), f64::from(m.input.zero));
         let xhat: Vec<f64> = cur_q
             .iter()
@@ -101,7 +100,7 @@ fn run(
 fn check(spec: &Spec, inputs: usize) -> (f64, f64, f64) {
     let s = Synth::new(spec);
     let fo = s.f32_owned();
-    let qo = s.int8_owned(256);
+    let (qo, qm) = s.int8_with_meta(256);
     let (fb, qb) = (fo.to_bytes(), qo.to_bytes());
     let (bf, bq) = (Bundle::parse(&fb).unwrap(), Bundle::parse(&qb).unwrap());
     let h = bq.header().clone();
@@ -128,11 +127,11 @@ fn check(spec: &Spec, inputs: usize) -> (f64, f64, f64) {
                 .abs()
             })
             .collect();
-        let trunk = run(t, &qo.trunk, &s.trunk, mode, &x, &xq, e0, &mut worst_layer);
+        let trunk = run(t, &qm.trunk, &s.trunk, mode, &x, &xq, e0, &mut worst_layer);
         let tf = s.trunk.forward_all(&x).pop().unwrap();
         let mu = run(
             &parts.drc.mu,
-            &qo.mu,
+            &qm.mu,
             &s.mu,
             mode,
             &tf,
@@ -142,7 +141,7 @@ fn check(spec: &Spec, inputs: usize) -> (f64, f64, f64) {
         );
         let ls = run(
             &parts.drc.log_sigma,
-            &qo.log_sigma,
+            &qm.log_sigma,
             &s.log_sigma,
             mode,
             &tf,
@@ -179,7 +178,7 @@ fn check(spec: &Spec, inputs: usize) -> (f64, f64, f64) {
             .collect();
         let m = run(
             sh,
-            &qo.shield,
+            &qm.shield,
             &s.shield,
             mode,
             &norm,

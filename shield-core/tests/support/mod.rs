@@ -1,8 +1,8 @@
 //! Dev-only support shared by tests, examples and benches (included with `#[path]`, std is fine):
 //! deterministic synthetic networks from a seed, exported both as an f32 bundle and as an int8
-//! bundle quantized from the same f32 weights (per-channel symmetric weights, calibrated
-//! per-tensor activations, `quantize_multiplier` from the crate). The host exporter does the real
-//! thing later; this is the minimum the tests need.
+//! bundle quantized from the same f32 weights with the host's quantizer (`bundle-build`: owned
+//! bundles, per-channel symmetric weights, per-tensor activations covering the range of random
+//! calibration inputs).
 #![allow(
     dead_code,
     clippy::unwrap_used,
@@ -13,12 +13,13 @@
 
 pub mod golden_gen;
 
+use bundle_build::{quantize_network, F32Weights};
+pub use bundle_build::{
+    LayerMeta, OwnedBundle as Owned, OwnedLayer, OwnedNet, OwnedOut, OwnedTensors, TensorQuant,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use shield_core::{
-    quantize_multiplier, write_bundle, Bundle, BundleParts, Drc, Header, I8Output, Layer, Network,
-    Precision, Provenance, Rounding, Tensors,
-};
+use shield_core::{Bundle, Header, Precision, Provenance, Rounding};
 
 /// Shape and knobs of a synthetic bundle.
 #[derive(Clone, Debug)]
@@ -139,134 +140,6 @@ impl FNet {
     }
 }
 
-/// Owned tensors of one layer in bundle encoding.
-#[derive(Clone, Debug)]
-pub enum OwnedTensors {
-    F32 {
-        w: Vec<u8>,
-        b: Vec<u8>,
-    },
-    I8 {
-        w: Vec<u8>,
-        b: Vec<u8>,
-        in_zero: i8,
-        out: OwnedOut,
-    },
-}
-
-#[derive(Clone, Debug)]
-pub enum OwnedOut {
-    Requant {
-        q: Vec<u8>,
-        shift: Vec<u8>,
-        out_zero: i8,
-    },
-    Dequant {
-        scale: Vec<u8>,
-    },
-}
-
-#[derive(Clone, Debug)]
-pub struct OwnedLayer {
-    pub n_in: u16,
-    pub n_out: u16,
-    pub relu: bool,
-    pub t: OwnedTensors,
-    /// int8 only: the real scales behind the integers (for the quantization-error bound).
-    pub meta: Option<QMeta>,
-}
-
-/// Real-valued quantization parameters of one int8 layer.
-#[derive(Clone, Debug)]
-pub struct QMeta {
-    pub input: QParams,
-    pub w_scales: Vec<f32>,
-    /// Output tensor params (requantizing layers only).
-    pub output: Option<QParams>,
-}
-
-#[derive(Clone, Debug)]
-pub struct OwnedNet {
-    pub input_scale: f32,
-    pub input_zero: i8,
-    pub layers: Vec<OwnedLayer>,
-}
-
-impl OwnedNet {
-    pub fn view(&self) -> Network<'_> {
-        let mut layers = heapless::Vec::new();
-        for l in &self.layers {
-            let tensors = match &l.t {
-                OwnedTensors::F32 { w, b } => Tensors::F32 {
-                    weights: w,
-                    bias: b,
-                },
-                OwnedTensors::I8 { w, b, in_zero, out } => Tensors::I8 {
-                    weights: w,
-                    bias: b,
-                    in_zero: *in_zero,
-                    output: match out {
-                        OwnedOut::Requant { q, shift, out_zero } => I8Output::Requant {
-                            multiplier: q,
-                            shift,
-                            out_zero: *out_zero,
-                        },
-                        OwnedOut::Dequant { scale } => I8Output::Dequant { scale },
-                    },
-                },
-            };
-            layers
-                .push(Layer {
-                    n_in: l.n_in,
-                    n_out: l.n_out,
-                    relu: l.relu,
-                    tensors,
-                })
-                .unwrap();
-        }
-        Network {
-            input_scale: self.input_scale,
-            input_zero: self.input_zero,
-            layers,
-        }
-    }
-}
-
-/// An owned bundle: header plus five (or four) networks; `parts()` borrows it for the writer.
-#[derive(Clone, Debug)]
-pub struct Owned {
-    pub header: Header,
-    pub trunk: OwnedNet,
-    pub mu: OwnedNet,
-    pub log_sigma: OwnedNet,
-    pub shield: OwnedNet,
-    pub main: Option<OwnedNet>,
-}
-
-impl Owned {
-    pub fn parts(&self) -> BundleParts<'_> {
-        BundleParts {
-            header: self.header.clone(),
-            drc: Drc {
-                trunk: self.trunk.view(),
-                mu: self.mu.view(),
-                log_sigma: self.log_sigma.view(),
-            },
-            shield: self.shield.view(),
-            main: self.main.as_ref().map(OwnedNet::view),
-        }
-    }
-
-    /// Validated bytes via `write_bundle`.
-    pub fn to_bytes(&self) -> Vec<u8> {
-        let parts = self.parts();
-        let mut out = vec![0u8; shield_core::encoded_len(&parts)];
-        let n = write_bundle(&parts, &mut out).expect("synthetic bundle is valid");
-        out.truncate(n);
-        out
-    }
-}
-
 /// The generated f32 networks plus everything needed to export them.
 #[derive(Clone, Debug)]
 pub struct Synth {
@@ -383,25 +256,12 @@ impl Synth {
     }
 
     fn f32_net(net: &FNet) -> OwnedNet {
-        let le = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-        OwnedNet {
-            input_scale: 1.0,
-            input_zero: 0,
-            layers: net
-                .layers
+        OwnedNet::f32(
+            net.layers
                 .iter()
-                .map(|l| OwnedLayer {
-                    n_in: l.n_in as u16,
-                    n_out: l.n_out as u16,
-                    relu: l.relu,
-                    t: OwnedTensors::F32 {
-                        w: le(&l.w),
-                        b: le(&l.b),
-                    },
-                    meta: None,
-                })
+                .map(|l| OwnedLayer::f32(l.n_in as u16, l.n_out as u16, l.relu, &l.w, &l.b))
                 .collect(),
-        }
+        )
     }
 
     /// The f32 bundle.
@@ -418,6 +278,11 @@ impl Synth {
 
     /// The int8 bundle quantized from the same networks, calibrated on `calib` random inputs.
     pub fn int8_owned(&self, calib: usize) -> Owned {
+        self.int8_with_meta(calib).0
+    }
+
+    /// [`Synth::int8_owned`] and the real-valued parameters behind each int8 layer.
+    pub fn int8_with_meta(&self, calib: usize) -> (Owned, Int8Meta) {
         let mut rng = ChaCha8Rng::seed_from_u64(self.spec.seed ^ 0xCA1B);
         let obs_in: Vec<Vec<f32>> = (0..calib)
             .map(|_| self.normalise(&self.random_obs(&mut rng)))
@@ -431,134 +296,80 @@ impl Synth {
             })
             .collect();
         let (trunk, tq, trunk_out) = quantize_net(&self.trunk, &trunk_in, None, false);
-        let (mu, _, _) = quantize_net(&self.mu, &trunk_out, Some(tq), true);
-        let (log_sigma, _, _) = quantize_net(&self.log_sigma, &trunk_out, Some(tq), true);
-        let (shield, _, _) = quantize_net(&self.shield, &obs_in, None, true);
+        let mu = quantize_net(&self.mu, &trunk_out, Some(tq), true).0;
+        let log_sigma = quantize_net(&self.log_sigma, &trunk_out, Some(tq), true).0;
+        let shield = quantize_net(&self.shield, &obs_in, None, true).0;
         let main = self
             .main
             .as_ref()
             .map(|m| quantize_net(m, &obs_in, None, true).0);
         let mut header = self.header.clone();
         header.precision = Precision::Int8;
-        Owned {
+        let meta = Int8Meta {
+            trunk: trunk.meta,
+            mu: mu.meta,
+            log_sigma: log_sigma.meta,
+            shield: shield.meta,
+            main: main.as_ref().map(|m| m.meta.clone()),
+        };
+        let owned = Owned {
             header,
-            trunk,
-            mu,
-            log_sigma,
-            shield,
-            main,
-        }
+            trunk: trunk.net,
+            mu: mu.net,
+            log_sigma: log_sigma.net,
+            shield: shield.net,
+            main: main.map(|m| m.net),
+        };
+        (owned, meta)
     }
 }
 
-/// Per-tensor asymmetric int8 parameters covering `[lo, hi]` (0 always included), with headroom.
-#[derive(Clone, Copy, Debug)]
-pub struct QParams {
-    pub scale: f32,
-    pub zero: i8,
+/// The quantization parameters of each network of an int8 [`Owned`], layer by layer.
+#[derive(Clone, Debug)]
+pub struct Int8Meta {
+    pub trunk: Vec<LayerMeta>,
+    pub mu: Vec<LayerMeta>,
+    pub log_sigma: Vec<LayerMeta>,
+    pub shield: Vec<LayerMeta>,
+    pub main: Option<Vec<LayerMeta>>,
 }
 
-pub fn qparams(lo: f32, hi: f32) -> QParams {
-    let (lo, hi) = (lo.min(0.0) * 1.25, hi.max(0.0) * 1.25);
-    let scale = ((hi - lo) / 255.0).max(1e-6);
-    let zero = (-128.0 - lo / scale).round().clamp(-128.0, 127.0) as i8;
-    QParams { scale, zero }
-}
-
-fn range(xs: &[Vec<f32>]) -> (f32, f32) {
-    xs.iter()
+/// `[min(0, ·), max(0, ·)]` of the values.
+fn range<'a>(xs: impl IntoIterator<Item = &'a Vec<f32>>) -> (f32, f32) {
+    xs.into_iter()
         .flatten()
         .fold((0.0f32, 0.0f32), |(lo, hi), &x| (lo.min(x), hi.max(x)))
 }
 
-/// Quantize one network: returns the int8 network, its output tensor params (requant layers)
-/// and its f32 outputs on the calibration inputs (to calibrate a network fed by it).
+/// Quantize one network against its f32 activations on the calibration inputs (the input tensor
+/// from their range unless `input` is given): returns the int8 network with its parameters, its
+/// output tensor and its f32 outputs on the inputs (to calibrate a network fed by it).
 fn quantize_net(
     net: &FNet,
     calib_in: &[Vec<f32>],
-    input: Option<QParams>,
+    input: Option<TensorQuant>,
     dequant_last: bool,
-) -> (OwnedNet, QParams, Vec<Vec<f32>>) {
+) -> (bundle_build::QuantizedNet, TensorQuant, Vec<Vec<f32>>) {
     let input = input.unwrap_or_else(|| {
         let (lo, hi) = range(calib_in);
-        qparams(lo, hi)
+        TensorQuant::covering(lo, hi)
     });
     let all: Vec<Vec<Vec<f32>>> = calib_in.iter().map(|x| net.forward_all(x)).collect();
-    let mut cur = input;
-    let mut layers = Vec::new();
     let n = net.layers.len();
-    for (li, l) in net.layers.iter().enumerate() {
-        let mut w = Vec::with_capacity(l.n_in * l.n_out);
-        let mut b = Vec::with_capacity(4 * l.n_out);
-        let mut w_scales = Vec::with_capacity(l.n_out);
-        for c in 0..l.n_out {
-            let row = &l.w[c * l.n_in..(c + 1) * l.n_in];
-            let maxabs = row.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-            let sw = if maxabs > 0.0 { maxabs / 127.0 } else { 1.0 };
-            w_scales.push(sw);
-            w.extend(
-                row.iter()
-                    .map(|x| ((x / sw).round().clamp(-127.0, 127.0) as i8) as u8),
-            );
-            let bias_scale = f64::from(cur.scale) * f64::from(sw);
-            let limit = (1i64 << 31) - 1 - (l.n_in as i64) * 127 * 255;
-            let bq = (f64::from(l.b[c]) / bias_scale)
-                .round()
-                .clamp(-(limit as f64), limit as f64) as i32;
-            b.extend(bq.to_le_bytes());
-        }
-        let is_last = li + 1 == n;
-        let (out, output) = if is_last && dequant_last {
-            let scale = w_scales
-                .iter()
-                .flat_map(|sw| (cur.scale * sw).to_le_bytes())
-                .collect();
-            (OwnedOut::Dequant { scale }, None)
-        } else {
-            let outs: Vec<Vec<f32>> = all.iter().map(|o| o[li].clone()).collect();
-            let (lo, hi) = range(&outs);
-            let oq = qparams(lo, hi);
-            let mut q = Vec::new();
-            let mut shift = Vec::new();
-            for sw in &w_scales {
-                let m = f64::from(cur.scale) * f64::from(*sw) / f64::from(oq.scale);
-                let (qm, s) = quantize_multiplier(m);
-                q.extend(qm.to_le_bytes());
-                shift.push(s as u8);
-            }
-            let out = OwnedOut::Requant {
-                q,
-                shift,
-                out_zero: oq.zero,
-            };
-            (out, Some(oq))
-        };
-        layers.push(OwnedLayer {
-            n_in: l.n_in as u16,
-            n_out: l.n_out as u16,
+    let ranges: Vec<(f32, f32)> = (0..n).map(|li| range(all.iter().map(|o| &o[li]))).collect();
+    let layers: Vec<F32Weights<'_>> = net
+        .layers
+        .iter()
+        .map(|l| F32Weights {
+            n_in: l.n_in,
+            n_out: l.n_out,
             relu: l.relu,
-            t: OwnedTensors::I8 {
-                w,
-                b,
-                in_zero: cur.zero,
-                out,
-            },
-            meta: Some(QMeta {
-                input: cur,
-                w_scales,
-                output,
-            }),
-        });
-        cur = output.unwrap_or(cur);
-    }
+            w: &l.w,
+            b: &l.b,
+        })
+        .collect();
+    let q = quantize_network(&layers, input, &ranges, dequant_last).unwrap();
+    let out = q.out;
     let outs = all.iter().map(|o| o[n - 1].clone()).collect();
-    (
-        OwnedNet {
-            input_scale: input.scale,
-            input_zero: input.zero,
-            layers,
-        },
-        cur,
-        outs,
-    )
+    (q, out, outs)
 }
