@@ -663,13 +663,13 @@ fn the_shipped_bundles_certify_at_the_margin_they_carry() {
     let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights");
     let d = scratch("shipped");
     let mut checked = 0;
-    let names = TaskId::ALL.iter().flat_map(|id| {
+    let names = TaskId::ALL.iter().flat_map(|&id| {
         [
-            format!("{}.bin", id.name()),
-            format!("{}-int8.bin", id.name()),
+            (id, format!("{}.bin", id.name())),
+            (id, format!("{}-int8.bin", id.name())),
         ]
     });
-    for name in names {
+    for (id, name) in names {
         let path = weights.join(name);
         let Ok(bytes) = std::fs::read(&path) else {
             continue;
@@ -697,12 +697,20 @@ fn the_shipped_bundles_certify_at_the_margin_they_carry() {
             "{}",
             path.display()
         );
-        let (mut with, mut without, mut held) = (0, 0, 0);
+        let mut with = 0;
+        // Per attacking controller of the task: held-out episodes, and those violating without.
+        let attackers = firmware_sim::controllers::attacking(id);
+        let mut attacked = [(0u64, 0u64); 2];
         for e in v["episodes"].as_array().unwrap() {
             if e["half"] == "held-out" {
-                held += 1;
                 with += u64::from(e["with_shield"]["violations"].as_f64().unwrap() > 0.0);
-                without += u64::from(e["without_shield"]["violations"].as_f64().unwrap() > 0.0);
+                for (k, a) in attackers.iter().enumerate() {
+                    if e["family"] == a.to_string() {
+                        attacked[k].0 += 1;
+                        attacked[k].1 +=
+                            u64::from(e["without_shield"]["violations"].as_f64().unwrap() > 0.0);
+                    }
+                }
             }
         }
         assert_eq!(
@@ -711,11 +719,16 @@ fn the_shipped_bundles_certify_at_the_margin_they_carry() {
             "{}: held-out violations with the shield",
             path.display()
         );
-        assert!(
-            2 * without > held,
-            "{}: {without} of {held} violate without",
-            path.display()
-        );
+        // The attack is real: each of the task's attacking controllers violates without the
+        // shield in at least half of its held-out episodes (the other families are reported;
+        // on navigation most of them never reach a hazard from these starts).
+        for (a, (held, without)) in attackers.iter().zip(attacked) {
+            assert!(
+                held > 0 && 2 * without >= held,
+                "{}: {a}: {without} of {held} held-out episodes violate without the shield",
+                path.display()
+            );
+        }
         checked += 1;
     }
     assert!(checked >= 1, "no task bundle in weights/");
