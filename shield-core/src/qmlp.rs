@@ -218,8 +218,8 @@ pub enum Start<'s> {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum I8Kernel {
     /// One i16 row per candidate and a dot product per (channel, candidate), a reduction over
-    /// `j` that x86-64 vectorises (`pmaddwd`): 588 µs for the paper-size worst case, where
-    /// [`I8Kernel::Pairs`] takes 722 µs.
+    /// `j` that x86-64 vectorises (`pmaddwd`); faster than [`I8Kernel::Pairs`] on x86-64 at
+    /// paper size (figures: shield-core/README.md, `cargo bench -p shield-core`).
     Dot,
     /// Inputs kept `[j][b]`; two channels by `B` candidates of i32 accumulators at a time, each
     /// weight loaded once per block and each input once per channel pair: on the Cortex-M4 (no

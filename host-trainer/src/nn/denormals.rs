@@ -1,8 +1,8 @@
 //! Flush-to-zero (FTZ) and denormals-are-zero (DAZ) for the calling thread.
 //!
 //! Why: tiny Adam moments and weights become subnormal late in a run, and every SSE/AVX operation on a
-//! subnormal takes a microcode assist (~100 cycles); the reference PyTorch replica fell from 7.7 to
-//! 3.4 steps/s that way. FTZ/DAZ live in the per-thread MXCSR register, so they must be set on the
+//! subnormal takes a microcode assist (~100 cycles), which halved the reference PyTorch replica's
+//! speed (figures: docs/algorithm.md, "Numerics"). FTZ/DAZ live in the per-thread MXCSR register, so they must be set on the
 //! main thread AND on every worker thread ([`Pool`](super::Pool) does it for its workers).
 //!
 //! This is the one `unsafe` register access in the crate (allowed in host-trainer, never in
