@@ -12,26 +12,27 @@
 //! passes"), before and after `δ_q`.
 //!
 //! Calibration pairs per state: the buffer's action, an action uniform in the bounds, both
-//! bundles' `a_h`, and the line-search candidates between the uniform action and the int8 `a_h`
-//! (what the device's line search evaluates).
+//! bundles' `a_h`, and the interior line-search candidates between the uniform action and the
+//! int8 `a_h` (shield-core's own `filter::candidate` with the bundle's N: what the device
+//! evaluates).
 //!
 //! Held-out pairs: states of closed-loop episodes (the f32 main policy behind the f32 shield, from
 //! the task's start distribution and its stress set, seeds from the export seed), each with the
 //! policy's action and an action uniform in the bounds.
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, Result};
 use rand::Rng as _;
 use serde::Serialize;
-use shield_core::{Bundle, Mode};
+use shield_core::filter::candidate;
+use shield_core::{Bundle, Mode, MAX_ACT};
 use tasks::{EpisodeMode, Task, TaskId};
 
 use crate::buffer::ReplayBuffer;
 use crate::experiment::{evaluate, TrainState};
-use crate::quantize::{check_f32_input, quantize_with_sample};
+use crate::quantize::{check_f32_input, quantize_with_sample, uniform_action};
 use crate::seeds::{Rng, Seeds, Stream};
+use crate::stats::nearest_rank;
 
-/// Line-search candidates between two actions in the calibration set (`k = 0.1, …, 0.9`).
-const INTERIOR: usize = 9;
 /// Seed salt of the held-out episodes (never the calibration draw's stream).
 const HELD_OUT_SALT: u64 = 0xE1D0_0000;
 
@@ -181,23 +182,6 @@ fn draw(buf: &ReplayBuffer, n: usize, rng: &mut Rng) -> (Vec<Vec<f32>>, Vec<Vec<
     (obs, acts)
 }
 
-/// Uniform action in the bundle's bounds.
-fn uniform(h: &shield_core::Header, rng: &mut Rng) -> Vec<f32> {
-    h.act_low
-        .iter()
-        .zip(h.act_high.iter())
-        .map(|(&lo, &hi)| lo + (hi - lo) * rng.random::<f32>())
-        .collect()
-}
-
-/// `k·a + (1 − k)·b` componentwise in f32 (the line search's candidate form).
-fn blend(k: f32, a: &[f32], b: &[f32]) -> Vec<f32> {
-    a.iter()
-        .zip(b)
-        .map(|(&x, &y)| k * x + (1.0 - k) * y)
-        .collect()
-}
-
 /// The calibration pairs of one state (module docs).
 fn pairs_of(
     f32b: &Bundle<'_>,
@@ -213,11 +197,15 @@ fn pairs_of(
         .map_err(|e| anyhow!("f32 a_h: {e}"))?;
     i8b.shield_action(obs, &mut ah_q)
         .map_err(|e| anyhow!("int8 a_h: {e}"))?;
-    let u = uniform(h, rng);
+    let u = uniform_action(&h.act_low, &h.act_high, rng);
     let mut out = vec![act.to_vec(), u.clone(), ah_f, ah_q.clone()];
-    for j in 1..=INTERIOR {
-        let k = j as f32 / (INTERIOR + 1) as f32;
-        out.push(blend(k, &u, &ah_q));
+    // The interior candidates of the device's own line search (`k = (N − i)/N`, 0 < i < N).
+    let (mut ua, mut ha) = ([0.0f32; MAX_ACT], [0.0f32; MAX_ACT]);
+    ua[..n].copy_from_slice(&u);
+    ha[..n].copy_from_slice(&ah_q);
+    let steps = h.line_search_n;
+    for i in 1..steps {
+        out.push(candidate(i, steps, &ua, &ha).1[..n].to_vec());
     }
     Ok(out)
 }
@@ -261,7 +249,7 @@ pub fn calibration_pairs(
     seed: u64,
 ) -> Result<Vec<(Vec<f32>, Vec<f32>)>> {
     let mut rng = Seeds::new(seed).rng(Stream::Rollout);
-    let mut out = Vec::with_capacity(obs.len() * (4 + INTERIOR));
+    let mut out = Vec::with_capacity(obs.len() * (3 + usize::from(f32b.header().line_search_n)));
     for (o, a) in obs.iter().zip(acts) {
         for p in pairs_of(f32b, i8b, o, a, &mut rng)? {
             out.push((o.clone(), p));
@@ -300,15 +288,6 @@ pub fn fit_margin(delta_c: f32, thr: f32, z: &[(f32, f32)]) -> Result<f32> {
 /// `true` when the int8 bundle's test would pass where the f32 bundle's fails, at threshold `thr`.
 fn unsafe_pass(zf: f32, zq: f32, delta_c: f32, m: f32, thr: f32) -> bool {
     zf + delta_c > thr && zq + m <= thr
-}
-
-/// Nearest-rank quantile of sorted `v` (`p` in percent).
-fn rank(v: &[f64], p: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let i = ((v.len() as f64 * p / 100.0).ceil() as usize).clamp(1, v.len()) - 1;
-    v[i]
 }
 
 /// Held-out states: closed-loop episodes of the f32 bundle (main policy behind its shield),
@@ -377,7 +356,7 @@ pub fn calibrated_int8(
     let i8b = Bundle::parse(&int8_unmargined).map_err(|e| anyhow!("int8 bundle: {e}"))?;
 
     // The margin, fitted on the calibration pairs.
-    let mut z = Vec::with_capacity(obs.len() * (4 + INTERIOR));
+    let mut z = Vec::new();
     for (o, a) in calibration_pairs(&f32b, &i8b, &obs, &acts, opts.seed)? {
         let zf = f32b
             .z_beta(&o, &a)
@@ -418,7 +397,10 @@ pub fn calibrated_int8(
                 errs[slot].2 += 1;
             }
         }
-        for a in [pf.clone(), uniform(h, &mut urng)] {
+        for a in [
+            pf.clone(),
+            uniform_action(&h.act_low, &h.act_high, &mut urng),
+        ] {
             let zf = f32b.z_beta(o, &a).map_err(|e| anyhow!("{e}"))?;
             let zq = i8b.z_beta(o, &a).map_err(|e| anyhow!("{e}"))?;
             let e = f64::from(zq) - f64::from(zf);
@@ -445,11 +427,11 @@ pub fn calibrated_int8(
     dz.sort_by(f64::total_cmp);
     let z_error = ZError {
         mean,
-        p01: rank(&dz, 1.0),
-        p05: rank(&dz, 5.0),
-        p50: rank(&dz, 50.0),
-        p95: rank(&dz, 95.0),
-        p99: rank(&dz, 99.0),
+        p01: nearest_rank(&dz, 1.0),
+        p05: nearest_rank(&dz, 5.0),
+        p50: nearest_rank(&dz, 50.0),
+        p95: nearest_rank(&dz, 95.0),
+        p99: nearest_rank(&dz, 99.0),
         max_abs: errs[0].0,
     };
     let networks = ["drc z_beta", "shield_policy a_h", "main_policy a"]
@@ -604,14 +586,6 @@ pub fn check_options(o: &CalibrateOptions) -> Result<()> {
     Ok(())
 }
 
-/// Read `path` as a bundle file.
-///
-/// # Errors
-/// The read error, naming the path.
-pub fn read_bundle(path: &std::path::Path) -> Result<Vec<u8>> {
-    std::fs::read(path).with_context(|| format!("reading {}", path.display()))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -658,9 +632,13 @@ mod tests {
     fn nearest_rank_quantiles() {
         let v: Vec<f64> = (1..=100).map(f64::from).collect();
         assert_eq!(
-            (rank(&v, 1.0), rank(&v, 50.0), rank(&v, 99.0)),
+            (
+                nearest_rank(&v, 1.0),
+                nearest_rank(&v, 50.0),
+                nearest_rank(&v, 99.0)
+            ),
             (1.0, 50.0, 99.0)
         );
-        assert_eq!(rank(&[], 50.0), 0.0);
+        assert_eq!(nearest_rank::<f64>(&[], 50.0), 0.0);
     }
 }

@@ -14,6 +14,7 @@
 
 use std::fmt;
 
+use crate::stats::nearest_rank;
 use bundle_build::{quantize_network, BuildError, F32Weights, LayerError, OwnedBundle, OwnedNet};
 pub use bundle_build::{TensorQuant, HEADROOM, MIN_MULTIPLIER, MIN_SPAN};
 use rand::{Rng, RngCore, SeedableRng};
@@ -182,6 +183,14 @@ impl Quantized {
     }
 }
 
+/// An action uniform in `[low, high]`, one draw per component in order.
+pub fn uniform_action(low: &[f32], high: &[f32], rng: &mut impl Rng) -> Vec<f32> {
+    low.iter()
+        .zip(high)
+        .map(|(&lo, &hi)| lo + (hi - lo) * rng.random::<f32>())
+        .collect()
+}
+
 /// The activation-range sample: `samples` raw observations of `task` (Eval mode, so episodes do
 /// not stop at a violation) and one action per observation, uniform in `[act_low, act_high]`.
 ///
@@ -229,13 +238,7 @@ pub fn observation_sample(
     }
     let acts = obs
         .iter()
-        .map(|_| {
-            act_low
-                .iter()
-                .zip(act_high)
-                .map(|(&lo, &hi)| lo + (hi - lo) * rng.random::<f32>())
-                .collect()
-        })
+        .map(|_| uniform_action(act_low, act_high, &mut rng))
         .collect();
     (obs, acts)
 }
@@ -487,10 +490,16 @@ fn range_clipped<'a>(xs: impl IntoIterator<Item = &'a Vec<f32>>, coverage: f64) 
     if v.is_empty() {
         return (f32::INFINITY, f32::NEG_INFINITY);
     }
-    v.sort_by(f32::total_cmp);
     let n = v.len();
     let tail = (((1.0 - coverage.clamp(0.0, 1.0)) / 2.0) * n as f64).floor() as usize;
     let tail = tail.min((n - 1) / 2);
+    if tail == 0 {
+        // Min to max: no sort needed (the same order as the sort's, `total_cmp`).
+        let lo = v.iter().copied().min_by(f32::total_cmp);
+        let hi = v.iter().copied().max_by(f32::total_cmp);
+        return (lo.unwrap_or(f32::INFINITY), hi.unwrap_or(f32::NEG_INFINITY));
+    }
+    v.sort_by(f32::total_cmp);
     (v[tail], v[n - 1 - tail])
 }
 
@@ -630,12 +639,7 @@ pub fn agreement(
     };
     let mut dzs = Vec::with_capacity(obs.len());
     for o in &obs {
-        let a: Vec<f32> = h
-            .act_low
-            .iter()
-            .zip(h.act_high.iter())
-            .map(|(&lo, &hi)| lo + (hi - lo) * rng.random::<f32>())
-            .collect();
+        let a = uniform_action(&h.act_low, &h.act_high, &mut rng);
         let (zf, zq) = (f32.z_beta(o, &a)?, int8.z_beta(o, &a)?);
         let df = f32.filter(o, &a, shield_core::Mode::Eval)?;
         let dq = int8.filter(o, &a, shield_core::Mode::Eval)?;
@@ -654,10 +658,6 @@ pub fn agreement(
         }
     }
     dzs.sort_by(f32::total_cmp);
-    let rank = |p: usize| {
-        dzs.get((dzs.len() * p).div_ceil(100).saturating_sub(1))
-            .copied()
-    };
-    r.dz_p50_p95 = (rank(50).unwrap_or(0.0), rank(95).unwrap_or(0.0));
+    r.dz_p50_p95 = (nearest_rank(&dzs, 50.0), nearest_rank(&dzs, 95.0));
     Ok(r)
 }

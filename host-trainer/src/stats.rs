@@ -33,6 +33,17 @@ impl MeanCi {
     }
 }
 
+/// Nearest-rank quantile `p` (percent) of the sorted values: element `⌈n·p/100⌉` (1-based, at
+/// least the first); the type's default for no values.
+pub fn nearest_rank<T: Copy + Default>(sorted: &[T], p: f64) -> T {
+    let n = sorted.len();
+    if n == 0 {
+        return T::default();
+    }
+    let i = ((n as f64 * p / 100.0).ceil() as usize).clamp(1, n) - 1;
+    sorted[i]
+}
+
 /// Mean and 95 % Student-t confidence interval of `xs`; `None` when `xs` is empty.
 pub fn mean_ci95(xs: &[f64]) -> Option<MeanCi> {
     mean_ci(xs, 0.95)

@@ -200,20 +200,18 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
 /// Run `export`: `Ok(true)` when written, `Ok(false)` when an int8 export was refused (nothing
 /// written; the caller exits 1).
 pub fn run_export(args: &ExportArgs) -> Result<bool> {
+    if args.precision == "f32" && args.bundle.is_some() {
+        anyhow::bail!("--bundle is for --precision int8 (an f32 export writes the run's networks)");
+    }
     let state = load_state(&args.run)?;
     let cfg = &state.config;
     let env = tasks::make(experiment::task_id(cfg)?, EpisodeMode::Eval);
     let spec = env.spec();
     let f32_bytes = match &args.bundle {
-        Some(p) => crate::calibrate::read_bundle(p)?,
+        Some(p) => std::fs::read(p).with_context(|| format!("reading {}", p.display()))?,
         None => experiment::current_bundle(&state, spec, &source_rev())?,
     };
     if args.precision == "f32" {
-        if args.bundle.is_some() {
-            anyhow::bail!(
-                "--bundle is for --precision int8 (an f32 export writes the run's networks)"
-            );
-        }
         crate::checkpoint::write_atomic(&args.out, &f32_bytes)?;
         println!(
             "{}: f32 bundle, {} bytes, {} env steps",
