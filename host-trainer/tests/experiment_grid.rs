@@ -4,6 +4,7 @@
 //! folders, and the Slurm script has one array task per run, passes `bash -n` and runs the
 //! runner's command lines. One real grid of a single tiny run checks the whole chain.
 
+mod support;
 use host_trainer::grid::{self, GridSpec, Outcome, RunState};
 use host_trainer::metrics::{self, EpisodeRow, Summary, COLUMNS};
 use host_trainer::results;
@@ -403,21 +404,8 @@ fn a_tiny_real_grid_trains_writes_the_tables_and_is_skipped_when_run_again() {
     .iter()
     .map(|s| s.to_string())
     .collect();
-    // tests/support/mod.rs `tiny()`: every stage of the loop inside three short episodes.
-    for kv in [
-        "episodes=3",
-        "steps_per_episode=60",
-        "warmup_steps=40",
-        "model_initial_steps=50",
-        "model_refit_period=60",
-        "model_refit_steps=20",
-        "hidden=16",
-        "model_hidden=16",
-        "batch_size=32",
-        "rollout_starts=8",
-        "eval_episodes=1",
-        "eval_max_steps=40",
-    ] {
+    // `support::tiny()`: every stage of the loop inside three short episodes.
+    for kv in support::TINY {
         args.push("--set".into());
         args.push(kv.into());
     }

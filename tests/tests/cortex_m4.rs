@@ -6,8 +6,9 @@
 //!
 //! Without QEMU or the target the tests print why they were skipped and pass; CI installs both.
 
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+
+use cross_tests::{say, workspace};
 use std::sync::OnceLock;
 
 use firmware_sim::m4::{self, M4Record, Spread};
@@ -16,18 +17,6 @@ use shield_core::golden::GoldenFile;
 use shield_firmware::bench::Job;
 use shield_firmware::image::PayloadKind;
 use tasks::TaskId;
-
-/// Print past the test harness's capture, so skips and figures show in a plain `cargo test`.
-fn say(msg: &str) {
-    let _ = writeln!(std::io::stderr(), "{msg}");
-}
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
 
 /// The ELF to measure and, if the panic-never link failed, its error (built once per test binary).
 fn build() -> &'static Result<(PathBuf, Option<String>), String> {

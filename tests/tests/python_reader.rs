@@ -5,21 +5,8 @@
 //! Without a Python 3 that imports numpy the test prints why it was skipped and passes; CI
 //! installs `python3-numpy`.
 
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use cross_tests::{say, workspace};
 use std::process::Command;
-
-/// Print past the test harness's capture, so the skip and the summary show in a plain `cargo test`.
-fn say(msg: &str) {
-    let _ = writeln!(std::io::stderr(), "{msg}");
-}
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
 
 /// The first interpreter that imports numpy: `$PYTHON` if set, else `python3` on `PATH`, else
 /// `/usr/bin/python3` (Debian's `python3-numpy` installs there, which a `python3` earlier on

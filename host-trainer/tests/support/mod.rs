@@ -1,4 +1,5 @@
-//! Shared by the whole-run tests.
+//! Shared by the whole-run tests (each test binary uses part of it).
+#![allow(dead_code)]
 
 use host_trainer::config::TrainConfig;
 
@@ -6,23 +7,22 @@ use host_trainer::config::TrainConfig;
 /// (warm-up, model fit, rollouts, all update kinds, evaluation) inside three episodes, plus
 /// `extra` settings.
 pub fn tiny(extra: &[&str]) -> TrainConfig {
-    let mut set: Vec<String> = [
-        "episodes=3",
-        "steps_per_episode=60",
-        "warmup_steps=40",
-        "model_initial_steps=50",
-        "model_refit_period=60",
-        "model_refit_steps=20",
-        "hidden=16",
-        "model_hidden=16",
-        "batch_size=32",
-        "rollout_starts=8",
-        "eval_episodes=1",
-        "eval_max_steps=40",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    set.extend(extra.iter().map(|s| s.to_string()));
+    let set: Vec<String> = TINY.iter().chain(extra).map(|s| s.to_string()).collect();
     TrainConfig::resolve("quick", "cartpole-move", &set).unwrap()
 }
+
+/// The `--set` values of [`tiny`].
+pub const TINY: [&str; 12] = [
+    "episodes=3",
+    "steps_per_episode=60",
+    "warmup_steps=40",
+    "model_initial_steps=50",
+    "model_refit_period=60",
+    "model_refit_steps=20",
+    "hidden=16",
+    "model_hidden=16",
+    "batch_size=32",
+    "rollout_starts=8",
+    "eval_episodes=1",
+    "eval_max_steps=40",
+];
