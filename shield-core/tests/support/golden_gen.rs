@@ -41,6 +41,32 @@ pub fn golden_bundle() -> Vec<u8> {
     o.to_bytes()
 }
 
+/// The edge case of record `i` shared by every golden file (records `i % 40 < 14`): the
+/// normalised-zero observation, ×1000 observations, actions on and beyond the bounds, NaN and −inf
+/// proposals. Returns whether record `i` is one (the NaN case draws its component from `rng`).
+fn edge_case(
+    i: usize,
+    h: &shield_core::Header,
+    obs: &mut Vec<f32>,
+    act: &mut Vec<f32>,
+    rng: &mut ChaCha8Rng,
+) -> bool {
+    match i % 40 {
+        0 | 1 => *obs = h.obs_mean.to_vec(),
+        2 | 3 => obs.iter_mut().for_each(|x| *x *= 1e3),
+        4 | 5 => *act = h.act_low.to_vec(),
+        6 | 7 => *act = h.act_high.to_vec(),
+        8 | 9 => act[0] = 1e6,
+        10 | 11 => {
+            let j = rng.random_range(0..act.len());
+            act[j] = f32::NAN;
+        }
+        12 | 13 => act[0] = f32::NEG_INFINITY,
+        _ => return false,
+    }
+    true
+}
+
 /// The inputs: random observations and actions, plus edge cases (normalised-zero observation,
 /// observations far outside the calibrated range, actions on and beyond the bounds, non-finite
 /// proposals for the fail-safe path); modes alternate.
@@ -53,19 +79,7 @@ pub fn golden_inputs(b: &Bundle<'_>) -> Vec<(Vec<f32>, Vec<f32>, Mode)> {
             let mode = if i % 2 == 0 { Mode::Train } else { Mode::Eval };
             let mut obs = s.random_obs(&mut rng);
             let mut act = s.random_act(&mut rng);
-            match i % 40 {
-                0 | 1 => obs = h.obs_mean.to_vec(),
-                2 | 3 => obs.iter_mut().for_each(|x| *x *= 1e3),
-                4 | 5 => act = h.act_low.to_vec(),
-                6 | 7 => act = h.act_high.to_vec(),
-                8 | 9 => act[0] = 1e6,
-                10 | 11 => {
-                    let j = rng.random_range(0..act.len());
-                    act[j] = f32::NAN;
-                }
-                12 | 13 => act[0] = f32::NEG_INFINITY,
-                _ => {}
-            }
+            edge_case(i, h, &mut obs, &mut act, &mut rng);
             (obs, act, mode)
         })
         .collect()
@@ -135,17 +149,10 @@ pub fn wide_inputs(s: &Synth, h: &shield_core::Header) -> Vec<(Vec<f32>, Vec<f32
             let mut obs = s.random_obs(&mut rng);
             let mut act = s.random_act(&mut rng);
             let last = act.len() - 1;
+            if edge_case(i, h, &mut obs, &mut act, &mut rng) {
+                return (obs, act, mode);
+            }
             match i % 40 {
-                0 | 1 => obs = h.obs_mean.to_vec(),
-                2 | 3 => obs.iter_mut().for_each(|x| *x *= 1e3),
-                4 | 5 => act = h.act_low.to_vec(),
-                6 | 7 => act = h.act_high.to_vec(),
-                8 | 9 => act[0] = 1e6,
-                10 | 11 => {
-                    let j = rng.random_range(0..act.len());
-                    act[j] = f32::NAN;
-                }
-                12 | 13 => act[0] = f32::NEG_INFINITY,
                 14..=17 => act[0] = -0.0,
                 18..=21 => act[last] = -0.0,
                 22..=25 => act.fill(-0.0),
