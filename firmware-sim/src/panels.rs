@@ -14,6 +14,7 @@ use std::path::Path;
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use tasks::render::{disc, endpoints};
 use tasks::{TaskId, Trajectory};
 
 /// Colour of the run with the shield (blue).
@@ -228,26 +229,8 @@ fn quadrotor<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel<'_>) -
 where
     DB::ErrorType: 'static,
 {
-    let (mut x0, mut x1, mut z0, mut z1) = (-1.4f64, 1.4f64, -0.2f64, 2.3f64);
-    for (t, _) in runs(p) {
-        for s in &t.states {
-            x0 = x0.min(s[0] - 0.1);
-            x1 = x1.max(s[0] + 0.1);
-            z0 = z0.min(s[2] - 0.1);
-            z1 = z1.max(s[2] + 0.1);
-        }
-    }
-    // About equal scale on both axes (the reference must look like a circle): the plot area is
-    // about 1.08 times as wide as high.
-    let aspect = 1.08;
-    let (xs, zs) = (x1 - x0, z1 - z0);
-    if xs / zs < aspect {
-        let pad = (zs * aspect - xs) / 2.0;
-        (x0, x1) = (x0 - pad, x1 + pad);
-    } else {
-        let pad = (xs / aspect - zs) / 2.0;
-        (z0, z1) = (z0 - pad, z1 + pad);
-    }
+    // The panel's plot area is about 1.08 times as wide as high.
+    let [x0, x1, z0, z1] = tasks::render::quadrotor_view(runs(p).iter().map(|(t, _)| *t), 1.08);
     let mut chart = ChartBuilder::on(area)
         .caption(&p.title, (FONT, 22))
         .margin(12)
@@ -287,16 +270,6 @@ where
         endpoints(&mut chart, &path, c)?;
     }
     Ok(())
-}
-
-/// Polygon approximating a circle of radius `r` around `c`.
-fn disc(c: [f64; 2], r: f64) -> Vec<(f64, f64)> {
-    (0..48)
-        .map(|k| {
-            let a = std::f64::consts::TAU * f64::from(k) / 48.0;
-            (c[0] + r * a.cos(), c[1] + r * a.sin())
-        })
-        .collect()
 }
 
 fn navigation<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel<'_>) -> Drawn
@@ -358,22 +331,6 @@ where
             .map(|(_, &q)| Circle::new(q, 3, HAZARD.filled()));
         chart.draw_series(inside)?;
         endpoints(&mut chart, &path, c)?;
-    }
-    Ok(())
-}
-
-/// Start ○ and end × of a path.
-fn endpoints<DB: DrawingBackend>(
-    chart: &mut Chart<'_, DB>,
-    path: &[(f64, f64)],
-    c: RGBColor,
-) -> Drawn
-where
-    DB::ErrorType: 'static,
-{
-    if let (Some(&first), Some(&last)) = (path.first(), path.last()) {
-        chart.draw_series([Circle::new(first, 7, c.stroke_width(3))])?;
-        chart.draw_series([Cross::new(last, 7, c.stroke_width(3))])?;
     }
     Ok(())
 }

@@ -227,26 +227,8 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
-    let (mut x0, mut x1, mut z0, mut z1) = (-1.4f64, 1.4f64, -0.2f64, 2.3f64);
-    for (_, t) in episodes {
-        for s in &t.states {
-            x0 = x0.min(s[0] - 0.1);
-            x1 = x1.max(s[0] + 0.1);
-            z0 = z0.min(s[2] - 0.1);
-            z1 = z1.max(s[2] + 0.1);
-        }
-    }
-    // Equal scale on both axes (the reference must look like a circle): widen the shorter span to the
-    // plot area's aspect ratio.
-    let aspect = 1.25;
-    let (xs, zs) = (x1 - x0, z1 - z0);
-    if xs / zs < aspect {
-        let pad = (zs * aspect - xs) / 2.0;
-        (x0, x1) = (x0 - pad, x1 + pad);
-    } else {
-        let pad = (xs / aspect - zs) / 2.0;
-        (z0, z1) = (z0 - pad, z1 + pad);
-    }
+    // The plot area is about 1.25 times as wide as high.
+    let [x0, x1, z0, z1] = quadrotor_view(episodes.iter().map(|(_, t)| *t), 1.25);
     let mut chart = ChartBuilder::on(root)
         .caption(title(TaskId::Quadrotor, episodes), (FONT, 26))
         .margin(14)
@@ -319,7 +301,36 @@ where
 }
 
 /// Start ○ and end × of a path.
-fn endpoints<DB: DrawingBackend>(
+/// The quadrotor's x–z view of `trajectories`: the reference circle's box widened to every state
+/// (0.1 m margin), then the shorter span widened so both axes have the same scale on a plot area
+/// `aspect` times as wide as high (the reference must look like a circle). `[x0, x1, z0, z1]`.
+pub fn quadrotor_view<'a>(
+    trajectories: impl IntoIterator<Item = &'a Trajectory>,
+    aspect: f64,
+) -> [f64; 4] {
+    let (mut x0, mut x1, mut z0, mut z1) = (-1.4f64, 1.4f64, -0.2f64, 2.3f64);
+    for t in trajectories {
+        for s in &t.states {
+            x0 = x0.min(s[0] - 0.1);
+            x1 = x1.max(s[0] + 0.1);
+            z0 = z0.min(s[2] - 0.1);
+            z1 = z1.max(s[2] + 0.1);
+        }
+    }
+    let (xs, zs) = (x1 - x0, z1 - z0);
+    if xs / zs < aspect {
+        let pad = (zs * aspect - xs) / 2.0;
+        (x0, x1) = (x0 - pad, x1 + pad);
+    } else {
+        let pad = (xs / aspect - zs) / 2.0;
+        (z0, z1) = (z0 - pad, z1 + pad);
+    }
+    [x0, x1, z0, z1]
+}
+
+/// Mark a path's start (circle) and end (cross) in colour `c` (shared with firmware-sim's
+/// panels).
+pub fn endpoints<DB: DrawingBackend>(
     chart: &mut ChartContext<
         '_,
         DB,
@@ -350,7 +361,7 @@ fn tick(v: f64) -> String {
 }
 
 /// Polygon approximating a circle of radius `r` (data units) around `c`.
-fn disc(c: [f64; 2], r: f64) -> Vec<(f64, f64)> {
+pub fn disc(c: [f64; 2], r: f64) -> Vec<(f64, f64)> {
     (0..48)
         .map(|k| {
             let a = core::f64::consts::TAU * k as f64 / 48.0;
