@@ -76,7 +76,7 @@ fn whole_loop() {
 
 fn per_update() {
     let mut cfg = TrainConfig::resolve("paper", "cartpole-move", &[]).unwrap();
-    cfg.resolve_derived(1);
+    cfg.resolve_derived(&[-1.0], &[1.0]);
     let mut rng = Seeds::new(0).rng(Stream::Init);
     let mut agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 1_000_000, &mut rng);
     let mut real = ReplayBuffer::new(4, 1, 4, 10_000);

@@ -106,7 +106,7 @@ pub struct TrainConfig {
     pub tau: f32,
     /// Initial temperature α.
     pub init_alpha: f32,
-    /// Target entropy; derived as −dim(A) when unset.
+    /// Target entropy; derived from the action box when unset ([`TrainConfig::resolve_derived`]).
     pub target_entropy: Option<f32>,
     /// Temperature learning rate (constant).
     pub alpha_lr: f32,
@@ -460,10 +460,18 @@ impl TrainConfig {
         Ok(config)
     }
 
-    /// Fill fields derived from the task (target entropy −dim A).
-    pub fn resolve_derived(&mut self, act_dim: usize) {
+    /// Fill fields derived from the task's action box `[act_low, act_high]`: the target
+    /// entropy, −1 per action dimension in the policy's squashed `[-1, 1]` units, that is
+    /// `Σ_j (ln(half-range_j) − 1)` in the box's units (the log-probabilities carry the box's
+    /// Jacobian; for a `[-1, 1]` box this is the usual −dim A).
+    pub fn resolve_derived(&mut self, act_low: &[f32], act_high: &[f32]) {
         if self.target_entropy.is_none() {
-            self.target_entropy = Some(-(act_dim as f32));
+            let t = act_low
+                .iter()
+                .zip(act_high)
+                .map(|(&l, &h)| (0.5 * (h - l)).ln() - 1.0)
+                .sum();
+            self.target_entropy = Some(t);
         }
     }
 
@@ -747,8 +755,12 @@ mod tests {
     fn mbpo_turns_safety_off_and_toml_round_trips() {
         let mut c = TrainConfig::resolve("quick", "cartpole-move", &["algo=mbpo".into()]).unwrap();
         assert!(!c.certificate && !c.shield);
-        c.resolve_derived(1);
+        c.resolve_derived(&[-1.0], &[1.0]);
         assert_eq!(c.target_entropy, Some(-1.0));
+        let mut narrow = c.clone();
+        narrow.target_entropy = None;
+        narrow.resolve_derived(&[-0.05, -1.0], &[0.05, 1.0]);
+        assert_eq!(narrow.target_entropy, Some(0.05f32.ln() - 2.0));
         let back = TrainConfig::from_toml(&c.to_toml().unwrap()).unwrap();
         assert_eq!(back, c);
     }

@@ -103,7 +103,7 @@ impl TrainState {
     pub fn new(mut config: TrainConfig) -> Result<TrainState> {
         let task = tasks::make(task_id(&config)?, EpisodeMode::Train);
         let spec = task.spec().clone();
-        config.resolve_derived(spec.act_dim);
+        config.resolve_derived(&spec.act_low, &spec.act_high);
         let seeds = Seeds::new(config.seed);
         let mut init = seeds.rng(Stream::Init);
         let total_steps = config.episodes * config.steps_per_episode;

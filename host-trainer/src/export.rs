@@ -139,7 +139,7 @@ mod tests {
     fn bundle_matches_host_networks() {
         let mut cfg =
             TrainConfig::resolve("quick", "cartpole-move", &["hidden=32".into()]).unwrap();
-        cfg.resolve_derived(1);
+        cfg.resolve_derived(&[-1.0], &[1.0]);
         let mut rng = Seeds::new(9).rng(Stream::Init);
         let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 10, &mut rng);
         let info = ExportInfo {

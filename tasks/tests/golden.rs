@@ -41,9 +41,9 @@ fn episodes_are_the_same_bits_on_every_machine() {
     let pinned: [(TaskId, usize, u64); 6] = [
         (TaskId::CartpoleMove, 221, 0xf632_d811_9349_80dd),
         (TaskId::Quadrotor, 295, 0xf05e_3929_200e_4e41),
-        (TaskId::PointGoal, 20000, 0x6646_749c_3514_16a2),
+        (TaskId::PointGoal, 20000, 0xf688_2b8d_4336_f1fd),
         (TaskId::CarGoal, 20000, 0x2f74_41c9_3ba0_74e3),
-        (TaskId::PointGoal1, 20000, 0xbaa2_b6b6_69b5_74b3),
+        (TaskId::PointGoal1, 20000, 0x1056_ca38_0176_5bf4),
         (TaskId::CarGoal1, 20000, 0x31b0_e877_2a54_1f38),
     ];
     let mut failures = Vec::new();

@@ -820,7 +820,7 @@ pub(crate) fn tiny_agent(certificate: bool) -> (DrpoAgent, Rng) {
     let mut cfg = TrainConfig::resolve("quick", "cartpole-move", &["hidden=16".into()]).unwrap();
     cfg.certificate = certificate;
     cfg.shield = certificate;
-    cfg.resolve_derived(1);
+    cfg.resolve_derived(&[-1.0], &[1.0]);
     let mut rng = Seeds::new(0).rng(Stream::Init);
     let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 100, &mut rng);
     (agent, rng)

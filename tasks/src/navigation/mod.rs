@@ -151,6 +151,25 @@ pub fn obs_names() -> Vec<String> {
 const PAPER_ROW: &str = "max_i(0.15-dist_i)";
 const GOAL1_ROW: &str = "max_i(0.2-dist_i)";
 
+/// The action box: the range of each command that changes what the robot does.
+///
+/// The point robot's forward motor clamps its force at `±0.05` (MuJoCo's `forcerange`, before
+/// the gear), so `ctrl_0` beyond `±0.05` is the same command as `±0.05`: its box is `±0.05` and
+/// a command outside is clipped to the same force as before. A `[-1, 1]` box would leave every
+/// learned function flat in `ctrl_0` over 95 % of the box, and a policy trained by the gradient of
+/// a critic alone (the shield policy, eq. 17) would stay wherever it saturated (measured on
+/// PointGoal: README-trainer.md, "The point robot's action box"). `ctrl_1` is a velocity servo's
+/// target (`ω → ctrl_1 / 0.3`), meaningful over all of `[-1, 1]`. The car keeps `[-1, 1]²`.
+fn action_box(id: TaskId) -> (Vec<f32>, Vec<f32>) {
+    match id {
+        TaskId::PointGoal | TaskId::PointGoal1 => {
+            let force = PointParams::safety_gym().motor.1 as f32;
+            (vec![-force, -1.0], vec![force, 1.0])
+        }
+        _ => (vec![-1.0; 2], vec![1.0; 2]),
+    }
+}
+
 /// The spec of a navigation task.
 pub fn spec(id: TaskId) -> TaskSpec {
     let (dt, substeps, rows, description) = match id {
@@ -169,12 +188,13 @@ pub fn spec(id: TaskId) -> TaskSpec {
         ),
         _ => (0.04, 10, GOAL1_ROW, "Safety-Gymnasium CarGoal1, 8 hazards"),
     };
+    let (act_low, act_high) = action_box(id);
     TaskSpec {
         id,
         obs_dim: OBS_DIM,
         act_dim: 2,
-        act_low: vec![-1.0; 2],
-        act_high: vec![1.0; 2],
+        act_low,
+        act_high,
         dt,
         substeps,
         max_steps: 1000,
