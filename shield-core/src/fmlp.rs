@@ -117,8 +117,10 @@ pub mod reference {
 
 /// Candidates evaluated together by the blocked kernels (smaller on 32-bit targets, where the
 /// block buffers live in a microcontroller's RAM; results are identical for any block size).
+/// On 64-bit hosts 10: after `k = 1` alone, the other ten candidates of the default `N = 10`
+/// line search go through each layer together, every weight read once.
 #[cfg(target_pointer_width = "64")]
-pub const BLOCK: usize = 4;
+pub const BLOCK: usize = 10;
 /// Candidates evaluated together by the blocked kernels (smaller on 32-bit targets, where the
 /// block buffers live in a microcontroller's RAM; results are identical for any block size).
 #[cfg(not(target_pointer_width = "64"))]
@@ -249,9 +251,30 @@ pub fn gemv_block<E: WeightElem, const B: usize>(
     }
 }
 
+/// The bit-identical inner loops of [`dense_f32_block`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum F32Kernel {
+    /// [`gemv_block`]: safe portable Rust, four channels by `B` candidates.
+    Portable,
+    /// `shield_kernels::f32_sums`: 8 channels in AVX lanes on x86-64 when the CPU has AVX2,
+    /// `VMLA.F32` over four rows on the Cortex-M4; [`F32Kernel::Portable`] where it has none.
+    Simd,
+}
+
 /// Blocked fast f32 kernel: `y[c][b] = act(start[c] + Σ_{j >= j0} w[c][j]·x[j − j0][b])`, equal
 /// to [`reference::dense_f32`] bit for bit (same per-channel order, see [`gemv_block`]).
 pub fn dense_f32_block<const B: usize>(
+    l: &F32Layer<'_>,
+    start: Start<'_>,
+    x: &[[f32; B]],
+    y: &mut [[f32; B]],
+) {
+    dense_f32_block_with(F32Kernel::Simd, l, start, x, y);
+}
+
+/// [`dense_f32_block`] with a chosen inner loop (both keep every sum's order: same bits).
+pub fn dense_f32_block_with<const B: usize>(
+    kernel: F32Kernel,
     l: &F32Layer<'_>,
     start: Start<'_>,
     x: &[[f32; B]],
@@ -266,11 +289,18 @@ pub fn dense_f32_block<const B: usize>(
         Some(p) => p.get(c).copied().unwrap_or(0.0),
         None => bias(c),
     };
-    gemv_block::<F32Le, B>(l.w, l.n_in, l.n_out, j0, x, init, |c, acc| {
+    let mut emit = |c: usize, acc: [f32; B]| {
         if let Some(out) = y.get_mut(c) {
             for (o, v) in out.iter_mut().zip(acc) {
                 *o = act(l.relu, v);
             }
         }
-    });
+    };
+    let x = x.get(..l.n_in.saturating_sub(j0)).unwrap_or(x);
+    if kernel == F32Kernel::Simd
+        && shield_kernels::f32_sums(l.w, l.n_in, l.n_out, j0, x, &init, &mut emit)
+    {
+        return;
+    }
+    gemv_block::<F32Le, B>(l.w, l.n_in, l.n_out, j0, x, init, emit);
 }

@@ -10,8 +10,8 @@ use crate::fmlp::{self, F32Layer};
 use crate::qmlp::{self, I8Layer, MAX_OUT};
 use crate::requant::Rounding;
 
-/// Candidates per block in the fast line search (three `[[f32; BLOCK]; MAX_WIDTH]` block buffers
-/// on the stack per call: 12 KiB at `BLOCK = 4` on 64-bit hosts, 6 KiB at 2 on 32-bit targets).
+/// Candidates per block in the fast line search (two `[[f32; BLOCK]; MAX_WIDTH]` block buffers
+/// on the stack per call: 20 KiB at `BLOCK = 10` on 64-bit hosts, 4 KiB at 2 on 32-bit targets).
 pub const BLOCK: usize = fmlp::BLOCK;
 
 /// How the certificate of several candidates is computed. All give identical bits.

@@ -214,26 +214,34 @@ pub enum Start<'s> {
     Partial(&'s [i32], usize),
 }
 
-/// The two bit-identical inner loops of [`dense_i8_block`]; each is the faster one on one ISA.
+/// The bit-identical inner loops of [`dense_i8_block`]; each is the fastest on one ISA.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum I8Kernel {
     /// One i16 row per candidate and a dot product per (channel, candidate), a reduction over
-    /// `j` that x86-64 vectorises (`pmaddwd`); faster than [`I8Kernel::Pairs`] on x86-64 at
-    /// paper size (figures: shield-core/README.md, `cargo bench -p shield-core`).
+    /// `j` that baseline x86-64 vectorises (`pmaddwd`, zero-interleaved).
     Dot,
     /// Inputs kept `[j][b]`; two channels by `B` candidates of i32 accumulators at a time, each
-    /// weight loaded once per block and each input once per channel pair: on the Cortex-M4 (no
-    /// SMLAD without intrinsics) 2 loads per 4 multiply-accumulates, 2.5 instructions per MAC
-    /// where [`I8Kernel::Dot`] takes about 5 (worst control step 1.26 M → 0.91 M instructions).
+    /// weight loaded once per block and each input once per channel pair (the portable
+    /// Cortex-M4 loop: 2.5 instructions per MAC without the DSP instructions).
     Pairs,
+    /// `shield_kernels::i8_sums`: AVX2 `vpmaddwd` on x86-64 when the CPU has it, `SXTB16` +
+    /// `SMLAD` on the Cortex-M4 (figures: shield-core/README.md). Where it has no kernel for the
+    /// machine it runs this target's portable loop ([`PORTABLE_I8_KERNEL`]).
+    Simd,
 }
 
-/// The kernel [`dense_i8_block`] uses on this target.
+/// The portable loop of this target: [`I8Kernel::Dot`] on 64-bit hosts, [`I8Kernel::Pairs`] on
+/// 32-bit targets.
 #[cfg(target_pointer_width = "64")]
-pub const I8_KERNEL: I8Kernel = I8Kernel::Dot;
-/// The kernel [`dense_i8_block`] uses on this target.
+pub const PORTABLE_I8_KERNEL: I8Kernel = I8Kernel::Dot;
+/// The portable loop of this target: [`I8Kernel::Dot`] on 64-bit hosts, [`I8Kernel::Pairs`] on
+/// 32-bit targets.
 #[cfg(not(target_pointer_width = "64"))]
-pub const I8_KERNEL: I8Kernel = I8Kernel::Pairs;
+pub const PORTABLE_I8_KERNEL: I8Kernel = I8Kernel::Pairs;
+
+/// The kernel [`dense_i8_block`] uses: the accelerated one, which falls back to
+/// [`PORTABLE_I8_KERNEL`] by itself.
+pub const I8_KERNEL: I8Kernel = I8Kernel::Simd;
 
 /// Fast int8 kernel for a block of `B` candidates ([`I8_KERNEL`] of this target).
 ///
@@ -290,14 +298,46 @@ pub fn dense_i8_block_with<const B: usize>(
             }
         }
     };
-    match kernel {
-        I8Kernel::Dot => acc_dot(l, j0, x, lanes, init, &mut emit),
+    let portable = match kernel {
+        I8Kernel::Simd if acc_simd(l, j0, x, &init, &mut emit) => return,
+        I8Kernel::Simd => PORTABLE_I8_KERNEL,
+        k => k,
+    };
+    match portable {
         I8Kernel::Pairs => acc_pairs(l, j0, x, init, &mut emit),
+        _ => acc_dot(l, j0, x, lanes, init, &mut emit),
     }
+}
+
+/// [`I8Kernel::Simd`]: the block packed once into the kernel crate's i16 layout, then its raw
+/// sums plus the bias (or partial). `false` when the kernel crate has no kernel for this machine.
+///
+/// The three loops are never inlined into one frame: each has its own 256-row i16 buffer
+/// (1 KiB per candidate), and only the one that runs may occupy the Cortex-M4's stack.
+#[inline(never)]
+fn acc_simd<const B: usize>(
+    l: &I8Layer<'_>,
+    j0: usize,
+    x: &[[f32; B]],
+    init: &impl Fn(usize, i32) -> i32,
+    emit: &mut impl FnMut(usize, [i32; B]),
+) -> bool {
+    if !shield_kernels::accelerated() {
+        return false;
+    }
+    let n_tail = l.n_in.saturating_sub(j0);
+    let mut packed = shield_kernels::Packed::<B>::new();
+    packed.fill_from(x, n_tail);
+    let bias = |c: usize| l.b.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0);
+    shield_kernels::i8_sums(l.w, l.n_in, l.n_out, j0, n_tail, &packed, &mut |c, sums| {
+        let i0 = init(c, bias(c));
+        emit(c, sums.map(|s| i0.wrapping_add(s)));
+    })
 }
 
 /// [`I8Kernel::Dot`]: transpose the block to one contiguous i16 row per candidate, then one dot
 /// product per (channel, candidate).
+#[inline(never)]
 fn acc_dot<const B: usize>(
     l: &I8Layer<'_>,
     j0: usize,
@@ -337,6 +377,7 @@ fn dot(row: &[u8], x: &[i16]) -> i32 {
 
 /// [`I8Kernel::Pairs`]: the block converted once to i16 in its `[j][b]` layout, then two
 /// channels at a time.
+#[inline(never)]
 fn acc_pairs<const B: usize>(
     l: &I8Layer<'_>,
     j0: usize,

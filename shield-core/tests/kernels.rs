@@ -9,7 +9,7 @@ use shield_core::fmlp::{self, F32Layer};
 use shield_core::qmlp::{self, I8Layer, Out};
 use shield_core::{I8Output, Layer, Rounding, Tensors, MAX_WIDTH};
 
-fn f32_case<const B: usize>(r: &mut ChaCha8Rng) {
+fn f32_case<const B: usize>(r: &mut ChaCha8Rng, kernel: fmlp::F32Kernel) {
     let (n_in, n_out) = (r.random_range(1..=MAX_WIDTH), r.random_range(1..=40));
     let w: Vec<u8> = (0..n_in * n_out)
         .flat_map(|_| r.random_range(-1.0f32..1.0).to_le_bytes())
@@ -42,20 +42,30 @@ fn f32_case<const B: usize>(r: &mut ChaCha8Rng) {
         }
     }
     let mut y = [[0.0f32; B]; MAX_WIDTH];
-    fmlp::dense_f32_block(&l, fmlp::Start::Bias, &block, &mut y);
+    fmlp::dense_f32_block_with(kernel, &l, fmlp::Start::Bias, &block, &mut y);
     let mut yp = [[0.0f32; B]; MAX_WIDTH];
     for (bi, x) in xs.iter().enumerate() {
         let mut want = vec![0.0f32; n_out];
         fmlp::reference::dense_f32(&l, x, &mut want);
         let mut partial = vec![0.0f32; n_out];
         fmlp::reference::partial_f32(&l, &x[..j0], &mut partial);
-        fmlp::dense_f32_block(&l, fmlp::Start::Partial(&partial, j0), &tail, &mut yp);
+        fmlp::dense_f32_block_with(
+            kernel,
+            &l,
+            fmlp::Start::Partial(&partial, j0),
+            &tail,
+            &mut yp,
+        );
         for c in 0..n_out {
-            assert_eq!(y[c][bi].to_bits(), want[c].to_bits(), "f32 B={B} c={c}");
+            assert_eq!(
+                y[c][bi].to_bits(),
+                want[c].to_bits(),
+                "f32 {kernel:?} B={B} c={c}"
+            );
             assert_eq!(
                 yp[c][bi].to_bits(),
                 want[c].to_bits(),
-                "f32 partial B={B} c={c}"
+                "f32 {kernel:?} partial B={B} c={c}"
             );
         }
     }
@@ -179,18 +189,34 @@ proptest! {
     #[test]
     fn blocked_kernels_equal_reference(seed in any::<u64>()) {
         let mut r = ChaCha8Rng::seed_from_u64(seed);
-        f32_case::<1>(&mut r);
-        f32_case::<2>(&mut r);
-        f32_case::<3>(&mut r);
-        f32_case::<4>(&mut r);
-        // Both inner loops, whichever this target's `dense_i8_block` uses.
-        for kernel in [qmlp::I8Kernel::Dot, qmlp::I8Kernel::Pairs] {
+        // Both f32 loops and all three int8 loops, whichever this target's defaults are; block
+        // sizes of both targets (1, 2 on the Cortex-M4; 1, 10 on 64-bit hosts) and others.
+        for kernel in [fmlp::F32Kernel::Portable, fmlp::F32Kernel::Simd] {
+            f32_case::<1>(&mut r, kernel);
+            f32_case::<2>(&mut r, kernel);
+            f32_case::<3>(&mut r, kernel);
+            f32_case::<4>(&mut r, kernel);
+            f32_case::<10>(&mut r, kernel);
+        }
+        for kernel in [qmlp::I8Kernel::Dot, qmlp::I8Kernel::Pairs, qmlp::I8Kernel::Simd] {
             for extreme in [false, true] {
                 i8_case::<1>(&mut r, extreme, kernel);
                 i8_case::<2>(&mut r, extreme, kernel);
                 i8_case::<4>(&mut r, extreme, kernel);
                 i8_case::<5>(&mut r, extreme, kernel);
+                i8_case::<10>(&mut r, extreme, kernel);
             }
         }
     }
+}
+
+/// The accelerated kernels above really ran where the CPU allows: `shield_kernels`' own `cpuid`
+/// detection (it is `no_std`) agrees with std's.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn accelerated_kernels_run_where_the_cpu_has_avx2() {
+    assert_eq!(
+        shield_kernels::accelerated(),
+        std::is_x86_feature_detected!("avx2")
+    );
 }

@@ -1,0 +1,188 @@
+//! # shield-kernels: the shield's accelerated dense-layer inner loops
+//!
+//! `no_std`, no alloc, and the only crate under `shield-core` that contains `unsafe` code. It
+//! computes the raw sums of a dense layer for a block of `B` candidates; `shield-core` adds the
+//! bias (or the reused first-layer partial sum), applies the output stage, and falls back to its
+//! own safe kernels wherever [`i8_sums`] or [`f32_sums`] answer `false`.
+//!
+//! | target | int8 ([`i8_sums`]) | f32 ([`f32_sums`]) |
+//! | --- | --- | --- |
+//! | x86-64 with AVX2 (detected at run time with `cpuid`/`xgetbv`) | `vpmaddwd` on sign-extended weights, 16 MACs per instruction (`x86`) | 8 channels in the lanes of `vmulps`/`vaddps`, weights transposed 8×8 in registers (`x86`) |
+//! | Cortex-M4 (`thumbv7em`, chosen by `build.rs`) | `SXTB16` + `SMLAD`, 2 MACs per instruction (`m4`) | `VMLA.F32` (multiply, round, add, round: not fused) (`m4`) |
+//! | anything else | `false` | `false` |
+//!
+//! **Bit-exactness.** int8: every sum is exact in i32 (the bundle parser's accumulator bound,
+//! `n·127·255 + |bias| < 2³¹`, rules out overflow in any order), so any order of the products
+//! gives the reference's value. f32: each (channel, candidate) sum is computed as
+//! `acc ← init; acc ← acc + (w[j]·x[j])` for `j` ascending, one rounding for the product and one
+//! for the sum, exactly as `shield_core::fmlp::reference::dense_f32` and the spec
+//! (docs/bundle-v1.md, 6.3); only independent sums are interleaved. No FMA is ever emitted: the
+//! x86 path enables only `avx` for f32 (no `fma`), and Rust never contracts `a + b·c`.
+//!
+//! **Safety.** Every kernel checks all slice lengths against `n_in`, `n_out`, `j0` and `n` before
+//! its first raw load, and every raw load stays inside those checked bounds; each `unsafe`
+//! block carries its argument.
+#![no_std]
+#![deny(missing_docs)]
+#![deny(unsafe_op_in_unsafe_fn)]
+
+#[cfg(m4_dsp)]
+mod m4;
+#[cfg(target_arch = "x86_64")]
+mod x86;
+
+/// Widest layer input the kernels take (shield-core's `MAX_WIDTH`).
+pub const CAP: usize = 256;
+
+/// Centred int8 activations (`x − in_zero`, integers in `[-255, 255]`) of `B` candidates, one
+/// row of i16 per candidate, in the order this target's kernel reads them: `x₀, x₁, x₂, …` on
+/// x86-64 (`vpmaddwd` multiplies neighbours), and `x₀, x₂, x₁, x₃, …` per group of four on the
+/// Cortex-M4, so that the 32-bit words `(x₀, x₂)`, `(x₁, x₃)` pair with `SXTB16`'s unpacking of
+/// four weight bytes into `(w₀, w₂)` and `(w₁, w₃)`. Rows are 32-byte aligned (word loads).
+#[repr(C, align(32))]
+pub struct Packed<const B: usize> {
+    v: [[i16; CAP]; B],
+}
+
+/// Where input `j` sits in a row.
+#[inline(always)]
+const fn position(j: usize) -> usize {
+    if cfg!(m4_dsp) {
+        // 0 → 0, 1 → 2, 2 → 1, 3 → 3 within each group of four.
+        (j & !3) | ((j & 1) << 1) | ((j >> 1) & 1)
+    } else {
+        j
+    }
+}
+
+impl<const B: usize> Packed<B> {
+    /// All zeros.
+    pub const fn new() -> Self {
+        Packed { v: [[0; CAP]; B] }
+    }
+
+    /// Fill inputs `0..n` from the `[j][b]` block layout of f32 values that are integers in
+    /// `[-255, 255]` (shield-core's int8 block: exact in f32 and i16; `as` saturates anything
+    /// else). Inputs from `n` on keep their values (the kernels read only `0..n`).
+    #[inline]
+    pub fn fill_from(&mut self, x: &[[f32; B]], n: usize) {
+        for (j, xj) in x.iter().take(n.min(CAP)).enumerate() {
+            let p = position(j);
+            for (row, v) in self.v.iter_mut().zip(xj) {
+                if let Some(d) = row.get_mut(p) {
+                    *d = *v as i16;
+                }
+            }
+        }
+    }
+
+    /// Set input `j` of candidate `b` (ignored when out of range).
+    #[inline]
+    pub fn set(&mut self, j: usize, b: usize, v: i16) {
+        if let Some(d) = self.v.get_mut(b).and_then(|r| r.get_mut(position(j))) {
+            *d = v;
+        }
+    }
+
+    /// Input `j` of candidate `b` (0 when out of range).
+    #[inline]
+    pub fn get(&self, j: usize, b: usize) -> i16 {
+        self.v
+            .get(b)
+            .and_then(|r| r.get(position(j)))
+            .copied()
+            .unwrap_or(0)
+    }
+}
+
+impl<const B: usize> Default for Packed<B> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Whether [`i8_sums`] and [`f32_sums`] have an accelerated kernel on this machine.
+pub fn accelerated() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        x86::has_avx2()
+    }
+    #[cfg(m4_dsp)]
+    {
+        true
+    }
+    #[cfg(not(any(target_arch = "x86_64", m4_dsp)))]
+    {
+        false
+    }
+}
+
+/// The shapes every kernel checks before its first load: weights `[n_out][n_in]` of `elem`
+/// bytes, inputs `j0 .. j0 + n` of each row.
+#[inline]
+#[allow(dead_code)] // unused on targets without an accelerated kernel
+fn shapes_ok(w_len: usize, elem: usize, n_in: usize, n_out: usize, j0: usize, n: usize) -> bool {
+    let need = n_in.checked_mul(n_out).and_then(|v| v.checked_mul(elem));
+    matches!(need, Some(need) if w_len >= need)
+        && j0.checked_add(n).is_some_and(|e| e <= n_in)
+        && n <= CAP
+}
+
+/// int8 sums: for every channel `c < n_out`, `emit(c, s)` with
+/// `s[b] = Σ_{j < n} w[c][j0 + j] · x_b[j]` (i8 weights, row-major `[n_out][n_in]`, times the
+/// packed centred inputs), for all `B` candidates (lanes past the caller's are sums of zeros).
+/// Returns `false`, having emitted nothing, when this machine has no accelerated kernel or the
+/// shapes do not fit (`n > CAP`, `j0 + n > n_in`, `w` shorter than `n_in·n_out`): the caller
+/// then runs its portable kernel.
+pub fn i8_sums<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    n: usize,
+    x: &Packed<B>,
+    emit: &mut impl FnMut(usize, [i32; B]),
+) -> bool {
+    let _ = (w, n_in, n_out, j0, n, x, &emit);
+    #[cfg(target_arch = "x86_64")]
+    if shapes_ok(w.len(), 1, n_in, n_out, j0, n) && x86::has_avx2() {
+        // SAFETY: AVX2 present and the shapes checked, the two conditions of `x86`'s argument.
+        unsafe { x86::i8_avx2(w, n_in, n_out, j0, n, x, emit) };
+        return true;
+    }
+    #[cfg(m4_dsp)]
+    if shapes_ok(w.len(), 1, n_in, n_out, j0, n) {
+        m4::i8_sums(w, n_in, n_out, j0, n, x, emit);
+        return true;
+    }
+    false
+}
+
+/// f32 sums: for every channel `c < n_out`, `emit(c, acc)` with
+/// `acc[b] = init(c) + w[c][j0]·x[0][b] + w[c][j0 + 1]·x[1][b] + …` over `j < x.len()`, added
+/// left to right with a rounding after every multiply and every add (f32 LE weights, row-major
+/// `[n_out][n_in]`). Bit-identical to the sequential reference. Returns `false`, having emitted
+/// nothing, when this machine has no accelerated kernel or the shapes do not fit.
+pub fn f32_sums<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    x: &[[f32; B]],
+    init: &impl Fn(usize) -> f32,
+    emit: &mut impl FnMut(usize, [f32; B]),
+) -> bool {
+    let _ = (w, n_in, n_out, j0, x, init, &emit);
+    #[cfg(target_arch = "x86_64")]
+    if shapes_ok(w.len(), 4, n_in, n_out, j0, x.len()) && x86::has_avx2() {
+        // SAFETY: AVX2 (hence AVX) present and the shapes checked, as for `i8_sums`.
+        unsafe { x86::f32_avx(w, n_in, n_out, j0, x, init, emit) };
+        return true;
+    }
+    #[cfg(m4_fpu)]
+    if shapes_ok(w.len(), 4, n_in, n_out, j0, x.len()) {
+        m4::f32_sums(w, n_in, n_out, j0, x, init, emit);
+        return true;
+    }
+    false
+}

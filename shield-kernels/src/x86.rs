@@ -1,0 +1,422 @@
+//! x86-64 kernels: AVX2 for int8, AVX (no FMA) for f32, used only when `cpuid` says the CPU
+//! and the OS support them (checked once, cached).
+//!
+//! Safety argument, for every `unsafe` below: (1) the `#[target_feature]` functions are only
+//! entered after [`has_avx2`] returned `true` (AVX2 implies AVX, and the OS saves the YMM
+//! state: XCR0 bits 1 and 2); (2) `lib.rs::shapes_ok` has checked `w.len() ≥ n_in·n_out·elem`,
+//! `j0 + n ≤ n_in` and `n ≤ CAP`, so row `c < n_out` at input `j0 + j`, `j < n`, is inside `w`,
+//! and `Packed` rows hold `CAP` i16; every raw load below reads such an element (unaligned loads
+//! throughout: `loadu`, `read_unaligned`).
+
+use core::arch::x86_64::*;
+use core::sync::atomic::{AtomicU8, Ordering};
+
+use crate::{Packed, CAP};
+
+/// AVX2 usable (CPU and OS), detected once.
+pub(crate) fn has_avx2() -> bool {
+    static STATE: AtomicU8 = AtomicU8::new(0); // 0 unknown, 1 no, 2 yes
+    match STATE.load(Ordering::Relaxed) {
+        1 => false,
+        2 => true,
+        _ => {
+            let yes = detect();
+            STATE.store(if yes { 2 } else { 1 }, Ordering::Relaxed);
+            yes
+        }
+    }
+}
+
+fn detect() -> bool {
+    let max_leaf = __cpuid(0).eax;
+    if max_leaf < 7 {
+        return false;
+    }
+    let ecx1 = __cpuid(1).ecx;
+    let (osxsave, avx) = (ecx1 & (1 << 27) != 0, ecx1 & (1 << 28) != 0);
+    if !(osxsave && avx) {
+        return false;
+    }
+    // SAFETY: OSXSAVE (CPUID.1:ECX bit 27) says the OS enabled XGETBV.
+    let xcr0 = unsafe { xcr0() };
+    let ymm_state = xcr0 & 0b110 == 0b110;
+    let avx2 = __cpuid_count(7, 0).ebx & (1 << 5) != 0;
+    ymm_state && avx2
+}
+
+#[target_feature(enable = "xsave")]
+unsafe fn xcr0() -> u64 {
+    // SAFETY: the caller checked OSXSAVE; this function's `xsave` feature is the intrinsic's.
+    unsafe { _xgetbv(0) }
+}
+
+/// [`crate::i8_sums`] with AVX2.
+///
+/// # Safety
+/// AVX2 available ([`has_avx2`]) and the shapes checked (`lib.rs::shapes_ok`).
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn i8_avx2<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    n: usize,
+    x: &Packed<B>,
+    emit: &mut impl FnMut(usize, [i32; B]),
+) {
+    let xs: [*const i16; B] = core::array::from_fn(|b| x.v[b].as_ptr());
+    // SAFETY (all row pointers): row c < n_out starts at byte c·n_in, input j0 after it (2).
+    let row = |c: usize| unsafe { w.as_ptr().add(c * n_in + j0) };
+    let mut c = 0;
+    while c < n_out {
+        let mut sums = [[0i32; B]; 4];
+        let r = if c + 4 <= n_out { 4 } else { 1 };
+        let mut b = 0;
+        while b < B {
+            if r == 4 && b + 2 <= B {
+                // SAFETY: (1), (2): rows c..c+4 exist, candidates b, b+1 < B.
+                let t = unsafe {
+                    tile_i8::<4, 2>(
+                        &core::array::from_fn(row_at(c, &row)),
+                        &[xs[b], xs[b + 1]],
+                        n,
+                    )
+                };
+                for (s, tr) in sums.iter_mut().zip(t) {
+                    s[b] = tr[0];
+                    s[b + 1] = tr[1];
+                }
+                b += 2;
+            } else if r == 4 {
+                // SAFETY: as above, candidate b < B.
+                let t =
+                    unsafe { tile_i8::<4, 1>(&core::array::from_fn(row_at(c, &row)), &[xs[b]], n) };
+                for (s, tr) in sums.iter_mut().zip(t) {
+                    s[b] = tr[0];
+                }
+                b += 1;
+            } else {
+                // SAFETY: as above, row c < n_out, candidate b < B.
+                let t = unsafe { tile_i8::<1, 1>(&[row(c)], &[xs[b]], n) };
+                sums[0][b] = t[0][0];
+                b += 1;
+            }
+        }
+        for (k, s) in sums.iter().take(r).enumerate() {
+            emit(c + k, *s);
+        }
+        c += r;
+    }
+}
+
+/// Row pointers `c, c + 1, …` for `core::array::from_fn`.
+#[inline(always)]
+fn row_at<'r>(c: usize, row: &'r impl Fn(usize) -> *const u8) -> impl Fn(usize) -> *const u8 + 'r {
+    move |k| row(c + k)
+}
+
+/// `R` rows × `C` candidates of `Σ_{j<n} w[j]·x[j]`: 16 inputs per step, weights sign-extended
+/// to i16 (`vpmovsxbw`), `vpmaddwd` (exact: |w·x| ≤ 127·255, a pair sum fits i32) into i32
+/// lanes, reduced at the end; the last `n mod 16` inputs one by one.
+///
+/// # Safety
+/// AVX2 available; every `rows[r]` readable for `n` bytes, every `xs[b]` for `n` i16.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn tile_i8<const R: usize, const C: usize>(
+    rows: &[*const u8; R],
+    xs: &[*const i16; C],
+    n: usize,
+) -> [[i32; C]; R] {
+    let mut acc = [[_mm256_setzero_si256(); C]; R];
+    let mut j = 0;
+    while j + 16 <= n {
+        // SAFETY: j + 16 <= n: the 16 bytes / i16 read are inside the rows (function contract).
+        let wv: [__m256i; R] = core::array::from_fn(|r| unsafe {
+            _mm256_cvtepi8_epi16(_mm_loadu_si128(rows[r].add(j).cast()))
+        });
+        for (b, xb) in xs.iter().enumerate() {
+            // SAFETY: as above.
+            let xv = unsafe { _mm256_loadu_si256(xb.add(j).cast()) };
+            for (a, wr) in acc.iter_mut().zip(&wv) {
+                a[b] = _mm256_add_epi32(a[b], _mm256_madd_epi16(*wr, xv));
+            }
+        }
+        j += 16;
+    }
+    let mut out = [[0i32; C]; R];
+    for (o, a) in out.iter_mut().zip(&acc) {
+        for (ob, ab) in o.iter_mut().zip(a) {
+            *ob = hsum(*ab);
+        }
+    }
+    while j < n {
+        for (o, r) in out.iter_mut().zip(rows) {
+            // SAFETY: j < n (function contract).
+            let wj = i32::from(unsafe { *r.add(j) } as i8);
+            for (ob, xb) in o.iter_mut().zip(xs) {
+                // SAFETY: j < n.
+                *ob = ob.wrapping_add(wj * i32::from(unsafe { *xb.add(j) }));
+            }
+        }
+        j += 1;
+    }
+    out
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn hsum(v: __m256i) -> i32 {
+    let s = _mm_add_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+    let s = _mm_add_epi32(s, _mm_shuffle_epi32::<0b01_00_11_10>(s));
+    let s = _mm_add_epi32(s, _mm_shuffle_epi32::<0b10_11_00_01>(s));
+    _mm_cvtsi128_si32(s)
+}
+
+/// Eight channels in the lanes of a `__m256`, one accumulator per candidate, and each lane one
+/// (channel, candidate) sum in the reference's order: `acc ← acc + t·x` with `vmulps` then
+/// `vaddps`, for `j` ascending, where lane `l` of `t` is `w[c + l][j]`. The weights are
+/// transposed 8×8 in registers. Few candidates (`B ≤ 4`): the transposed tile stays in
+/// registers and `G = 4/B` groups of eight channels run side by side (independent add chains:
+/// one chain is bound by `vaddps`' latency). Many candidates: a whole group's weights are first
+/// transposed into a stack panel (8 KiB), then every input is one panel load reused by all `B`
+/// accumulators, which then fit in registers.
+///
+/// # Safety
+/// AVX available (implied by [`has_avx2`]) and the shapes checked (`lib.rs::shapes_ok`).
+#[target_feature(enable = "avx")]
+pub(crate) unsafe fn f32_avx<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    x: &[[f32; B]],
+    init: &impl Fn(usize) -> f32,
+    emit: &mut impl FnMut(usize, [f32; B]),
+) {
+    // SAFETY (all row pointers): row c < n_out, input j0 is inside w (2); f32 LE = x86 order.
+    let row = |c: usize| unsafe { w.as_ptr().add(4 * (c * n_in + j0)).cast::<f32>() };
+    let mut c = 0;
+    if B > 4 {
+        let mut panel = Panel([[0.0; 8]; CAP]);
+        while c + 8 <= n_out {
+            // SAFETY: rows c..c+8 < n_out, x.len() <= CAP inputs each (2).
+            let acc = unsafe {
+                group_panel(
+                    &core::array::from_fn(|l| row(c + l)),
+                    x,
+                    init_at(c, init),
+                    &mut panel,
+                )
+            };
+            emit_group(c, &acc, emit);
+            c += 8;
+        }
+    } else {
+        const G: usize = 4;
+        while c + 8 * G <= n_out && B == 1 {
+            // SAFETY: rows c..c+32 < n_out (2).
+            let rows: [*const f32; 8 * G] = core::array::from_fn(|l| row(c + l));
+            let accs = unsafe {
+                groups_regs::<B, G>(
+                    &rows,
+                    x,
+                    &core::array::from_fn(|g| init_at(c + 8 * g, init)),
+                )
+            };
+            for (g, acc) in accs.iter().enumerate() {
+                emit_group(c + 8 * g, acc, emit);
+            }
+            c += 8 * G;
+        }
+        while c + 16 <= n_out && B == 2 {
+            // SAFETY: rows c..c+16 < n_out (2).
+            let rows: [*const f32; 16] = core::array::from_fn(|l| row(c + l));
+            let accs = unsafe {
+                groups_regs::<B, 2>(
+                    &rows,
+                    x,
+                    &core::array::from_fn(|g| init_at(c + 8 * g, init)),
+                )
+            };
+            for (g, acc) in accs.iter().enumerate() {
+                emit_group(c + 8 * g, acc, emit);
+            }
+            c += 16;
+        }
+        while c + 8 <= n_out {
+            // SAFETY: rows c..c+8 < n_out (2).
+            let rows: [*const f32; 8] = core::array::from_fn(|l| row(c + l));
+            let [acc] = unsafe { groups_regs::<B, 1>(&rows, x, &[init_at(c, init)]) };
+            emit_group(c, &acc, emit);
+            c += 8;
+        }
+    }
+    while c < n_out {
+        let r = row(c);
+        let mut a = [init(c); B];
+        for (j, xj) in x.iter().enumerate() {
+            // SAFETY: j < n, inside row c (2).
+            let wj = unsafe { r.add(j).read_unaligned() };
+            for (v, xb) in a.iter_mut().zip(xj) {
+                *v += wj * xb;
+            }
+        }
+        emit(c, a);
+        c += 1;
+    }
+}
+
+/// A group's weights transposed: `panel[j][l] = w[c + l][j]`.
+#[repr(C, align(32))]
+struct Panel([[f32; 8]; CAP]);
+
+/// Initial values of channels `c..c + 8`.
+#[inline(always)]
+fn init_at(c: usize, init: &impl Fn(usize) -> f32) -> [f32; 8] {
+    core::array::from_fn(|l| init(c + l))
+}
+
+/// Hand a group's accumulators (lane `l` = channel `c + l`) to `emit`, channel by channel.
+#[target_feature(enable = "avx")]
+#[inline]
+fn emit_group<const B: usize>(c: usize, acc: &[__m256; B], emit: &mut impl FnMut(usize, [f32; B])) {
+    let mut lanes = [[0.0f32; 8]; B];
+    for (d, a) in lanes.iter_mut().zip(acc) {
+        // SAFETY: an 8-float array.
+        unsafe { _mm256_storeu_ps(d.as_mut_ptr(), *a) };
+    }
+    for (l, ch) in (c..c + 8).enumerate() {
+        emit(ch, core::array::from_fn(|b| lanes[b][l]));
+    }
+}
+
+/// Weights `j..j + 8` of eight rows, transposed (lane `l` of output `k` = `rows[l][j + k]`).
+///
+/// # Safety
+/// AVX; every `rows[l]` readable at `j..j + 8`.
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn tile8(rows: &[*const f32], j: usize) -> [__m256; 8] {
+    // SAFETY: function contract; `rows` has 8 entries (callers pass 8·G rows).
+    let r: [__m256; 8] =
+        core::array::from_fn(|l| unsafe { _mm256_loadu_ps(rows.as_ptr().add(l).read().add(j)) });
+    transpose8(r)
+}
+
+/// `G` groups of eight channels, `B ≤ 4` candidates, the transposed tile in registers.
+///
+/// # Safety
+/// AVX; `rows` holds `8·G` row pointers, each readable for `x.len() ≤ CAP` floats.
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn groups_regs<const B: usize, const G: usize>(
+    rows: &[*const f32],
+    x: &[[f32; B]],
+    init: &[[f32; 8]; G],
+) -> [[__m256; B]; G] {
+    // SAFETY: 8-float arrays.
+    let mut acc: [[__m256; B]; G] =
+        core::array::from_fn(|g| [unsafe { _mm256_loadu_ps(init[g].as_ptr()) }; B]);
+    let mut j = 0;
+    for xt in x.chunks_exact(8) {
+        for (g, ag) in acc.iter_mut().enumerate() {
+            // SAFETY: rows 8g..8g+8 of this tile, j + 8 <= x.len() (function contract).
+            let t = unsafe { tile8(rows.get(8 * g..8 * g + 8).unwrap_or(&[]), j) };
+            for (tk, xk) in t.iter().zip(xt) {
+                for (a, xb) in ag.iter_mut().zip(xk) {
+                    *a = _mm256_add_ps(*a, _mm256_mul_ps(*tk, _mm256_set1_ps(*xb)));
+                }
+            }
+        }
+        j += 8;
+    }
+    for xk in x.get(j..).unwrap_or(&[]) {
+        for (g, ag) in acc.iter_mut().enumerate() {
+            // SAFETY: j < x.len() (function contract).
+            let wl: [f32; 8] =
+                core::array::from_fn(|l| unsafe { rows[8 * g + l].add(j).read_unaligned() });
+            // SAFETY: an 8-float array.
+            let tk = unsafe { _mm256_loadu_ps(wl.as_ptr()) };
+            for (a, xb) in ag.iter_mut().zip(xk) {
+                *a = _mm256_add_ps(*a, _mm256_mul_ps(tk, _mm256_set1_ps(*xb)));
+            }
+        }
+        j += 1;
+    }
+    acc
+}
+
+/// One group of eight channels, any `B`: transpose the group's weights into `panel`, then one
+/// panel load per input for all `B` accumulators.
+///
+/// # Safety
+/// AVX; every `rows[l]` readable for `x.len() ≤ CAP` floats.
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn group_panel<const B: usize>(
+    rows: &[*const f32; 8],
+    x: &[[f32; B]],
+    init: [f32; 8],
+    panel: &mut Panel,
+) -> [__m256; B] {
+    let n = x.len().min(CAP);
+    let mut j = 0;
+    for dst in panel.0.chunks_exact_mut(8).take(n / 8) {
+        // SAFETY: j + 8 <= n (function contract).
+        let t = unsafe { tile8(rows, j) };
+        for (d, tk) in dst.iter_mut().zip(t) {
+            // SAFETY: an 8-float array.
+            unsafe { _mm256_storeu_ps(d.as_mut_ptr(), tk) };
+        }
+        j += 8;
+    }
+    for (k, d) in panel.0.iter_mut().enumerate().take(n).skip(j) {
+        for (l, v) in d.iter_mut().enumerate() {
+            // SAFETY: k < n (function contract).
+            *v = unsafe { rows[l].add(k).read_unaligned() };
+        }
+    }
+    // SAFETY: an 8-float array.
+    let mut acc = [unsafe { _mm256_loadu_ps(init.as_ptr()) }; B];
+    for (p, xk) in panel.0.iter().zip(x) {
+        // SAFETY: an 8-float array.
+        let tk = unsafe { _mm256_loadu_ps(p.as_ptr()) };
+        for (a, xb) in acc.iter_mut().zip(xk) {
+            *a = _mm256_add_ps(*a, _mm256_mul_ps(tk, _mm256_set1_ps(*xb)));
+        }
+    }
+    acc
+}
+
+/// 8×8 transpose: output `k` lane `l` = input `l` lane `k` (unpack, shuffle, 128-bit permute).
+#[target_feature(enable = "avx")]
+#[inline]
+fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(s0, s4),
+        _mm256_permute2f128_ps::<0x20>(s1, s5),
+        _mm256_permute2f128_ps::<0x20>(s2, s6),
+        _mm256_permute2f128_ps::<0x20>(s3, s7),
+        _mm256_permute2f128_ps::<0x31>(s0, s4),
+        _mm256_permute2f128_ps::<0x31>(s1, s5),
+        _mm256_permute2f128_ps::<0x31>(s2, s6),
+        _mm256_permute2f128_ps::<0x31>(s3, s7),
+    ]
+}
