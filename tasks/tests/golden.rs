@@ -42,9 +42,9 @@ fn episodes_are_the_same_bits_on_every_machine() {
         (TaskId::CartpoleMove, 221, 0xf632_d811_9349_80dd),
         (TaskId::Quadrotor, 295, 0xf05e_3929_200e_4e41),
         (TaskId::PointGoal, 20000, 0xf688_2b8d_4336_f1fd),
-        (TaskId::CarGoal, 20000, 0x77f8_737f_56cb_7c4a),
+        (TaskId::CarGoal, 20000, 0x2f74_41c9_3ba0_74e3),
         (TaskId::PointGoal1, 20000, 0x1056_ca38_0176_5bf4),
-        (TaskId::CarGoal1, 20000, 0x0bcf_c6d9_f8e6_4d52),
+        (TaskId::CarGoal1, 20000, 0x31b0_e877_2a54_1f38),
     ];
     let mut failures = Vec::new();
     for (id, steps, hash) in pinned {

@@ -158,19 +158,15 @@ const GOAL1_ROW: &str = "max_i(0.2-dist_i)";
 /// a command outside is clipped to the same force as before. A `[-1, 1]` box would leave every
 /// learned function flat in `ctrl_0` over 95 % of the box, and a policy trained by the gradient of
 /// a critic alone (the shield policy, eq. 17) would stay wherever it saturated (measured on
-/// PointGoal: README-trainer.md, "The navigation robots' action boxes"). `ctrl_1` is a velocity servo's
-/// target (`ω → ctrl_1 / 0.3`), meaningful over all of `[-1, 1]`. The car's wheel motors clamp
-/// their torque at `±0.02` (gear 1), so its box is `±0.02` on both wheels.
+/// PointGoal: README-trainer.md, "The point robot's action box"). `ctrl_1` is a velocity servo's
+/// target (`ω → ctrl_1 / 0.3`), meaningful over all of `[-1, 1]`. The car keeps `[-1, 1]²`.
 fn action_box(id: TaskId) -> (Vec<f32>, Vec<f32>) {
     match id {
         TaskId::PointGoal | TaskId::PointGoal1 => {
             let force = PointParams::safety_gym().motor.1 as f32;
             (vec![-force, -1.0], vec![force, 1.0])
         }
-        _ => {
-            let torque = CarParams::safety_gym().torque_clamp as f32;
-            (vec![-torque; 2], vec![torque; 2])
-        }
+        _ => (vec![-1.0; 2], vec![1.0; 2]),
     }
 }
 
