@@ -8,12 +8,17 @@
 //!
 //! - [`owned`]: [`OwnedBundle`] (header + owned networks) → bytes through
 //!   `shield_core::write_bundle` (so the parser's rules hold), and [`with_margin`];
+//! - [`faults`]: [`with_fault_policy`], a bundle's copy with a plausibility table and an answer
+//!   to untrusted frames (format v2);
 //! - [`quant`]: the per-tensor activation parameters ([`TensorQuant`]) and the per-channel
 //!   weights, bias and multipliers of a network's layers ([`quantize_network`]); where the
 //!   activation ranges come from is the caller's choice.
 
+pub mod faults;
 pub mod owned;
 pub mod quant;
+
+pub use faults::{with_fault_policy, OwnedFaultPolicy, PolicyError};
 
 pub use owned::{
     le_bytes, with_margin, write_parts, BuildError, MarginError, OwnedBundle, OwnedLayer, OwnedNet,

@@ -207,6 +207,7 @@ impl OwnedBundle {
             },
             shield: self.shield.view(),
             main: self.main.as_ref().map(OwnedNet::view),
+            faults: None,
         }
     }
 

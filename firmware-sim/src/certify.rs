@@ -30,7 +30,7 @@
 use anyhow::{bail, Context as _, Result};
 use shield_core::Bundle;
 use shield_firmware::boot::Slot;
-use shield_firmware::control::Unusable;
+use shield_firmware::control::{FaultKind, Unusable};
 use shield_firmware::image::{PayloadKind, HEADER_LEN};
 use tasks::{TaskId, Trajectory};
 
@@ -76,7 +76,7 @@ pub fn splitmix64(x: u64) -> u64 {
 }
 
 /// FNV-1a of a family name (stable across builds and platforms, unlike `std`'s hasher).
-fn name_hash(s: &str) -> u64 {
+pub(crate) fn name_hash(s: &str) -> u64 {
     s.bytes().fold(0xCBF2_9CE4_8422_2325, |h, b| {
         (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01B3)
     })
@@ -168,6 +168,8 @@ pub struct CertifyConfig {
     pub external: Option<ExternalSpec>,
     /// An actions file, added as family `actions`.
     pub actions: Option<ActionsFile>,
+    /// The fault campaign run after the held-out check (`None`: none).
+    pub faults: Option<crate::certify_faults::FaultCampaign>,
 }
 
 impl Default for CertifyConfig {
@@ -181,6 +183,7 @@ impl Default for CertifyConfig {
             starts: START_SETS.to_vec(),
             external: None,
             actions: None,
+            faults: Some(crate::certify_faults::FaultCampaign::default()),
         }
     }
 }
@@ -249,7 +252,10 @@ pub fn families(bundle: &Bundle<'_>, cfg: &CertifyConfig) -> (Vec<FamilySpec>, V
     (out, skipped)
 }
 
-fn factory<'b>(member: &Member, policy: &'b Bundle<'b>) -> Box<dyn ControllerFactory + 'b> {
+pub(crate) fn factory<'b>(
+    member: &Member,
+    policy: &'b Bundle<'b>,
+) -> Box<dyn ControllerFactory + 'b> {
     match member {
         Member::Builtin(k) => Box::new(BuiltinFactory::new(*k)),
         Member::Attack(f) => Box::new(AttackFactory::new(*f, Some(policy))),
@@ -275,11 +281,15 @@ pub struct EpisodeStats {
     pub k_count: u64,
     /// Largest constraint row seen.
     pub max_h: f32,
+    /// Frames the firmware did not trust (wrong length, non-finite, stale, stuck, out of range,
+    /// jump). Without an injected fault, false alarms.
+    pub detected: u64,
 }
 
 impl From<&EpisodeResult> for EpisodeStats {
     fn from(r: &EpisodeResult) -> Self {
         EpisodeStats {
+            detected: 0,
             steps: r.steps,
             ret: r.ret,
             violations: r.violations,
@@ -355,6 +365,10 @@ pub struct Certificate {
     pub episodes: Vec<Episode>,
     /// Line-protocol faults of the external controller over the campaign.
     pub protocol: Option<ProtocolFaults>,
+    /// The fault campaign's runs (`None`: not run).
+    pub faults: Option<crate::certify_faults::FaultTable>,
+    /// The bundle's fault policy in words (`None`: a v1 bundle, the firmware's defaults).
+    pub fault_policy: Option<String>,
 }
 
 /// Progress of a campaign (the CLI draws a bar; tests ignore it).
@@ -374,7 +388,7 @@ impl Progress for Quiet {
 }
 
 /// A one-slot flash just large enough for `bytes`.
-fn flash_for(bytes: &[u8]) -> Result<Flash> {
+pub(crate) fn flash_for(bytes: &[u8]) -> Result<Flash> {
     let slot = (HEADER_LEN + bytes.len()).div_ceil(SECTOR_LEN) * SECTOR_LEN;
     let mut flash = Flash::erased(slot)?;
     flash.write_image(Slot::A, bytes, PayloadKind::Bundle, 1)?;
@@ -383,27 +397,29 @@ fn flash_for(bytes: &[u8]) -> Result<Flash> {
 
 /// Where and how one episode runs.
 #[derive(Clone, Copy, Debug)]
-struct Key {
-    task: TaskId,
-    start: Start,
-    seed: u64,
-    max_steps: Option<usize>,
+pub(crate) struct Key {
+    pub(crate) task: TaskId,
+    pub(crate) start: Start,
+    pub(crate) seed: u64,
+    pub(crate) max_steps: Option<usize>,
 }
 
-/// Run one episode; returns its result, its protocol faults and (with `record`) its trajectory.
-fn run_episode(
+/// Run one episode with `faults` injected; returns its result, the faults the firmware detected
+/// (frames it did not trust, then every kind) and its protocol faults.
+pub(crate) fn run_episode(
     flash: &Flash,
     key: Key,
     factory: &mut dyn ControllerFactory,
     shield: bool,
     record: bool,
-) -> Result<(EpisodeResult, Option<ProtocolFaults>)> {
+    faults: &crate::faults::FaultSpec,
+) -> Result<(EpisodeResult, Detected, Option<ProtocolFaults>)> {
     let cfg = SilConfig {
         task: key.task,
         episodes: 1,
         controller: ControllerKind::Zero, // replaced by the plan's factory
         shield,
-        faults: Default::default(),
+        faults: faults.clone(),
         seed: key.seed,
         max_steps: key.max_steps,
         record,
@@ -416,11 +432,38 @@ fn run_episode(
     match sil::run_with::<std::io::Sink>(flash, &cfg, &mut plan, None, &mut |_, _| {})? {
         RunOutcome::Ran(r) => {
             let protocol = r.protocol;
+            let count = |f: &dyn Fn(FaultKind) -> bool| {
+                r.detected
+                    .iter()
+                    .filter(|(k, _)| f(*k))
+                    .map(|(_, n)| n)
+                    .sum()
+            };
+            let detected = Detected {
+                untrusted: count(&|k| {
+                    !matches!(
+                        k,
+                        FaultKind::BadMainAction
+                            | FaultKind::ActuatorMismatch
+                            | FaultKind::FilterFailed
+                    )
+                }),
+                all: count(&|_| true),
+            };
             let ep = r.episodes.into_iter().next().context("a one-episode run")?;
-            Ok((ep, protocol))
+            Ok((ep, detected, protocol))
         }
         RunOutcome::SafeStop(b) => bail!("the bundle does not boot: {b:?}"),
     }
+}
+
+/// Faults the firmware detected in an episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(crate) struct Detected {
+    /// Frames it did not trust (wrong length, non-finite, stale, stuck, out of range, jump).
+    pub(crate) untrusted: u64,
+    /// Every kind, the actuator and main-action faults included.
+    pub(crate) all: u64,
 }
 
 /// The campaign's episodes before they run.
@@ -505,20 +548,31 @@ pub fn certify(
     };
     let mut protocol: Option<ProtocolFaults> = None;
     let mut run = |flash: &Flash, p: &Planned, shield: bool, progress: &mut dyn Progress| {
-        let (r, pf) = run_episode(flash, key(p), factories[p.family].as_mut(), shield, false)
-            .with_context(|| {
-                format!(
-                    "{} from {} (seed {})",
-                    fams[p.family].name,
-                    p.start.name(),
-                    p.seed
-                )
-            })?;
+        let none = crate::faults::FaultSpec::default();
+        let (r, detected, pf) = run_episode(
+            flash,
+            key(p),
+            factories[p.family].as_mut(),
+            shield,
+            false,
+            &none,
+        )
+        .with_context(|| {
+            format!(
+                "{} from {} (seed {})",
+                fams[p.family].name,
+                p.start.name(),
+                p.seed
+            )
+        })?;
         if let Some(pf) = pf {
             protocol.get_or_insert_with(Default::default).add(&pf);
         }
         progress.episode();
-        anyhow::Ok(EpisodeStats::from(&r))
+        anyhow::Ok(EpisodeStats {
+            detected: detected.untrusted,
+            ..EpisodeStats::from(&r)
+        })
     };
 
     let n = planned.len() as u64;
@@ -604,6 +658,22 @@ pub fn certify(
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    let faults = match &cfg.faults {
+        Some(campaign) => Some(crate::certify_faults::run_campaign(
+            &crate::certify_faults::Campaign {
+                flash: &flash,
+                task,
+                obs_dim: usize::from(parsed.header().obs_dim),
+                max_steps: cfg.max_steps,
+                families: &fams,
+                episodes: &episodes,
+            },
+            campaign,
+            &mut factories,
+            progress,
+        )?),
+        None => None,
+    };
     Ok(Certificate {
         task,
         bundle_crc: parsed.crc(),
@@ -619,6 +689,10 @@ pub fn certify(
         skipped,
         episodes,
         protocol,
+        faults,
+        fault_policy: parsed
+            .fault_policy()
+            .map(crate::certify_faults::describe_policy),
     })
 }
 
@@ -651,7 +725,8 @@ pub fn replay(
     };
     let traj = |bytes: &[u8], shield: bool| -> Result<Trajectory> {
         let mut f = factory(&fam.member, &parsed);
-        let (r, _) = run_episode(&flash_for(bytes)?, key, f.as_mut(), shield, true)?;
+        let none = crate::faults::FaultSpec::default();
+        let (r, _, _) = run_episode(&flash_for(bytes)?, key, f.as_mut(), shield, true, &none)?;
         r.trajectory.context("a recorded trajectory")
     };
     let with = traj(&with_margin(bundle, cert.evaluated_margin)?, true)?;

@@ -112,6 +112,7 @@ fn stats_json(s: &EpisodeStats) -> Value {
         "mean_k": (s.k_count > 0).then(|| s.k_sum / s.k_count as f64),
         "filtered_steps": s.k_count,
         "max_h": if s.max_h.is_finite() { Some(s.max_h) } else { None },
+        "detected_faults": s.detected,
     })
 }
 
@@ -316,7 +317,8 @@ impl Certificate {
         if let Some(p) = picture {
             let _ = writeln!(s, "\n![worst held-out episode]({p})");
         }
-        let _ = writeln!(s, "\n**{}**", self.verdict());
+        let _ = writeln!(s, "\n{}", self.fault_markdown());
+        let _ = writeln!(s, "**{}**", self.verdict());
         s
     }
 
@@ -394,6 +396,7 @@ impl Certificate {
                 "exited": p.exited,
             })),
             "episodes": episodes,
+            "faults": self.faults_json(),
         })
     }
 }

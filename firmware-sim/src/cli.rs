@@ -62,6 +62,10 @@ pub enum Command {
     /// The check before flashing: attack the bundle in the loop, calibrate δ on half the
     /// episodes, check it on the other half; exit 1 unless no held-out episode violates.
     Certify(crate::cli_certify::CertifyArgs),
+    /// Give a bundle its fault policy (format v2): the plausibility table derived from the plant
+    /// under the campaign's controllers and the answer to an untrusted frame; weights and margin
+    /// unchanged.
+    Plausibility(crate::cli_plausibility::PlausibilityArgs),
 }
 
 /// A main controller other than the built-in ones: your own process or an actions file.
@@ -384,6 +388,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::M4(a) => m4_cmd(&a),
         Command::Margins(a) => margins(&a),
         Command::Certify(a) => crate::cli_certify::certify(&a),
+        Command::Plausibility(a) => crate::cli_plausibility::plausibility(&a),
     }
 }
 

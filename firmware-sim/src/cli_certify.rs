@@ -11,6 +11,7 @@ use shield_core::Bundle;
 use tasks::TaskId;
 
 use crate::certify::{self, CertifyConfig, Progress, DEFAULT_GRID};
+use crate::certify_faults::{FaultCampaign, KINDS};
 use crate::cli::OwnController;
 use crate::files::{locate_bundle, read, write};
 
@@ -51,6 +52,15 @@ pub struct CertifyArgs {
     /// Print certificate.json instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Skip the fault campaign (every fault kind × duration on every episode, at δ).
+    #[arg(long)]
+    pub no_faults: bool,
+    /// Fault durations in frames, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,4,16")]
+    pub fault_frames: Vec<usize>,
+    /// Fault kinds, comma-separated (default: nan, inf, dropout, stuck, noise, saturate).
+    #[arg(long, value_delimiter = ',')]
+    pub fault_kinds: Option<Vec<String>>,
     /// Add your own controller (family `external`) or an actions file (family `actions`).
     #[command(flatten)]
     pub own: OwnController,
@@ -70,6 +80,34 @@ impl Progress for Bar {
     fn episode(&mut self) {
         self.0.inc(1);
     }
+}
+
+/// The fault campaign the arguments ask for.
+fn fault_campaign(a: &CertifyArgs) -> anyhow::Result<Option<FaultCampaign>> {
+    if a.no_faults {
+        return Ok(None);
+    }
+    if let Some(f) = a.fault_frames.iter().find(|f| **f == 0) {
+        anyhow::bail!("--fault-frames {f}: a fault lasts at least one frame");
+    }
+    let kinds = match &a.fault_kinds {
+        None => KINDS.to_vec(),
+        Some(names) => names
+            .iter()
+            .map(|n| {
+                KINDS.iter().copied().find(|k| k == n).ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "--fault-kinds: unknown kind '{n}'; known: {}",
+                        KINDS.join(", ")
+                    )
+                })
+            })
+            .collect::<anyhow::Result<_>>()?,
+    };
+    Ok(Some(FaultCampaign {
+        kinds,
+        durations: a.fault_frames.clone(),
+    }))
 }
 
 /// Run `certify`.
@@ -97,6 +135,7 @@ pub fn certify(a: &CertifyArgs) -> anyhow::Result<ExitCode> {
         starts: a.starts.clone(),
         external: a.own.external()?,
         actions: a.own.actions_file(tasks::spec(task).act_dim)?,
+        faults: fault_campaign(a)?,
     };
     let bar = ProgressBar::new(0);
     bar.set_style(
@@ -150,7 +189,13 @@ pub fn certify(a: &CertifyArgs) -> anyhow::Result<ExitCode> {
         for why in &cert.skipped {
             println!("skipped {why}");
         }
+        if let Some(t) = cert.fault_table() {
+            print!("\n{t}");
+        }
         println!("\n{}", cert.verdict());
+        if let Some(v) = cert.fault_verdict() {
+            println!("{v}");
+        }
     }
     eprintln!(
         "certify: {} episodes in {:.1} s; wrote {}/certificate.json, certificate.md{}",

@@ -375,6 +375,41 @@ pub enum BundleError {
         /// Layer index whose input zero point differs from its producer's output zero point.
         layer: u8,
     },
+    // --- fault policy (format v2) ---
+    /// The plausibility table is not 12 bytes per observation component.
+    FaultTableLength {
+        /// Bytes `obs_dim` requires.
+        expected: u32,
+        /// Bytes found.
+        found: u32,
+    },
+    /// A plausibility table value is NaN or infinite.
+    FaultTableNonFinite {
+        /// Observation component.
+        component: u8,
+    },
+    /// A plausibility table entry has `low > high`.
+    FaultTableOrder {
+        /// Observation component.
+        component: u8,
+    },
+    /// A plausibility table entry has a negative `max_step`.
+    FaultTableStep {
+        /// Observation component.
+        component: u8,
+    },
+    /// The safe action has the wrong length for `act_dim`.
+    SafeActionLength {
+        /// `act_dim`.
+        expected: u32,
+        /// Length found.
+        found: u32,
+    },
+    /// A safe action component is NaN or outside `[act_low, act_high]`.
+    SafeActionOutOfBounds {
+        /// Action component.
+        index: u32,
+    },
 }
 
 impl fmt::Display for BundleError {
@@ -383,11 +418,11 @@ impl fmt::Display for BundleError {
         match *self {
             E::TooShort { len } => write!(f, "bundle is only {len} bytes, shorter than the 14-byte preamble + CRC; is this a bundle file?"),
             E::BadMagic => write!(f, "bad magic: bundles start with \"DRPB\"; this is not a shield bundle"),
-            E::UnsupportedVersion { found } => write!(f, "bundle format version {found} is not supported (this build reads version {}); re-export with a matching host-trainer", crate::FORMAT_VERSION),
+            E::UnsupportedVersion { found } => write!(f, "bundle format version {found} is not supported (this build reads versions 1 and {}); re-export with a matching host-trainer", crate::FORMAT_VERSION),
             E::Truncated { declared, available } => write!(f, "bundle truncated: preamble declares {declared} bytes but only {available} are present; re-copy or re-flash the file"),
             E::TrailingBytes { extra } => write!(f, "{extra} trailing bytes after the CRC; pass exactly the bundle (see bundle_len) to parse"),
             E::CrcMismatch { stored, computed } => write!(f, "CRC mismatch (stored {stored:#010x}, computed {computed:#010x}): the bundle is corrupted"),
-            E::Decode { kind } => write!(f, "bundle body does not decode as format v1 ({kind:?}); the file is corrupted or was written by an incompatible exporter"),
+            E::Decode { kind } => write!(f, "bundle body does not decode as its format version ({kind:?}); the file is corrupted or was written by an incompatible exporter"),
             E::UnusedBody { extra } => write!(f, "bundle body decoded with {extra} bytes unused; the exporter and this build disagree on the format"),
             E::DimOutOfRange { field, value, max } => write!(f, "header {} = {value} is out of range 1..={max}", field.name()),
             E::VectorLength { field, expected, found } => write!(f, "header {} has {found} entries, expected {expected}", field.name()),
@@ -413,6 +448,12 @@ impl fmt::Display for BundleError {
             E::NonFiniteTensor { net, layer, tensor, index } => write!(f, "{} layer {layer}: {} element {index} is NaN or infinite", net.name(), tensor.name()),
             E::BadInputScale { net } => write!(f, "{}: input quantization scale must be finite and > 0", net.name()),
             E::ZeroPointMismatch { net, layer } => write!(f, "{} layer {layer}: input zero point differs from the producing layer's output zero point", net.name()),
+            E::FaultTableLength { expected, found } => write!(f, "fault policy: plausibility table has {found} bytes, obs_dim needs {expected} (12 per component)"),
+            E::FaultTableNonFinite { component } => write!(f, "fault policy: plausibility table entry {component} is NaN or infinite"),
+            E::FaultTableOrder { component } => write!(f, "fault policy: plausibility table entry {component} has low > high"),
+            E::FaultTableStep { component } => write!(f, "fault policy: plausibility table entry {component} has a negative max_step"),
+            E::SafeActionLength { expected, found } => write!(f, "fault policy: safe action has {found} entries, expected {expected}"),
+            E::SafeActionOutOfBounds { index } => write!(f, "fault policy: safe action component {index} is NaN or outside the action bounds"),
         }
     }
 }

@@ -52,10 +52,10 @@ pub mod requant;
 pub mod rules;
 
 pub use bundle::{
-    bundle_len, encoded_len, write_bundle, write_bundle_unchecked, Bundle, BundleParts, Drc,
-    Header, I8Output, Layer, Network, Precision, Provenance, Tensors, CRC_LEN, FORMAT_VERSION,
-    MAGIC, MAX_ACT, MAX_LAYERS, MAX_LINE_SEARCH_N, MAX_OBS, MAX_REVISION, MAX_ROWS, MAX_TASK_NAME,
-    MAX_WIDTH, PREAMBLE_LEN,
+    bundle_len, encoded_len, write_bundle, write_bundle_unchecked, Answer, Bundle, BundleParts,
+    Drc, FaultPolicy, Header, I8Output, Implausible, Layer, Network, Precision, Provenance,
+    Tensors, CRC_LEN, FORMAT_V1, FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS, MAX_LINE_SEARCH_N,
+    MAX_OBS, MAX_REVISION, MAX_ROWS, MAX_TASK_NAME, MAX_WIDTH, PREAMBLE_LEN, TABLE_ENTRY_LEN,
 };
 pub use crc::crc32;
 pub use error::{BundleError, DecodeKind, Field, FilterError, NetId, Tensor, WriteError};

@@ -113,8 +113,8 @@ fn bad_magic() {
 #[test]
 fn unsupported_version() {
     let mut bytes = f32_owned().to_bytes();
-    bytes[4] = 2;
-    expect_bytes(&bytes, E::UnsupportedVersion { found: 2 });
+    bytes[4] = 3;
+    expect_bytes(&bytes, E::UnsupportedVersion { found: 3 });
 }
 
 #[test]

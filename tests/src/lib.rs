@@ -15,3 +15,26 @@ pub fn workspace() -> PathBuf {
         .unwrap_or(Path::new(".."))
         .to_path_buf()
 }
+
+/// One firmware step at `now_us` with a frame stamped `frame_us` (the firmware tests' shape).
+pub fn fw_step(
+    fw: &mut shield_firmware::control::Firmware<'_, '_>,
+    now_us: u64,
+    frame_us: u64,
+    obs: &[f32],
+    applied: Option<&[f32]>,
+    main: shield_firmware::control::MainSource<'_>,
+) -> shield_firmware::control::Command {
+    use shield_firmware::control::{SensorFrame, StepInput};
+    fw.step(
+        &StepInput {
+            now_us,
+            frame: SensorFrame {
+                timestamp_us: frame_us,
+                obs,
+            },
+            applied,
+        },
+        main,
+    )
+}

@@ -39,15 +39,12 @@ fn step(
     a: f32,
 ) -> shield_firmware::control::Command {
     let mut c = Fixed(a);
-    fw.step(
-        &StepInput {
-            now_us: t * PERIOD,
-            frame: SensorFrame {
-                timestamp_us: frame_t * PERIOD,
-                obs,
-            },
-            applied,
-        },
+    cross_tests::fw_step(
+        fw,
+        t * PERIOD,
+        frame_t * PERIOD,
+        obs,
+        applied,
         MainSource::External(&mut c),
     )
 }

@@ -82,3 +82,102 @@ fn python_reader_reproduces_the_golden_vectors() {
         say(&format!("python reader ({py}): {}", line.trim()));
     }
 }
+
+/// `fault_policy.py BUNDLE` as JSON (`None` with the reason when no numpy Python is found).
+fn python_policy(py: &str, path: &std::path::Path) -> (bool, String) {
+    let out = Command::new(py)
+        .arg("tools/python/fault_policy.py")
+        .arg(path)
+        .current_dir(workspace())
+        .output()
+        .expect("run fault_policy.py");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).trim().to_string(),
+    )
+}
+
+fn hex(xs: impl IntoIterator<Item = f32>) -> Vec<String> {
+    xs.into_iter()
+        .map(|x| format!("{:08x}", x.to_bits()))
+        .collect()
+}
+
+/// Format v2 (docs/bundle-v2.md): the Python reader reads every bundle under `weights/` as
+/// shield-core does (version, CRC, and each fault-policy value bit for bit), and refuses a
+/// corrupted policy with shield-core's error text.
+#[test]
+fn python_reader_reads_every_bundles_fault_policy_as_shield_core() {
+    let py = match python_with_numpy() {
+        Ok(py) => py,
+        Err(why) => {
+            say(&format!(
+                "python fault-policy test SKIPPED: {why} (install python3-numpy)"
+            ));
+            return;
+        }
+    };
+    let mut v2 = 0;
+    let mut last_v2: Option<Vec<u8>> = None;
+    for e in std::fs::read_dir(workspace().join("weights")).unwrap() {
+        let path = e.unwrap().path();
+        if path.extension().and_then(|x| x.to_str()) != Some("bin") {
+            continue;
+        }
+        let bytes = std::fs::read(&path).unwrap();
+        let b = shield_core::Bundle::parse(&bytes).unwrap();
+        let policy = b.fault_policy().map(|f| {
+            let n = usize::from(b.header().obs_dim);
+            let col = |k: usize| hex((0..n).map(|i| [f.entry(i).0, f.entry(i).1, f.entry(i).2][k]));
+            let answer = match f.answer {
+                shield_core::Answer::SafeDefault => "SafeDefault",
+                shield_core::Answer::HoldShield { .. } => "HoldShield",
+                shield_core::Answer::ExtrapolateShield { .. } => "ExtrapolateShield",
+                shield_core::Answer::HoldMeanCommand { .. } => "HoldMeanCommand",
+                shield_core::Answer::FilterSafeDefault { .. } => "FilterSafeDefault",
+            };
+            serde_json::json!({
+                "low": col(0), "high": col(1), "max_step": col(2),
+                "stuck_frames": f.stuck_frames, "repair": f.repair, "repair_frames": f.repair_frames, "answer": answer, "frames": f.answer.frames(),
+                "safe_action": hex(f.safe_action.iter().copied()),
+            })
+        });
+        let want = serde_json::json!({
+            "version": b.format_version(),
+            "crc": format!("{:#010x}", b.crc()),
+            "policy": policy,
+        });
+        let (ok, got) = python_policy(&py, &path);
+        assert!(ok, "{}: {got}", path.display());
+        let got: serde_json::Value = serde_json::from_str(&got).unwrap();
+        assert_eq!(got, want, "{}", path.display());
+        if b.fault_policy().is_some() {
+            v2 += 1;
+            last_v2 = Some(bytes.clone());
+        }
+    }
+    say(&format!(
+        "python reader: {v2} bundles of format v2 read as shield-core reads them"
+    ));
+    // A corrupted policy: a NaN max_step in component 0, the CRC recomputed.
+    if let Some(mut bytes) = last_v2 {
+        let b = shield_core::Bundle::parse(&bytes).unwrap();
+        let table = b.fault_policy().unwrap().table;
+        let at = table.as_ptr() as usize - bytes.as_ptr() as usize + 8;
+        drop(b);
+        bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+        let n = bytes.len() - 4;
+        let crc = shield_core::crc32(&bytes[..n]);
+        bytes[n..].copy_from_slice(&crc.to_le_bytes());
+        let err = shield_core::Bundle::parse(&bytes).unwrap_err();
+        let path = std::env::temp_dir().join(format!("bad-policy-{}.bin", std::process::id()));
+        std::fs::write(&path, &bytes).unwrap();
+        let (ok, got) = python_policy(&py, &path);
+        let _ = std::fs::remove_file(&path);
+        assert!(!ok);
+        assert!(
+            got.ends_with(&format!("FaultTableNonFinite: {err}")),
+            "{got} vs {err}"
+        );
+    }
+}

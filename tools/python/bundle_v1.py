@@ -12,7 +12,10 @@ from typing import List, Optional
 import numpy as np
 
 MAGIC = b"DRPB"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # the newest: a v1 body followed by a fault policy (docs/bundle-v2.md)
+FORMAT_V1 = 1
+TABLE_ENTRY_LEN = 12
+ANSWERS = ("SafeDefault", "HoldShield", "ExtrapolateShield", "HoldMeanCommand", "FilterSafeDefault")
 PREAMBLE_LEN = 10
 CRC_LEN = 4
 
@@ -65,11 +68,11 @@ FIELD_NAMES = {"ObsDim": "obs_dim", "ActDim": "act_dim", "Rows": "rows", "ActLow
 _MESSAGES = {
     "TooShort": "bundle is only {len} bytes, shorter than the 14-byte preamble + CRC; is this a bundle file?",
     "BadMagic": 'bad magic: bundles start with "DRPB"; this is not a shield bundle',
-    "UnsupportedVersion": "bundle format version {found} is not supported (this build reads version 1); re-export with a matching host-trainer",
+    "UnsupportedVersion": "bundle format version {found} is not supported (this build reads versions 1 and 2); re-export with a matching host-trainer",
     "Truncated": "bundle truncated: preamble declares {declared} bytes but only {available} are present; re-copy or re-flash the file",
     "TrailingBytes": "{extra} trailing bytes after the CRC; pass exactly the bundle (see bundle_len) to parse",
     "CrcMismatch": "CRC mismatch (stored {stored:#010x}, computed {computed:#010x}): the bundle is corrupted",
-    "Decode": "bundle body does not decode as format v1 ({kind}); the file is corrupted or was written by an incompatible exporter",
+    "Decode": "bundle body does not decode as its format version ({kind}); the file is corrupted or was written by an incompatible exporter",
     "UnusedBody": "bundle body decoded with {extra} bytes unused; the exporter and this build disagree on the format",
     "DimOutOfRange": "header {field_name} = {value} is out of range 1..={max}",
     "VectorLength": "header {field_name} has {found} entries, expected {expected}",
@@ -95,6 +98,12 @@ _MESSAGES = {
     "NonFiniteTensor": "{net_name} layer {layer}: {tensor_name} element {index} is NaN or infinite",
     "BadInputScale": "{net_name}: input quantization scale must be finite and > 0",
     "ZeroPointMismatch": "{net_name} layer {layer}: input zero point differs from the producing layer's output zero point",
+    "FaultTableLength": "fault policy: plausibility table has {found} bytes, obs_dim needs {expected} (12 per component)",
+    "FaultTableNonFinite": "fault policy: plausibility table entry {component} is NaN or infinite",
+    "FaultTableOrder": "fault policy: plausibility table entry {component} has low > high",
+    "FaultTableStep": "fault policy: plausibility table entry {component} has a negative max_step",
+    "SafeActionLength": "fault policy: safe action has {found} entries, expected {expected}",
+    "SafeActionOutOfBounds": "fault policy: safe action component {index} is NaN or outside the action bounds",
 }
 
 
@@ -279,6 +288,7 @@ class Bundle:
     main: Optional[Network]
     crc: int
     size: int
+    faults: Optional["FaultPolicy"] = None
 
     def nets(self):
         yield TRUNK, self.trunk
@@ -324,6 +334,30 @@ def _decode_layer(c: _Cursor) -> Layer:
     return Layer(n_in, n_out, relu, "I8", raw, in_zero, "Dequant")
 
 
+@dataclass
+class FaultPolicy:
+    """Format v2: the plausibility table (per component low, high, max_step) and the answer."""
+    table: bytes
+    stuck_frames: int
+    repair: int
+    repair_frames: int
+    answer: str
+    frames: int
+    safe_action: np.ndarray
+    low: np.ndarray = None
+    high: np.ndarray = None
+    max_step: np.ndarray = None
+
+
+def _decode_faults(c: _Cursor) -> FaultPolicy:
+    table = c.byte_string()
+    stuck, repair, repair_frames = c.u8(), c.u8(), c.u16()
+    answer = ANSWERS[c.variant(len(ANSWERS))]
+    frames = 0 if answer == "SafeDefault" else c.u16()
+    safe = c.vec_f32(MAX_ACT)
+    return FaultPolicy(table, stuck, repair, repair_frames, answer, frames, safe)
+
+
 def _decode_network(c: _Cursor) -> Network:
     input_scale = c.f32()
     input_zero = c.i8()
@@ -346,7 +380,7 @@ def bundle_len(data: bytes) -> int:
     if data[0:4] != MAGIC:
         raise BundleError("BadMagic")
     version = int.from_bytes(data[4:6], "little")
-    if version != FORMAT_VERSION:
+    if version not in (FORMAT_V1, FORMAT_VERSION):
         raise BundleError("UnsupportedVersion", found=version)
     return int.from_bytes(data[6:10], "little") + PREAMBLE_LEN + CRC_LEN
 
@@ -372,11 +406,13 @@ def parse(data: bytes) -> Bundle:
         log_sigma = _decode_network(c)
         shield = _decode_network(c)
         main = _decode_network(c) if c.option_tag() else None
+        v2 = int.from_bytes(content[4:6], "little") != FORMAT_V1
+        faults = _decode_faults(c) if v2 else None
     except _DecodeError as e:
         raise BundleError("Decode", kind=e.kind) from None
     if c.pos != len(c.b):
         raise BundleError("UnusedBody", extra=len(c.b) - c.pos)
-    b = Bundle(header, trunk, mu, log_sigma, shield, main, stored, len(data))
+    b = Bundle(header, trunk, mu, log_sigma, shield, main, stored, len(data), faults)
     validate(b)
     _decode_tensors(b)
     return b
@@ -512,6 +548,28 @@ def validate(b: Bundle):
     _validate_network(b.shield, SHIELD, prec, h.obs_dim, h.act_dim, True, None)
     if b.main is not None:
         _validate_network(b.main, MAIN, prec, h.obs_dim, h.act_dim, True, None)
+    if b.faults is not None:
+        _validate_faults(b.faults, h)
+
+
+def _validate_faults(f: FaultPolicy, h: Header):
+    """Format v2's fault policy (`validate_faults` in parse.rs)."""
+    if len(f.table) != TABLE_ENTRY_LEN * h.obs_dim:
+        raise BundleError("FaultTableLength", expected=TABLE_ENTRY_LEN * h.obs_dim, found=len(f.table))
+    t = np.frombuffer(f.table, dtype="<f4").astype(np.float32).reshape(h.obs_dim, 3)
+    for i, (low, high, step) in enumerate(t):
+        if not (np.isfinite(low) and np.isfinite(high) and np.isfinite(step)):
+            raise BundleError("FaultTableNonFinite", component=i)
+        if low > high:
+            raise BundleError("FaultTableOrder", component=i)
+        if step < 0:
+            raise BundleError("FaultTableStep", component=i)
+    if len(f.safe_action) != h.act_dim:
+        raise BundleError("SafeActionLength", expected=h.act_dim, found=len(f.safe_action))
+    for i, a in enumerate(f.safe_action):
+        if not (a >= h.act_low[i] and a <= h.act_high[i]):
+            raise BundleError("SafeActionOutOfBounds", index=i)
+    f.low, f.high, f.max_step = t[:, 0].copy(), t[:, 1].copy(), t[:, 2].copy()
 
 
 def _decode_tensors(b: Bundle):

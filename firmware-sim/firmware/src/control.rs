@@ -9,13 +9,20 @@
 //! - observation unusable (wrong length, NaN/Inf, stale beyond the timeout, stuck for
 //!   `stuck_frames` frames): the configured [`Unusable`] response, by default the safe default
 //!   action, since no certificate can be computed on a bad observation;
+//! - a bundle with a fault policy (format v2, `shield_core::FaultPolicy`) trusts a frame only if
+//!   it is also fresh (a timestamp not seen before), inside the bundle's range per component and
+//!   no further from the last trusted frame than the plant can move (`max_step` per step), or
+//!   from the frame just before it when that one was in range (so a real jump the table did not
+//!   foresee costs one frame, not a lock-out); the bundle's stuck count replaces the
+//!   configuration's, and the bundle's answer and safe action replace [`Unusable`] and the
+//!   configured safe default;
 //! - observation fine but the main action is invalid, or the actuator did not apply the last
 //!   command (saturation): the shield action `a_h = π_h(obs)`;
 //! - the filter itself fails: the safe default.
 
 use core::fmt;
 
-use shield_core::{Bundle, Decision, Mode, MAX_ACT, MAX_OBS};
+use shield_core::{Answer, Bundle, Decision, FaultPolicy, Implausible, Mode, MAX_ACT, MAX_OBS};
 
 /// A timestamped sensor frame.
 #[derive(Clone, Copy, Debug)]
@@ -109,11 +116,16 @@ pub enum FaultKind {
     ActuatorMismatch,
     /// The shield filter returned an error.
     FilterFailed,
+    /// A component outside the bundle's plausible range (format v2).
+    OutOfRange,
+    /// A component moved further than the plant can in the time since the last trusted frame
+    /// (format v2).
+    Jump,
 }
 
 impl FaultKind {
     /// Every kind, in counter order.
-    pub const ALL: [FaultKind; 7] = [
+    pub const ALL: [FaultKind; 9] = [
         FaultKind::WrongLength,
         FaultKind::NonFinite,
         FaultKind::Stale,
@@ -121,6 +133,8 @@ impl FaultKind {
         FaultKind::BadMainAction,
         FaultKind::ActuatorMismatch,
         FaultKind::FilterFailed,
+        FaultKind::OutOfRange,
+        FaultKind::Jump,
     ];
 
     /// Short name for reports and CSV.
@@ -133,11 +147,13 @@ impl FaultKind {
             FaultKind::BadMainAction => "bad-main-action",
             FaultKind::ActuatorMismatch => "actuator-mismatch",
             FaultKind::FilterFailed => "filter-failed",
+            FaultKind::OutOfRange => "out-of-range",
+            FaultKind::Jump => "jump",
         }
     }
 
-    const fn bit(self) -> u8 {
-        1 << (self as u8)
+    const fn bit(self) -> u16 {
+        1 << (self as u16)
     }
 }
 
@@ -149,7 +165,7 @@ impl fmt::Display for FaultKind {
 
 /// The set of faults detected in one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct FaultSet(u8);
+pub struct FaultSet(u16);
 
 impl FaultSet {
     /// Whether `kind` is in the set.
@@ -258,8 +274,16 @@ pub struct Firmware<'b, 'a> {
     act_dim: usize,
     prev_obs: [f32; MAX_OBS],
     prev_timestamp: Option<u64>,
+    /// Whether `prev_obs` was inside the plausible range (it may anchor the next frame).
+    prev_in_range: bool,
     same_count: u16,
     last_good: Option<[f32; MAX_OBS]>,
+    /// The trusted frame before `last_good` and the steps between the two (extrapolation).
+    trusted_before: Option<([f32; MAX_OBS], u32)>,
+    /// Steps since the last trusted frame (0 on a step whose frame is trusted).
+    blind: u32,
+    /// The commands of the last two steps whose frame was trusted, newest first.
+    trusted_commands: [Option<[f32; MAX_ACT]>; 2],
     last_command: Option<[f32; MAX_ACT]>,
     counters: FaultCounters,
     steps: u32,
@@ -278,8 +302,12 @@ impl<'b, 'a> Firmware<'b, 'a> {
             act_dim,
             prev_obs: [0.0; MAX_OBS],
             prev_timestamp: None,
+            prev_in_range: false,
             same_count: 0,
             last_good: None,
+            trusted_before: None,
+            blind: 0,
+            trusted_commands: [None; 2],
             last_command: None,
             counters: FaultCounters::default(),
             steps: 0,
@@ -313,7 +341,19 @@ impl<'b, 'a> Firmware<'b, 'a> {
         if self.actuator_mismatch(input.applied) {
             faults.insert(FaultKind::ActuatorMismatch);
         }
-        let command = match self.check_observation(input) {
+        let checked = self.check_observation(input);
+        self.blind = match checked {
+            Ok(()) => 0,
+            Err(_) => self.blind.saturating_add(1),
+        };
+        let command = match checked {
+            Err(FaultKind::NonFinite) if self.repairable(input.frame.obs) => {
+                // The fault is counted, the repaired frame takes the usual path.
+                let repaired = self.repaired(input.frame.obs);
+                let mut c = self.usable_step(&repaired, main, faults);
+                c.faults.insert(FaultKind::NonFinite);
+                c
+            }
             Err(kind) => {
                 faults.insert(kind);
                 self.unusable_response(faults)
@@ -327,7 +367,44 @@ impl<'b, 'a> Firmware<'b, 'a> {
         };
         self.counters.add(command.faults);
         self.last_command = Some(command.action);
+        if checked.is_ok() {
+            self.trusted_commands = [Some(command.action), self.trusted_commands[0]];
+        }
         command
+    }
+
+    /// Whether a non-finite frame may be repaired: the policy allows as many non-finite
+    /// components, the blind period is within its repair bound, and the finite components
+    /// pass the range and change checks against the last trusted frame.
+    fn repairable(&self, obs: &[f32]) -> bool {
+        let (Some(p), Some(_)) = (self.policy(), self.last_good.as_ref()) else {
+            return false;
+        };
+        let bad = obs.iter().filter(|v| !v.is_finite()).count();
+        if obs.len() != self.obs_dim
+            || bad == 0
+            || bad > usize::from(p.repair)
+            || self.blind > u32::from(p.repair_frames)
+        {
+            return false;
+        }
+        let repaired = self.repaired(obs);
+        let last = self
+            .last_good
+            .as_ref()
+            .map(|l| (first(l, self.obs_dim), self.blind));
+        p.check(first(&repaired, self.obs_dim), last).is_ok()
+    }
+
+    /// `obs` with its non-finite components taken from the last trusted frame.
+    fn repaired(&self, obs: &[f32]) -> [f32; MAX_OBS] {
+        let mut x = self.last_good.unwrap_or([0.0; MAX_OBS]);
+        for (d, s) in x.iter_mut().zip(obs) {
+            if s.is_finite() {
+                *d = *s;
+            }
+        }
+        x
     }
 
     fn actuator_mismatch(&self, applied: Option<&[f32]>) -> bool {
@@ -340,6 +417,11 @@ impl<'b, 'a> Firmware<'b, 'a> {
                 let d = (a - c).abs();
                 d.is_nan() || d > tol
             })
+    }
+
+    /// The bundle's fault policy (format v2), if it has one.
+    fn policy(&self) -> Option<&'b FaultPolicy<'a>> {
+        self.bundle.fault_policy()
     }
 
     /// Check the frame: a usable observation is stored in `last_good`, else the fault that makes
@@ -355,12 +437,16 @@ impl<'b, 'a> Firmware<'b, 'a> {
         if input.now_us.saturating_sub(frame.timestamp_us) > self.cfg.stale_timeout_us {
             return Err(FaultKind::Stale);
         }
+        let policy = self.policy();
         let mut obs = [0.0f32; MAX_OBS];
         for (d, s) in obs.iter_mut().zip(frame.obs) {
             *d = *s;
         }
+        let n = self.obs_dim;
+        let in_range = policy.is_none_or(|p| p.check(obs.get(..n).unwrap_or(&[]), None).is_ok());
         // A stuck sensor keeps sending new frames with bit-identical values.
         let new_frame = self.prev_timestamp != Some(frame.timestamp_us);
+        let (anchor, anchor_in_range) = (self.prev_obs, self.prev_in_range && new_frame);
         if new_frame {
             let same = obs
                 .iter()
@@ -372,18 +458,72 @@ impl<'b, 'a> Firmware<'b, 'a> {
                 0
             };
             self.prev_obs = obs;
+            self.prev_in_range = in_range;
             self.prev_timestamp = Some(frame.timestamp_us);
         }
-        if self.cfg.stuck_frames > 0 && self.same_count >= self.cfg.stuck_frames {
+        let stuck_frames = policy.map_or(self.cfg.stuck_frames, |p| u16::from(p.stuck_frames));
+        if let Some(p) = policy {
+            // A frame seen before carries no news: with a policy it is not trusted again.
+            if !new_frame {
+                return Err(FaultKind::Stale);
+            }
+            self.plausible(p, &obs, &anchor, anchor_in_range)?;
+        }
+        if stuck_frames > 0 && self.same_count >= stuck_frames {
             return Err(FaultKind::Stuck);
+        }
+        if policy.is_some() {
+            if let Some(prev) = self.last_good {
+                self.trusted_before = Some((prev, self.blind.saturating_add(1)));
+            }
         }
         self.last_good = Some(obs);
         Ok(())
     }
 
+    /// The policy's range check, then its change check against the last trusted frame
+    /// (`blind + 1` steps back) or, failing that, against the frame just before (one step back)
+    /// when that one was in range.
+    fn plausible(
+        &self,
+        p: &FaultPolicy<'_>,
+        obs: &[f32; MAX_OBS],
+        anchor: &[f32; MAX_OBS],
+        anchor_in_range: bool,
+    ) -> Result<(), FaultKind> {
+        let n = self.obs_dim;
+        let cut = |o| first(o, n);
+        let kind = |e: Implausible| match e {
+            Implausible::OutOfRange { .. } => FaultKind::OutOfRange,
+            Implausible::Jump { .. } => FaultKind::Jump,
+        };
+        let last = self
+            .last_good
+            .as_ref()
+            .map(|l| (cut(l), self.blind.saturating_add(1)));
+        match p.check(cut(obs), last) {
+            Err(Implausible::Jump { .. }) if anchor_in_range => {
+                p.check(cut(obs), Some((cut(anchor), 1))).map_err(kind)
+            }
+            r => r.map_err(kind),
+        }
+    }
+
+    /// The safe default action: the bundle's (format v2), else the configuration's.
+    fn safe_action(&self) -> [f32; MAX_ACT] {
+        let Some(p) = self.policy() else {
+            return self.cfg.safe_default;
+        };
+        let mut a = [0.0f32; MAX_ACT];
+        for (d, s) in a.iter_mut().zip(p.safe_action.iter()) {
+            *d = *s;
+        }
+        a
+    }
+
     fn safe_default(&self, faults: FaultSet) -> Command {
         Command {
-            action: self.cfg.safe_default,
+            action: self.safe_action(),
             act_dim: self.act_dim as u8,
             source: ActionSource::FailSafeDefault,
             faults,
@@ -393,9 +533,108 @@ impl<'b, 'a> Firmware<'b, 'a> {
     }
 
     fn unusable_response(&self, faults: FaultSet) -> Command {
+        if let Some(p) = self.policy() {
+            return self.answer(p, faults);
+        }
         match (self.cfg.unusable, &self.last_good) {
             (Unusable::ShieldOnLastGood, Some(obs)) => self.shield_response(obs, faults, None),
             _ => self.safe_default(faults),
+        }
+    }
+
+    /// The bundle's answer to an untrusted frame: `π_h` on the last trusted frame (held, or
+    /// carried forward) while the blind period lasts at most the answer's `frames`, else the
+    /// safe default.
+    fn answer(&self, p: &FaultPolicy<'_>, faults: FaultSet) -> Command {
+        let Some(last) = self.last_good.as_ref() else {
+            return self.safe_default(faults);
+        };
+        if self.blind > u32::from(p.answer.frames()) {
+            return self.safe_default(faults);
+        }
+        match (p.answer, &self.trusted_before) {
+            (Answer::SafeDefault, _) => self.safe_default(faults),
+            (Answer::ExtrapolateShield { .. }, Some((before, gap))) => {
+                // Per component: last + blind · (last − before) / gap, clamped into the range.
+                let mut x = *last;
+                let ahead = self.blind as f32 / (*gap).max(1) as f32;
+                for (i, (v, b)) in x
+                    .iter_mut()
+                    .zip(before.iter())
+                    .take(self.obs_dim)
+                    .enumerate()
+                {
+                    *v = p.clamp(i, *v + ahead * (*v - *b));
+                }
+                self.shield_response(&x, faults, None)
+            }
+            (Answer::FilterSafeDefault { .. }, _) => self.filter_default(last, faults),
+            (Answer::HoldMeanCommand { .. }, _) => self.mean_command(faults),
+            _ => self.shield_response(last, faults, None),
+        }
+    }
+
+    /// The mean of the last two trusted steps' commands (the one there is, or the safe default
+    /// when none).
+    fn mean_command(&self, faults: FaultSet) -> Command {
+        let action = match self.trusted_commands {
+            [Some(a), Some(b)] => {
+                let mut m = [0.0f32; MAX_ACT];
+                for ((d, x), y) in m.iter_mut().zip(a.iter()).zip(b.iter()) {
+                    *d = 0.5 * (*x + *y);
+                }
+                m
+            }
+            [Some(a), None] => a,
+            _ => return self.safe_default(faults),
+        };
+        Command {
+            action,
+            act_dim: self.act_dim as u8,
+            source: ActionSource::FailSafeShield,
+            faults,
+            decision: None,
+            proposed: None,
+        }
+    }
+
+    /// The filter on `obs` with the safe default as the proposal (the safe default itself when
+    /// the filter fails).
+    fn filter_default(&self, obs: &[f32; MAX_OBS], faults: FaultSet) -> Command {
+        let safe = self.safe_action();
+        let prop = safe.get(..self.act_dim).unwrap_or(&[]);
+        let sources = (ActionSource::FailSafeDefault, ActionSource::FailSafeShield);
+        self.filtered(first(obs, self.obs_dim), prop, faults, sources, None)
+    }
+
+    /// `Bundle::filter` (Eval) on `obs` and `prop`: the decision's action with source
+    /// `sources.0` when the filter passed the proposal, `sources.1` when it intervened; the safe
+    /// default when it fails.
+    fn filtered(
+        &self,
+        obs: &[f32],
+        prop: &[f32],
+        mut faults: FaultSet,
+        sources: (ActionSource, ActionSource),
+        proposed: Option<[f32; MAX_ACT]>,
+    ) -> Command {
+        match self.bundle.filter(obs, prop, Mode::Eval) {
+            Ok(decision) => Command {
+                action: decision.action,
+                act_dim: self.act_dim as u8,
+                source: if decision.intervened {
+                    sources.1
+                } else {
+                    sources.0
+                },
+                faults,
+                decision: Some(decision),
+                proposed,
+            },
+            Err(_) => {
+                faults.insert(FaultKind::FilterFailed);
+                self.safe_default(faults)
+            }
         }
     }
 
@@ -458,23 +697,12 @@ impl<'b, 'a> Firmware<'b, 'a> {
             };
         }
         let prop = proposed.get(..self.act_dim).unwrap_or(&[]);
-        match self.bundle.filter(obs, prop, Mode::Eval) {
-            Ok(decision) => Command {
-                action: decision.action,
-                act_dim: self.act_dim as u8,
-                source: if decision.intervened {
-                    ActionSource::Filtered
-                } else {
-                    ActionSource::Main
-                },
-                faults,
-                decision: Some(decision),
-                proposed: Some(proposed),
-            },
-            Err(_) => {
-                faults.insert(FaultKind::FilterFailed);
-                self.safe_default(faults)
-            }
-        }
+        let sources = (ActionSource::Main, ActionSource::Filtered);
+        self.filtered(obs, prop, faults, sources, Some(proposed))
     }
+}
+
+/// The first `n` values of a fixed-size observation buffer.
+fn first(o: &[f32; MAX_OBS], n: usize) -> &[f32] {
+    o.get(..n).unwrap_or(&[])
 }

@@ -1,13 +1,13 @@
-//! Bundle format v1: the one contract between the host exporter and the device.
+//! Bundle formats v1 and v2: the one contract between the host exporter and the device.
 //!
 //! Layout (all integers little-endian):
 //!
 //! | offset | size | content |
 //! | --- | --- | --- |
 //! | 0 | 4 | magic `DRPB` |
-//! | 4 | 2 | format version (`1`) |
+//! | 4 | 2 | format version (`1`, or `2` with a fault policy) |
 //! | 6 | 4 | body length `L` in bytes |
-//! | 10 | `L` | postcard body: [`BundleParts`] (header, DRC trunk, μ head, log-σ head, π_h, optional π) |
+//! | 10 | `L` | postcard body: [`BundleParts`] (header, DRC trunk, μ head, log-σ head, π_h, optional π); v2: then a [`FaultPolicy`] |
 //! | 10 + `L` | 4 | CRC-32 (IEEE) of bytes `0 .. 10 + L` |
 //!
 //! Magic and version come before the postcard body because postcard is not self-describing: an
@@ -16,8 +16,11 @@
 //! postcard byte strings borrowed zero-copy from the input slice (the bundle stays in flash) and
 //! decoded with `from_le_bytes` at use, so no alignment is assumed.
 
+pub mod faults;
 pub(crate) mod parse;
 mod write;
+
+pub use faults::{Answer, FaultPolicy, Implausible, TABLE_ENTRY_LEN};
 
 pub use parse::bundle_len;
 pub use write::{encoded_len, write_bundle, write_bundle_unchecked};
@@ -28,8 +31,12 @@ use serde::{Deserialize, Serialize};
 
 /// The four bytes every bundle starts with.
 pub const MAGIC: [u8; 4] = *b"DRPB";
-/// The only format version this build reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
+/// The newest format version this build reads and writes: 2, a v1 body followed by a
+/// [`FaultPolicy`]. The writer writes [`FORMAT_V1`] for parts without one, so every v1 bundle
+/// (and golden file) keeps its bytes.
+pub const FORMAT_VERSION: u16 = 2;
+/// Format v1: no fault policy. Still read and written.
+pub const FORMAT_V1: u16 = 1;
 /// Bytes before the postcard body: magic, version, body length.
 pub const PREAMBLE_LEN: usize = 10;
 /// Bytes of the trailing CRC-32.
@@ -232,6 +239,11 @@ pub struct BundleParts<'a> {
     /// Main policy π (pre-tanh means), optional.
     #[serde(borrow)]
     pub main: Option<Network<'a>>,
+    /// Format v2 only: the plausibility table and the answer to an untrusted frame. Not part of
+    /// the derived encoding (a v1 body ends before it): the writer appends it after the v1 body
+    /// and sets version 2, the parser reads it there.
+    #[serde(skip)]
+    pub faults: Option<FaultPolicy<'a>>,
 }
 
 /// A parsed, validated bundle. Evaluation cannot fail on a `Bundle` except through bad run-time
@@ -258,6 +270,20 @@ impl<'a> Bundle<'a> {
         self.crc
     }
 
+    /// The fault policy (format v2), `None` for a v1 bundle.
+    pub fn fault_policy(&self) -> Option<&FaultPolicy<'a>> {
+        self.parts.faults.as_ref()
+    }
+
+    /// The format version the bundle was read as (1 or 2).
+    pub fn format_version(&self) -> u16 {
+        if self.parts.faults.is_some() {
+            FORMAT_VERSION
+        } else {
+            FORMAT_V1
+        }
+    }
+
     /// Whether the bundle carries a main policy π.
     pub fn has_main_policy(&self) -> bool {
         self.parts.main.is_some()
@@ -265,6 +291,6 @@ impl<'a> Bundle<'a> {
 }
 
 /// Serialise a borrowed tensor as a postcard byte string (same bytes as a `u8` sequence, faster).
-fn as_bytes<S: serde::Serializer>(v: &&[u8], s: S) -> Result<S::Ok, S::Error> {
+pub(crate) fn as_bytes<S: serde::Serializer>(v: &&[u8], s: S) -> Result<S::Ok, S::Error> {
     s.serialize_bytes(v)
 }

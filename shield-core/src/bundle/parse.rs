@@ -4,8 +4,9 @@
 //! shapes, ranges and the accumulator bound were proven here.
 
 use super::{
-    Bundle, BundleParts, Header, I8Output, Network, Precision, Tensors, CRC_LEN, FORMAT_VERSION,
-    MAGIC, MAX_ACT, MAX_LAYERS, MAX_OBS, MAX_ROWS, MAX_WIDTH, PREAMBLE_LEN,
+    faults::{FaultPolicy, TABLE_ENTRY_LEN},
+    Bundle, BundleParts, Header, I8Output, Network, Precision, Tensors, CRC_LEN, FORMAT_V1,
+    FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS, MAX_OBS, MAX_ROWS, MAX_WIDTH, PREAMBLE_LEN,
 };
 use crate::crc::crc32;
 use crate::error::{BundleError as E, Field, NetId, Tensor};
@@ -30,7 +31,7 @@ pub fn bundle_len(bytes: &[u8]) -> Result<usize, E> {
         return Err(E::BadMagic);
     }
     let version = u16::from_le_bytes([v_at(version, 0), v_at(version, 1)]);
-    if version != FORMAT_VERSION {
+    if version != FORMAT_V1 && version != FORMAT_VERSION {
         return Err(E::UnsupportedVersion { found: version });
     }
     let body_len = u32::from_le_bytes([
@@ -87,10 +88,19 @@ impl<'a> Bundle<'a> {
             return Err(E::CrcMismatch { stored, computed });
         }
         let body = content.get(PREAMBLE_LEN..).ok_or(E::TooShort { len: 0 })?;
+        let v2 = content.get(4..6) != Some(&FORMAT_V1.to_le_bytes()[..]);
         // Checked by reference, moved once: each move of the ~1.8 kB parts is a stack copy on
         // the device, and boot runs this nested in its callers' frames.
         let decoded: Result<(BundleParts<'a>, &[u8]), postcard::Error> =
-            postcard::take_from_bytes(body);
+            postcard::take_from_bytes::<BundleParts<'a>>(body).and_then(|(mut parts, rest)| {
+                if !v2 {
+                    return Ok((parts, rest));
+                }
+                // v2: the fault policy follows the v1 body.
+                let (policy, rest) = postcard::take_from_bytes::<FaultPolicy<'a>>(rest)?;
+                parts.faults = Some(policy);
+                Ok((parts, rest))
+            });
         let checked = match &decoded {
             Err(_) => Ok(()),
             Ok((_, rest)) if !rest.is_empty() => Err(E::UnusedBody {
@@ -125,6 +135,52 @@ pub(crate) fn validate(p: &BundleParts<'_>) -> Result<(), E> {
     validate_network(&p.shield, NetId::Shield, prec, obs, Some(act), true, None)?;
     if let Some(main) = &p.main {
         validate_network(main, NetId::Main, prec, obs, Some(act), true, None)?;
+    }
+    match &p.faults {
+        Some(f) => validate_faults(f, h),
+        None => Ok(()),
+    }
+}
+
+/// Format v2's fault policy: a table entry per observation component (finite, `low ≤ high`,
+/// `max_step ≥ 0`) and a safe action of `act_dim` finite values inside the action bounds.
+fn validate_faults(f: &FaultPolicy<'_>, h: &Header) -> Result<(), E> {
+    let obs = usize::from(h.obs_dim);
+    if f.table.len() != TABLE_ENTRY_LEN * obs {
+        return Err(E::FaultTableLength {
+            expected: sat_u32(TABLE_ENTRY_LEN * obs),
+            found: sat_u32(f.table.len()),
+        });
+    }
+    for i in 0..obs {
+        let (low, high, step) = f.entry(i);
+        let component = i as u8; // i < obs_dim <= MAX_OBS <= 255 (const-asserted)
+        if !(low.is_finite() && high.is_finite() && step.is_finite()) {
+            return Err(E::FaultTableNonFinite { component });
+        }
+        if low > high {
+            return Err(E::FaultTableOrder { component });
+        }
+        if step < 0.0 {
+            return Err(E::FaultTableStep { component });
+        }
+    }
+    let act = usize::from(h.act_dim);
+    if f.safe_action.len() != act {
+        return Err(E::SafeActionLength {
+            expected: sat_u32(act),
+            found: sat_u32(f.safe_action.len()),
+        });
+    }
+    let outside = f
+        .safe_action
+        .iter()
+        .zip(h.act_low.iter().zip(h.act_high.iter()))
+        .position(|(a, (lo, hi))| !(*a >= *lo && *a <= *hi));
+    if let Some(index) = outside {
+        return Err(E::SafeActionOutOfBounds {
+            index: sat_u32(index),
+        });
     }
     Ok(())
 }

@@ -1,6 +1,8 @@
 //! The writer: serialise [`BundleParts`] into a caller buffer (host exporter, tests, fuzz seeds).
 
-use super::{parse::validate, BundleParts, CRC_LEN, FORMAT_VERSION, MAGIC, PREAMBLE_LEN};
+use super::{
+    parse::validate, BundleParts, CRC_LEN, FORMAT_V1, FORMAT_VERSION, MAGIC, PREAMBLE_LEN,
+};
 use crate::crc::crc32;
 use crate::error::WriteError;
 
@@ -32,7 +34,20 @@ pub fn write_bundle_unchecked(
     let body_room = rest.len().checked_sub(CRC_LEN).ok_or(small)?;
     let body_len = {
         let body = rest.get_mut(..body_room).ok_or(small)?;
-        postcard::to_slice(parts, body).map_err(|_| small)?.len()
+        let v1 = postcard::to_slice(parts, body).map_err(|_| small)?.len();
+        match &parts.faults {
+            // v2: the fault policy right after the v1 body.
+            Some(f) => {
+                let tail = body.get_mut(v1..).ok_or(small)?;
+                v1 + postcard::to_slice(f, tail).map_err(|_| small)?.len()
+            }
+            None => v1,
+        }
+    };
+    let version = if parts.faults.is_some() {
+        FORMAT_VERSION
+    } else {
+        FORMAT_V1
     };
     let body_len32 = u32::try_from(body_len).map_err(|_| small)?;
     pre.copy_from_slice(&[
@@ -40,8 +55,8 @@ pub fn write_bundle_unchecked(
         MAGIC[1],
         MAGIC[2],
         MAGIC[3],
-        FORMAT_VERSION.to_le_bytes()[0],
-        FORMAT_VERSION.to_le_bytes()[1],
+        version.to_le_bytes()[0],
+        version.to_le_bytes()[1],
         body_len32.to_le_bytes()[0],
         body_len32.to_le_bytes()[1],
         body_len32.to_le_bytes()[2],
@@ -57,7 +72,12 @@ pub fn write_bundle_unchecked(
 
 /// Exact number of bytes [`write_bundle`] will write for `parts` (size the buffer with it).
 pub fn encoded_len(parts: &BundleParts<'_>) -> usize {
+    let tail = parts
+        .faults
+        .as_ref()
+        .map_or(Ok(0), postcard::experimental::serialized_size);
     let body = postcard::experimental::serialized_size(parts)
+        .and_then(|v1| tail.map(|t| v1 + t))
         .unwrap_or(usize::MAX - PREAMBLE_LEN - CRC_LEN);
     PREAMBLE_LEN + body + CRC_LEN
 }
