@@ -127,6 +127,11 @@ fn bench(name: &str, o: &Owned, s: &Synth) {
         e_scratch / e_blocked,
         f64::from(macs_eval_scratch) / f64::from(macs_eval)
     );
+    println!(
+        "worst-case Eval filter {e_blocked:.1} us, target <= 100 us (issue 13): {} (accelerated kernels: {})",
+        if e_blocked <= 100.0 { "met" } else { "NOT met" },
+        if shield_kernels::accelerated() { "yes" } else { "no, portable loops" }
+    );
 }
 
 fn main() {

@@ -120,12 +120,12 @@ impl Bundle<'_> {
                 combine(&self.parts.header, &mu, &ls)
             }
             LineSearch::Reuse => {
-                let prep = self.prepare(obs);
+                let prep = self.prepare(obs, false);
                 let (mu, ls) = self.drc_reuse(&prep, act);
                 combine(&self.parts.header, &mu, &ls)
             }
             LineSearch::Blocked => {
-                let prep = self.prepare(obs);
+                let prep = self.prepare(obs, true);
                 let mut a = [0.0f32; MAX_ACT];
                 for (d, s) in a.iter_mut().zip(act) {
                     *d = *s;

@@ -112,7 +112,7 @@ impl Bundle<'_> {
         self.check_act_len(proposed.len())?;
         let h = &self.parts.header;
         let act_dim = h.act_dim;
-        let prep = self.prepare(obs);
+        let prep = self.prepare(obs, how == LineSearch::Blocked);
         let mut a_h = [0.0f32; MAX_ACT];
         let shield = |a_h: &mut [f32; MAX_ACT]| {
             self.shield_from_norm(

@@ -251,6 +251,25 @@ pub fn gemv_block<E: WeightElem, const B: usize>(
     }
 }
 
+/// [`reference::partial_f32`] with the accelerated kernel where there is one (the same sums in
+/// the same order: from the bias, `j` ascending over the leading inputs `x`).
+pub fn partial_f32_fast(l: &F32Layer<'_>, x: &[f32], acc: &mut [f32]) {
+    let mut xb = [[0.0f32; 1]; MAX_WIDTH];
+    for (d, v) in xb.iter_mut().zip(x) {
+        *d = [*v];
+    }
+    let xb = xb.get(..x.len().min(l.n_in)).unwrap_or(&[]);
+    let bias = |c: usize| l.b.get(4 * c..4 * c + 4).map(le_f32).unwrap_or(0.0);
+    let mut put = |c: usize, v: [f32; 1]| {
+        if let Some(a) = acc.get_mut(c) {
+            *a = v[0];
+        }
+    };
+    if !shield_kernels::f32_sums(l.w, l.n_in, l.n_out, 0, xb, &bias, &mut put) {
+        reference::partial_f32(l, x, acc);
+    }
+}
+
 /// The bit-identical inner loops of [`dense_f32_block`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum F32Kernel {

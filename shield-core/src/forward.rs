@@ -61,8 +61,9 @@ impl Bundle<'_> {
         norm
     }
 
-    /// Normalise and compute the first DRC layer's observation part.
-    pub(crate) fn prepare(&self, obs: &[f32]) -> Prepared {
+    /// Normalise and compute the first DRC layer's observation part (with the reference
+    /// kernels, or `fast`: the accelerated ones, same bits).
+    pub(crate) fn prepare(&self, obs: &[f32], fast: bool) -> Prepared {
         let norm = self.normalise(obs);
         let obs_dim = usize::from(self.parts.header.obs_dim);
         let nobs = norm.get(..obs_dim).unwrap_or(&norm);
@@ -71,7 +72,11 @@ impl Bundle<'_> {
             Precision::F32 => {
                 let mut p = [0.0f32; MAX_WIDTH];
                 if let Some(l) = trunk.layers.first().and_then(F32Layer::of) {
-                    fmlp::reference::partial_f32(&l, nobs, &mut p);
+                    if fast {
+                        fmlp::partial_f32_fast(&l, nobs, &mut p);
+                    } else {
+                        fmlp::reference::partial_f32(&l, nobs, &mut p);
+                    }
                 }
                 Partial::F(p)
             }
@@ -80,7 +85,12 @@ impl Bundle<'_> {
                 qmlp::quantize_input(nobs, trunk.input_scale, trunk.input_zero, &mut q);
                 let mut p = [0i32; MAX_WIDTH];
                 if let Some(l) = trunk.layers.first().and_then(I8Layer::of) {
-                    qmlp::reference::partial_i8(&l, q.get(..obs_dim).unwrap_or(&q), &mut p);
+                    let q = q.get(..obs_dim).unwrap_or(&q);
+                    if fast {
+                        qmlp::partial_i8_fast(&l, q, &mut p);
+                    } else {
+                        qmlp::reference::partial_i8(&l, q, &mut p);
+                    }
                 }
                 Partial::Q(p)
             }

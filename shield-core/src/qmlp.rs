@@ -8,7 +8,7 @@
 
 use crate::bundle::parse::{le_f32, le_i32};
 use crate::bundle::{I8Output, Layer, Tensors, MAX_WIDTH};
-use crate::requant::{requantize, Rounding};
+use crate::requant::{rdbpot, requantize, srdhm, Rounding};
 
 /// Borrowed view of an int8 layer.
 #[derive(Clone, Copy, Debug)]
@@ -199,6 +199,26 @@ pub mod reference {
     }
 }
 
+/// [`reference::partial_i8`] with the accelerated kernel where there is one (integer sums:
+/// the same values in any order).
+pub fn partial_i8_fast(l: &I8Layer<'_>, x: &[i8], acc: &mut [i32]) {
+    let n = x.len().min(l.n_in);
+    let mut packed = shield_kernels::Packed::<1>::new();
+    let zp = i16::from(l.in_zero);
+    for (j, v) in x.iter().take(n).enumerate() {
+        packed.set(j, 0, i16::from(*v) - zp);
+    }
+    let mut put = |c: usize, s: [i32; 1]| {
+        let bias = l.b.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0);
+        if let Some(a) = acc.get_mut(c) {
+            *a = bias.wrapping_add(s[0]);
+        }
+    };
+    if !shield_kernels::i8_sums(l.w, l.n_in, l.n_out, 0, n, &packed, &mut put) {
+        reference::partial_i8(l, x, acc);
+    }
+}
+
 /// Largest f32 output of a final layer (`max(MAX_ROWS, MAX_ACT)`).
 pub const MAX_OUT: usize = 8;
 const _: () = assert!(crate::MAX_ROWS <= MAX_OUT && crate::MAX_ACT <= MAX_OUT);
@@ -278,24 +298,14 @@ pub fn dense_i8_block_with<const B: usize>(
         Start::Bias => (None, 0),
         Start::Partial(p, j0) => (Some(p), j0),
     };
-    let out_zero = match l.out {
-        I8Output::Requant { out_zero, .. } => i32::from(*out_zero),
-        I8Output::Dequant { .. } => 0,
-    };
     let lanes = lanes.min(B);
     let init = |c: usize, bias: i32| match partial {
         Some(p) => p.get(c).copied().unwrap_or(0),
         None => bias,
     };
     let mut emit = |c: usize, acc: [i32; B]| {
-        let stage = l.channel_stage(c);
         if let Some(out) = y.get_mut(c) {
-            for (o, a) in out.iter_mut().zip(acc).take(lanes) {
-                *o = match stage.apply(a, l.relu, mode) {
-                    Staged::Int8(v) => (i32::from(v) - out_zero) as f32,
-                    Staged::Float(v) => v,
-                };
-            }
+            stage_lanes(l.channel_stage(c), l.relu, mode, &acc, out, lanes);
         }
     };
     let portable = match kernel {
@@ -306,6 +316,60 @@ pub fn dense_i8_block_with<const B: usize>(
     match portable {
         I8Kernel::Pairs => acc_pairs(l, j0, x, init, &mut emit),
         _ => acc_dot(l, j0, x, lanes, init, &mut emit),
+    }
+}
+
+/// One channel's output stage over the first `lanes` candidates of a block, its parameters and
+/// the rounding mode decoded once per channel: requantizing layers give the centred int8 output
+/// `q − out_zero` (eight lanes at a time with AVX2 for double rounding), dequantizing ones the
+/// f32 value. The same values as [`requant_clamp`] / [`ChannelStage::apply`] lane by lane.
+#[inline]
+fn stage_lanes<const B: usize>(
+    stage: ChannelStage,
+    relu: bool,
+    mode: Rounding,
+    acc: &[i32; B],
+    out: &mut [f32; B],
+    lanes: usize,
+) {
+    match stage {
+        ChannelStage::Requant { q, shift, out_zero } => {
+            let lo = if relu { i32::from(out_zero) } else { -128 };
+            let mut v = [0.0f32; B];
+            if mode == Rounding::Double
+                && shield_kernels::requant_double_centred(acc, q, shift, out_zero, lo, &mut v)
+            {
+                for (o, r) in out.iter_mut().zip(v).take(lanes) {
+                    *o = r;
+                }
+                return;
+            }
+            let oz = i32::from(out_zero);
+            // requant_clamp's saturating add and clamp, then centred.
+            let centre = |r: i32| (r.saturating_add(oz).max(lo).min(127) - oz) as f32;
+            let pairs = out.iter_mut().zip(acc).take(lanes);
+            match mode {
+                Rounding::Double => {
+                    // requantize's Double branch with the shift split hoisted out of the lanes.
+                    let s = i32::from(shift).clamp(-31, 30);
+                    let (left, right) = (s.max(0) as u32, (-s).max(0) as u32);
+                    for (o, a) in pairs {
+                        *o = centre(rdbpot(srdhm(a.wrapping_mul(1i32 << left), q), right));
+                    }
+                }
+                Rounding::Single => {
+                    for (o, a) in pairs {
+                        *o = centre(requantize(*a, q, shift, Rounding::Single));
+                    }
+                }
+            }
+        }
+        ChannelStage::Dequant { scale } => {
+            for (o, a) in out.iter_mut().zip(acc).take(lanes) {
+                let v = *a as f32 * scale;
+                *o = if relu { crate::fmlp::relu(v) } else { v };
+            }
+        }
     }
 }
 

@@ -220,3 +220,41 @@ fn accelerated_kernels_run_where_the_cpu_has_avx2() {
         std::is_x86_feature_detected!("avx2")
     );
 }
+
+/// The vectorised output stage (`shield_kernels::requant_double_centred`, AVX2) equals the
+/// scalar rule (`qmlp::requant_clamp`, centred) on random and extreme accumulators, every
+/// shift and multipliers up to `i32::MAX`, with and without ReLU.
+#[test]
+fn vector_requantization_equals_the_scalar_rule() {
+    let mut r = ChaCha8Rng::seed_from_u64(13);
+    let edges = [i32::MIN, i32::MIN + 1, -1, 0, 1, i32::MAX - 1, i32::MAX];
+    for case in 0..20_000 {
+        let q = match case % 4 {
+            0 => i32::MAX,
+            1 => 1 << 30,
+            _ => r.random_range(0..=i32::MAX),
+        };
+        let shift = r.random_range(-31i8..=30);
+        let out_zero: i8 = r.random();
+        let relu: bool = r.random();
+        let lo = if relu { i32::from(out_zero) } else { -128 };
+        let acc: [i32; 10] = std::array::from_fn(|i| match r.random_range(0..4) {
+            0 => edges[(case + i) % edges.len()],
+            1 => r.random(),
+            _ => r.random_range(-70_000..70_000),
+        });
+        let mut got = [0.0f32; 10];
+        if !shield_kernels::requant_double_centred(&acc, q, shift, out_zero, lo, &mut got) {
+            return; // no AVX2 here: the scalar rule is the only one
+        }
+        for (a, g) in acc.iter().zip(got) {
+            let want = qmlp::requant_clamp(*a, q, shift, out_zero, relu, Rounding::Double);
+            let want = (i32::from(want) - i32::from(out_zero)) as f32;
+            assert_eq!(
+                g.to_bits(),
+                want.to_bits(),
+                "acc={a} q={q} shift={shift} oz={out_zero}"
+            );
+        }
+    }
+}

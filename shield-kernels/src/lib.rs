@@ -186,3 +186,36 @@ pub fn f32_sums<const B: usize>(
     }
     false
 }
+
+/// The output stage of a requantizing int8 layer for the `B` accumulators of one channel, with
+/// TFLite-Micro's double rounding: `r = requantize(acc, q, shift)` (`shield_core::requant`),
+/// then `clamp(r + out_zero, lo, 127) − out_zero` (the centred int8 output) as f32, into `out`.
+/// Returns `false`, having written nothing, where there is no accelerated kernel (AVX2 only),
+/// for `q < 0` (never in a parsed bundle) and for fewer than 8 lanes: the caller then runs the
+/// scalar rule, which gives the same values.
+pub fn requant_double_centred<const B: usize>(
+    acc: &[i32; B],
+    q: i32,
+    shift: i8,
+    out_zero: i8,
+    lo: i32,
+    out: &mut [f32; B],
+) -> bool {
+    let _ = (acc, q, shift, out_zero, lo, &out);
+    #[cfg(target_arch = "x86_64")]
+    if B >= 8 && q >= 0 && x86::has_avx2() {
+        for (a, o) in acc.chunks(8).zip(out.chunks_mut(8)) {
+            let mut lanes = [0i32; 8];
+            for (d, s) in lanes.iter_mut().zip(a) {
+                *d = *s;
+            }
+            // SAFETY: AVX2 present (checked above).
+            let r = unsafe { x86::requant8(lanes, q, shift, out_zero, lo) };
+            for (d, s) in o.iter_mut().zip(r) {
+                *d = s;
+            }
+        }
+        return true;
+    }
+    false
+}

@@ -124,7 +124,32 @@ unsafe fn tile_i8<const R: usize, const C: usize>(
 ) -> [[i32; C]; R] {
     let mut acc = [[0i32; C]; R];
     let groups = n / 4;
-    for g in 0..groups {
+    // The two hot shapes as hand-scheduled loops; any other shape (remainder rows) in Rust.
+    let row = |k: usize| rows.get(k).copied().unwrap_or(core::ptr::null());
+    let x0 = xs.first().copied().unwrap_or(core::ptr::null());
+    let mut put = |r: usize, b: usize, v: i32| {
+        if let Some(a) = acc.get_mut(r).and_then(|a| a.get_mut(b)) {
+            *a = v;
+        }
+    };
+    let start = if groups > 0 && R == 4 && C == 1 {
+        // SAFETY: function contract: four rows of n bytes, x's row 0 of n i16.
+        let s = unsafe { loop_4x1(&[row(0), row(1), row(2), row(3)], x0, groups) };
+        for (r, v) in s.into_iter().enumerate() {
+            put(r, 0, v);
+        }
+        groups
+    } else if groups > 0 && R == 2 && C == 2 {
+        // SAFETY: function contract: two rows of n bytes; x's rows 0 and 1 (512 bytes apart).
+        let s = unsafe { loop_2x2(&[row(0), row(1)], x0, groups) };
+        for (r, v) in s.into_iter().enumerate() {
+            put(r / 2, r % 2, v);
+        }
+        groups
+    } else {
+        0
+    };
+    for g in start..groups {
         let xw: [(u32, u32); C] = core::array::from_fn(|b| {
             // SAFETY: words 2g, 2g+1 < n/2 ≤ CAP/2 (2).
             unsafe { (*xs[b].add(2 * g), *xs[b].add(2 * g + 1)) }
@@ -148,6 +173,122 @@ unsafe fn tile_i8<const R: usize, const C: usize>(
         }
     }
     acc
+}
+
+/// `SMLAD` twice into accumulator `$a`: `{t}` = weights `(w₀, w₂)` with inputs `{xa}` =
+/// `(x₀, x₂)`, then `{w}` = `(w₁, w₃)` with `{xb}` = `(x₁, x₃)`.
+macro_rules! mac {
+    ($a:literal) => {
+        concat!(
+            "smlad {",
+            $a,
+            "}, {t}, {xa}, {",
+            $a,
+            "}\n",
+            "smlad {",
+            $a,
+            "}, {w}, {xb}, {",
+            $a,
+            "}"
+        )
+    };
+}
+
+/// Unpack the weight word in `{w}` (`SXTB16`: bytes 0, 2 into `{t}`, bytes 1, 3 into `{w}`),
+/// then [`mac!`] into `$a`.
+macro_rules! unpack_mac {
+    ($a:literal) => {
+        concat!("sxtb16 {t}, {w}\n", "sxtb16 {w}, {w}, ror #8\n", mac!($a))
+    };
+}
+
+/// [`tile_i8`]'s loop for two rows × two candidates: per group of four inputs 2 `LDR` (weights),
+/// 3 `LDRD` (inputs: candidate 1, candidate 0, candidate 1 again), 4 `SXTB16`, 8 `SMLAD` and the
+/// loop's `SUBS`/`BNE`: 19 instructions for 16 MACs. Returns `[row 0 cand 0, row 0 cand 1, row 1 cand 0, row 1 cand 1]`.
+///
+/// # Safety
+/// `groups > 0`; both rows readable for `4·groups` bytes; `x` is row 0 of a `Packed<2>` (row 1
+/// starts 512 bytes later), readable for `2·groups` words.
+#[inline(always)]
+unsafe fn loop_2x2(rows: &[*const u8; 2], x: *const u32, groups: usize) -> [i32; 4] {
+    let (mut a00, mut a01, mut a10, mut a11) = (0, 0, 0, 0);
+    // SAFETY: (1) for the registers; the loads stay inside the rows and x by the contract (2).
+    unsafe {
+        asm!(
+            "2:",
+            "ldr {w}, [{p0}], #4",
+            "ldrd {xa}, {xb}, [{px}, #512]",
+            unpack_mac!("a01"),
+            "ldrd {xa}, {xb}, [{px}], #8",
+            mac!("a00"),
+            "ldr {w}, [{p1}], #4",
+            unpack_mac!("a10"),
+            "ldrd {xa}, {xb}, [{px}, #504]",
+            mac!("a11"),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            a00 = inout(reg) a00,
+            a01 = inout(reg) a01,
+            a10 = inout(reg) a10,
+            a11 = inout(reg) a11,
+            p0 = inout(reg) rows[0] => _,
+            p1 = inout(reg) rows[1] => _,
+            px = inout(reg) x => _,
+            n = inout(reg) groups => _,
+            w = out(reg) _,
+            t = out(reg) _,
+            xa = out(reg) _,
+            xb = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    [a00, a01, a10, a11]
+}
+
+/// [`tile_i8`]'s loop for four rows × one candidate: per group of four inputs 1 `LDRD`
+/// (inputs), 4 `LDR` (weights), 8 `SXTB16`, 8 `SMLAD`, `SUBS`/`BNE`: 23 instructions for 16 MACs.
+///
+/// # Safety
+/// `groups > 0`; four equally spaced rows (`rows[k] = rows[0] + k·stride`), each readable for
+/// `4·groups` bytes; `x` readable for `2·groups` words.
+#[inline(always)]
+unsafe fn loop_4x1(rows: &[*const u8; 4], x: *const u32, groups: usize) -> [i32; 4] {
+    let (mut a0, mut a1, mut a2, mut a3) = (0, 0, 0, 0);
+    // Rows 1 and 3 are addressed as rows 0 and 2 plus the row stride (13 registers, the most an
+    // `asm!` block gets here); the caller passes four consecutive rows.
+    let stride = (rows[1] as usize).wrapping_sub(rows[0] as usize);
+    // SAFETY: (1) for the registers; the loads stay inside the rows and x by the contract (2).
+    unsafe {
+        asm!(
+            "2:",
+            "ldrd {xa}, {xb}, [{px}], #8",
+            "ldr {w}, [{p0}, {s}]",
+            unpack_mac!("a1"),
+            "ldr {w}, [{p0}], #4",
+            unpack_mac!("a0"),
+            "ldr {w}, [{p2}, {s}]",
+            unpack_mac!("a3"),
+            "ldr {w}, [{p2}], #4",
+            unpack_mac!("a2"),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            a0 = inout(reg) a0,
+            a1 = inout(reg) a1,
+            a2 = inout(reg) a2,
+            a3 = inout(reg) a3,
+            p0 = inout(reg) rows[0] => _,
+            p2 = inout(reg) rows[2] => _,
+            s = in(reg) stride,
+            px = inout(reg) x => _,
+            n = inout(reg) groups => _,
+            w = out(reg) _,
+            t = out(reg) _,
+            xa = out(reg) _,
+            xb = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    [a0, a1, a2, a3]
 }
 
 /// See [`crate::f32_sums`]; the caller checked the shapes.
@@ -201,7 +342,36 @@ unsafe fn tile_f32<const R: usize, const C: usize>(
     init: [f32; R],
 ) -> [[f32; C]; R] {
     let mut acc: [[f32; C]; R] = core::array::from_fn(|r| [init[r]; C]);
-    for (j, xj) in x.iter().enumerate() {
+    // Four rows: the inputs a multiple of the unrolling in a hand-scheduled loop, the rest here,
+    // continuing each sum where the loop left it (j ascending throughout).
+    let done = if R == 4 && (C == 1 || C == 2) {
+        let per = 4 / C; // inputs per iteration (4 floats of x each time)
+        let iters = x.len() / per;
+        if iters > 0 {
+            let mut flat = [0.0f32; 8];
+            for (d, v) in flat.iter_mut().zip(acc.iter().flatten()) {
+                *d = *v;
+            }
+            let row = |k: usize| rows.get(k).copied().unwrap_or(core::ptr::null());
+            let rs = [row(0), row(1), row(2), row(3)];
+            // SAFETY: function contract (rows readable for 4·x.len() ≥ 4·per·iters bytes);
+            // x holds iters·4 floats.
+            unsafe {
+                if C == 1 {
+                    vmla_4x1(&rs, x.as_ptr().cast(), iters, &mut flat);
+                } else {
+                    vmla_4x2(&rs, x.as_ptr().cast(), iters, &mut flat);
+                }
+            }
+            for (v, d) in acc.iter_mut().flatten().zip(flat) {
+                *v = d;
+            }
+        }
+        iters * per
+    } else {
+        0
+    };
+    for (j, xj) in x.iter().enumerate().skip(done) {
         for (a, r) in acc.iter_mut().zip(rows) {
             // SAFETY: bytes 4j..4j+4 < 4·x.len() of the row (2).
             let wv = f32::from_bits(unsafe { r.add(4 * j).cast::<u32>().read_unaligned() });
@@ -211,4 +381,152 @@ unsafe fn tile_f32<const R: usize, const C: usize>(
         }
     }
     acc
+}
+
+/// Two weights of row `$p` (two `LDR`s, one `VMOV` into `s12`, `s13`), then candidate 0's and
+/// candidate 1's accumulators `$a`, `$b` take inputs `j` (`s8`, `s9`) and `j + 1` (`s10`, `s11`).
+#[cfg(m4_fpu)]
+macro_rules! pair_row {
+    ($p:literal, $a:literal, $b:literal) => {
+        concat!(
+            "ldr {w0}, [{",
+            $p,
+            "}], #4\n",
+            "ldr {w1}, [{",
+            $p,
+            "}], #4\n",
+            "vmov s12, s13, {w0}, {w1}\n",
+            "vmla.f32 ",
+            $a,
+            ", s12, s8\n",
+            "vmla.f32 ",
+            $b,
+            ", s12, s9\n",
+            "vmla.f32 ",
+            $a,
+            ", s13, s10\n",
+            "vmla.f32 ",
+            $b,
+            ", s13, s11"
+        )
+    };
+}
+
+/// Four weights of row `$p` (four `LDR`s, two `VMOV`s into `s12`–`s15`), then accumulator `$a`
+/// takes inputs `j .. j + 4` (`s8`–`s11`) in order.
+#[cfg(m4_fpu)]
+macro_rules! quad_row {
+    ($p:literal, $a:literal) => {
+        concat!(
+            "ldr {w0}, [{",
+            $p,
+            "}], #4\n",
+            "ldr {w1}, [{",
+            $p,
+            "}], #4\n",
+            "vmov s12, s13, {w0}, {w1}\n",
+            "ldr {w0}, [{",
+            $p,
+            "}], #4\n",
+            "ldr {w1}, [{",
+            $p,
+            "}], #4\n",
+            "vmov s14, s15, {w0}, {w1}\n",
+            "vmla.f32 ",
+            $a,
+            ", s12, s8\n",
+            "vmla.f32 ",
+            $a,
+            ", s13, s9\n",
+            "vmla.f32 ",
+            $a,
+            ", s14, s10\n",
+            "vmla.f32 ",
+            $a,
+            ", s15, s11"
+        )
+    };
+}
+
+/// [`tile_f32`]'s loop for four rows × two candidates, two inputs per iteration: `VLDMIA` of
+/// the four inputs, per row two unaligned `LDR`s and one `VMOV` of the pair into `s12, s13`,
+/// four `VMLA.F32`; `SUBS`/`BNE`: 31 instructions for 16 MACs. Each accumulator takes input
+/// `j`, then `j + 1`. `acc` = `[row 0 cand 0, row 0 cand 1, row 1 cand 0, …]`, in and out.
+///
+/// The accumulators live in `s0`–`s7`, the inputs in `s8`–`s13`: the block saves `s0`–`s15`
+/// with `VPUSH` and restores them with `VPOP` (an `asm!` operand in an S register needs the
+/// unstable `vfp2` feature, so they are not declared), leaving every FP register as it found it.
+///
+/// # Safety
+/// `iters > 0`; the four rows readable for `8·iters` bytes; `x` word-aligned and readable for
+/// `4·iters` floats.
+#[cfg(m4_fpu)]
+#[inline(always)]
+unsafe fn vmla_4x2(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
+    // SAFETY: (1) for the core registers, the FP registers restored; loads inside the rows and
+    // x (2); the store is `acc`.
+    unsafe {
+        asm!(
+            "vpush {{s0-s15}}",
+            "vldmia {pa}, {{s0-s7}}",
+            "2:",
+            "vldmia {px}!, {{s8-s11}}",
+            pair_row!("p0", "s0", "s1"),
+            pair_row!("p1", "s2", "s3"),
+            pair_row!("p2", "s4", "s5"),
+            pair_row!("p3", "s6", "s7"),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "vstmia {pa}, {{s0-s7}}",
+            "vpop {{s0-s15}}",
+            pa = in(reg) acc.as_mut_ptr(),
+            p0 = inout(reg) rows[0] => _,
+            p1 = inout(reg) rows[1] => _,
+            p2 = inout(reg) rows[2] => _,
+            p3 = inout(reg) rows[3] => _,
+            px = inout(reg) x => _,
+            n = inout(reg) iters => _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+        );
+    }
+}
+
+/// [`tile_f32`]'s loop for four rows × one candidate, four inputs per iteration: `VLDMIA` of
+/// the inputs into `s8`–`s11`, per row four `LDR`s, two pair `VMOV`s into `s12`–`s15` and four
+/// `VMLA.F32` in input order; `SUBS`/`BNE`: 43 instructions for 16 MACs. `acc[0..4]` in and
+/// out (rows 0..3); FP registers saved and restored as in [`vmla_4x2`].
+///
+/// # Safety
+/// `iters > 0`; the four rows readable for `16·iters` bytes; `x` word-aligned and readable for
+/// `4·iters` floats.
+#[cfg(m4_fpu)]
+#[inline(always)]
+unsafe fn vmla_4x1(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
+    // SAFETY: as in `vmla_4x2`.
+    unsafe {
+        asm!(
+            "vpush {{s0-s15}}",
+            "vldmia {pa}, {{s0-s3}}",
+            "2:",
+            "vldmia {px}!, {{s8-s11}}",
+            quad_row!("p0", "s0"),
+            quad_row!("p1", "s1"),
+            quad_row!("p2", "s2"),
+            quad_row!("p3", "s3"),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "vstmia {pa}, {{s0-s3}}",
+            "vpop {{s0-s15}}",
+            pa = in(reg) acc.as_mut_ptr(),
+            p0 = inout(reg) rows[0] => _,
+            p1 = inout(reg) rows[1] => _,
+            p2 = inout(reg) rows[2] => _,
+            p3 = inout(reg) rows[3] => _,
+            px = inout(reg) x => _,
+            n = inout(reg) iters => _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+        );
+    }
 }

@@ -68,15 +68,35 @@ pub(crate) unsafe fn i8_avx2<const B: usize>(
     // SAFETY (all row pointers): row c < n_out starts at byte c·n_in, input j0 after it (2).
     let row = |c: usize| unsafe { w.as_ptr().add(c * n_in + j0) };
     let mut c = 0;
+    // Many candidates: each group of four rows is widened to i16 once, for all candidate pairs.
+    let mut wide = Wide([[0; CAP]; 4]);
     while c < n_out {
         let mut sums = [[0i32; B]; 4];
         let r = if c + 4 <= n_out { 4 } else { 1 };
+        if r == 4 && B >= 4 {
+            for (k, d) in wide.0.iter_mut().enumerate() {
+                let src = row(c + k);
+                for (j, v) in d.iter_mut().enumerate().take(n) {
+                    // SAFETY: j < n, inside row c + k (2).
+                    *v = i16::from(unsafe { *src.add(j) } as i8);
+                }
+            }
+        }
+        let wrows: [*const u8; 4] = core::array::from_fn(|k| wide.0[k].as_ptr().cast());
         let mut b = 0;
         while b < B {
-            if r == 4 && b + 2 <= B {
+            if r == 4 && b + 2 <= B && B >= 4 {
+                // SAFETY: (1); the widened rows hold n weights; candidates b, b+1 < B.
+                let t = unsafe { tile_i8::<4, 2, true>(&wrows, &[xs[b], xs[b + 1]], n) };
+                for (s, tr) in sums.iter_mut().zip(t) {
+                    s[b] = tr[0];
+                    s[b + 1] = tr[1];
+                }
+                b += 2;
+            } else if r == 4 && b + 2 <= B {
                 // SAFETY: (1), (2): rows c..c+4 exist, candidates b, b+1 < B.
                 let t = unsafe {
-                    tile_i8::<4, 2>(
+                    tile_i8::<4, 2, false>(
                         &core::array::from_fn(row_at(c, &row)),
                         &[xs[b], xs[b + 1]],
                         n,
@@ -89,15 +109,16 @@ pub(crate) unsafe fn i8_avx2<const B: usize>(
                 b += 2;
             } else if r == 4 {
                 // SAFETY: as above, candidate b < B.
-                let t =
-                    unsafe { tile_i8::<4, 1>(&core::array::from_fn(row_at(c, &row)), &[xs[b]], n) };
+                let t = unsafe {
+                    tile_i8::<4, 1, false>(&core::array::from_fn(row_at(c, &row)), &[xs[b]], n)
+                };
                 for (s, tr) in sums.iter_mut().zip(t) {
                     s[b] = tr[0];
                 }
                 b += 1;
             } else {
                 // SAFETY: as above, row c < n_out, candidate b < B.
-                let t = unsafe { tile_i8::<1, 1>(&[row(c)], &[xs[b]], n) };
+                let t = unsafe { tile_i8::<1, 1, false>(&[row(c)], &[xs[b]], n) };
                 sums[0][b] = t[0][0];
                 b += 1;
             }
@@ -109,6 +130,10 @@ pub(crate) unsafe fn i8_avx2<const B: usize>(
     }
 }
 
+/// Four rows of i8 weights widened to i16.
+#[repr(C, align(32))]
+struct Wide([[i16; CAP]; 4]);
+
 /// Row pointers `c, c + 1, …` for `core::array::from_fn`.
 #[inline(always)]
 fn row_at<'r>(c: usize, row: &'r impl Fn(usize) -> *const u8) -> impl Fn(usize) -> *const u8 + 'r {
@@ -119,11 +144,14 @@ fn row_at<'r>(c: usize, row: &'r impl Fn(usize) -> *const u8) -> impl Fn(usize) 
 /// to i16 (`vpmovsxbw`), `vpmaddwd` (exact: |w·x| ≤ 127·255, a pair sum fits i32) into i32
 /// lanes, reduced at the end; the last `n mod 16` inputs one by one.
 ///
+/// With `WIDE` the rows are i16 weights already sign-extended (a group's rows widened once and
+/// used by every candidate pair), else i8.
+///
 /// # Safety
-/// AVX2 available; every `rows[r]` readable for `n` bytes, every `xs[b]` for `n` i16.
+/// AVX2 available; every `rows[r]` readable for `n` weights, every `xs[b]` for `n` i16.
 #[target_feature(enable = "avx2")]
 #[inline]
-unsafe fn tile_i8<const R: usize, const C: usize>(
+unsafe fn tile_i8<const R: usize, const C: usize, const WIDE: bool>(
     rows: &[*const u8; R],
     xs: &[*const i16; C],
     n: usize,
@@ -131,10 +159,15 @@ unsafe fn tile_i8<const R: usize, const C: usize>(
     let mut acc = [[_mm256_setzero_si256(); C]; R];
     let mut j = 0;
     while j + 16 <= n {
-        // SAFETY: j + 16 <= n: the 16 bytes / i16 read are inside the rows (function contract).
-        let wv: [__m256i; R] = core::array::from_fn(|r| unsafe {
-            _mm256_cvtepi8_epi16(_mm_loadu_si128(rows[r].add(j).cast()))
-        });
+        let mut wv = [_mm256_setzero_si256(); R];
+        for (v, r) in wv.iter_mut().zip(rows) {
+            // SAFETY: j + 16 <= n: inside the row (function contract).
+            *v = if WIDE {
+                unsafe { _mm256_loadu_si256(r.cast::<i16>().add(j).cast()) }
+            } else {
+                _mm256_cvtepi8_epi16(unsafe { _mm_loadu_si128(r.add(j).cast()) })
+            };
+        }
         for (b, xb) in xs.iter().enumerate() {
             // SAFETY: as above.
             let xv = unsafe { _mm256_loadu_si256(xb.add(j).cast()) };
@@ -153,7 +186,11 @@ unsafe fn tile_i8<const R: usize, const C: usize>(
     while j < n {
         for (o, r) in out.iter_mut().zip(rows) {
             // SAFETY: j < n (function contract).
-            let wj = i32::from(unsafe { *r.add(j) } as i8);
+            let wj = if WIDE {
+                i32::from(unsafe { *r.cast::<i16>().add(j) })
+            } else {
+                i32::from(unsafe { *r.add(j) } as i8)
+            };
             for (ob, xb) in o.iter_mut().zip(xs) {
                 // SAFETY: j < n.
                 *ob = ob.wrapping_add(wj * i32::from(unsafe { *xb.add(j) }));
@@ -287,7 +324,11 @@ fn emit_group<const B: usize>(c: usize, acc: &[__m256; B], emit: &mut impl FnMut
         unsafe { _mm256_storeu_ps(d.as_mut_ptr(), *a) };
     }
     for (l, ch) in (c..c + 8).enumerate() {
-        emit(ch, core::array::from_fn(|b| lanes[b][l]));
+        let mut v = [0.0f32; B];
+        for (d, lane) in v.iter_mut().zip(&lanes) {
+            *d = lane[l];
+        }
+        emit(ch, v);
     }
 }
 
@@ -298,9 +339,11 @@ fn emit_group<const B: usize>(c: usize, acc: &[__m256; B], emit: &mut impl FnMut
 #[target_feature(enable = "avx")]
 #[inline]
 unsafe fn tile8(rows: &[*const f32], j: usize) -> [__m256; 8] {
-    // SAFETY: function contract; `rows` has 8 entries (callers pass 8·G rows).
-    let r: [__m256; 8] =
-        core::array::from_fn(|l| unsafe { _mm256_loadu_ps(rows.as_ptr().add(l).read().add(j)) });
+    let mut r = [_mm256_setzero_ps(); 8];
+    for (v, p) in r.iter_mut().zip(rows) {
+        // SAFETY: function contract.
+        *v = unsafe { _mm256_loadu_ps(p.add(j)) };
+    }
     transpose8(r)
 }
 
@@ -315,17 +358,24 @@ unsafe fn groups_regs<const B: usize, const G: usize>(
     x: &[[f32; B]],
     init: &[[f32; 8]; G],
 ) -> [[__m256; B]; G] {
-    // SAFETY: 8-float arrays.
-    let mut acc: [[__m256; B]; G] =
-        core::array::from_fn(|g| [unsafe { _mm256_loadu_ps(init[g].as_ptr()) }; B]);
+    let mut acc = [[_mm256_setzero_ps(); B]; G];
+    for (ag, ig) in acc.iter_mut().zip(init) {
+        // SAFETY: an 8-float array.
+        *ag = [unsafe { _mm256_loadu_ps(ig.as_ptr()) }; B];
+    }
     let mut j = 0;
     for xt in x.chunks_exact(8) {
-        for (g, ag) in acc.iter_mut().enumerate() {
-            // SAFETY: rows 8g..8g+8 of this tile, j + 8 <= x.len() (function contract).
-            let t = unsafe { tile8(rows.get(8 * g..8 * g + 8).unwrap_or(&[]), j) };
-            for (tk, xk) in t.iter().zip(xt) {
+        // All G tiles first, then input by input across the groups: the G add chains
+        // interleave (one chain alone waits on `vaddps`' latency).
+        let mut t = [[_mm256_setzero_ps(); 8]; G];
+        for (tg, rg) in t.iter_mut().zip(rows.chunks_exact(8)) {
+            // SAFETY: 8 rows of this tile, j + 8 <= x.len() (function contract).
+            *tg = unsafe { tile8(rg, j) };
+        }
+        for (k, xk) in xt.iter().enumerate() {
+            for (ag, tg) in acc.iter_mut().zip(&t) {
                 for (a, xb) in ag.iter_mut().zip(xk) {
-                    *a = _mm256_add_ps(*a, _mm256_mul_ps(*tk, _mm256_set1_ps(*xb)));
+                    *a = _mm256_add_ps(*a, _mm256_mul_ps(tg[k], _mm256_set1_ps(*xb)));
                 }
             }
         }
@@ -419,4 +469,77 @@ fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
         _mm256_permute2f128_ps::<0x31>(s2, s6),
         _mm256_permute2f128_ps::<0x31>(s3, s7),
     ]
+}
+
+/// TFLite-Micro double-rounding requantization of eight accumulators sharing one channel's
+/// multiplier `q ≥ 0` and `shift` (the scalar rule: `shield_core::requant::requantize`,
+/// docs/bundle-v1.md 6.4), then `+ out_zero`, clamp to `[lo, 127]`, `− out_zero`, as f32.
+///
+/// Lane by lane the same integer steps as the scalar rule: `a = acc·2^left` wrapping
+/// (`vpsllvd`); `p = a·q` exact in 64 bits (`vpmuldq` on the even and the odd lanes);
+/// `h = trunc((p + nudge)/2³¹)`, where truncation toward zero is `(t + (t < 0 ? 2³¹ − 1 : 0)) >> 31`
+/// and the low 32 bits of that shift are the same for a logical shift (the quotient fits i32);
+/// then the rounding divide by `2^right`. The saturating `+ out_zero` of the scalar rule is
+/// exact here after clamping `r` to `±1000` first, which cannot change the clamped result
+/// (`|out_zero| ≤ 128`).
+///
+/// # Safety
+/// AVX2 available ([`has_avx2`]).
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn requant8(acc: [i32; 8], q: i32, shift: i8, out_zero: i8, lo: i32) -> [f32; 8] {
+    let shift = i32::from(shift).clamp(-31, 30);
+    let (left, right) = (shift.max(0), (-shift).max(0));
+    // Built lane by lane, not loaded: the sums were just stored one by one, and a 256-bit load
+    // of them would wait on store forwarding.
+    let [a0, a1, a2, a3, a4, a5, a6, a7] = acc;
+    let x = _mm256_setr_epi32(a0, a1, a2, a3, a4, a5, a6, a7);
+    let a = _mm256_sllv_epi32(x, _mm256_set1_epi32(left));
+    let qv = _mm256_set1_epi64x(i64::from(q));
+    let zero = _mm256_setzero_si256();
+    let even = high31(_mm256_mul_epi32(a, qv));
+    let odd = high31(_mm256_mul_epi32(_mm256_srli_epi64::<32>(a), qv));
+    let h = _mm256_blend_epi32::<0b1010_1010>(even, _mm256_slli_epi64::<32>(odd));
+    let mask = ((1i64 << right) - 1) as i32;
+    let rem = _mm256_and_si256(h, _mm256_set1_epi32(mask));
+    // thr = (mask >> 1) + (h < 0): cmpgt gives −1 where true.
+    let thr = _mm256_sub_epi32(_mm256_set1_epi32(mask >> 1), _mm256_cmpgt_epi32(zero, h));
+    let shifted = _mm256_sra_epi32(h, _mm_cvtsi32_si128(right));
+    let r = _mm256_sub_epi32(shifted, _mm256_cmpgt_epi32(rem, thr));
+    let r = _mm256_min_epi32(
+        _mm256_max_epi32(r, _mm256_set1_epi32(-1000)),
+        _mm256_set1_epi32(1000),
+    );
+    let oz = _mm256_set1_epi32(i32::from(out_zero));
+    let v = _mm256_add_epi32(r, oz);
+    let v = _mm256_min_epi32(
+        _mm256_max_epi32(v, _mm256_set1_epi32(lo)),
+        _mm256_set1_epi32(127),
+    );
+    let c = _mm256_cvtepi32_ps(_mm256_sub_epi32(v, oz));
+    let mut out = [0.0f32; 8];
+    // SAFETY: an 8-float array.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), c) };
+    out
+}
+
+/// `trunc((p + nudge) / 2³¹)` per 64-bit lane, in the low 32 bits (nudge `2³⁰` for `p ≥ 0`,
+/// `1 − 2³⁰` below): [`requant8`]'s rounding doubling high multiply.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn high31(p: __m256i) -> __m256i {
+    let zero = _mm256_setzero_si256();
+    let nudge = _mm256_blendv_epi8(
+        _mm256_set1_epi64x(1 << 30),
+        _mm256_set1_epi64x(1 - (1 << 30)),
+        _mm256_cmpgt_epi64(zero, p),
+    );
+    let t = _mm256_add_epi64(p, nudge);
+    let t = _mm256_add_epi64(
+        t,
+        _mm256_and_si256(
+            _mm256_cmpgt_epi64(zero, t),
+            _mm256_set1_epi64x((1 << 31) - 1),
+        ),
+    );
+    _mm256_srli_epi64::<31>(t)
 }
