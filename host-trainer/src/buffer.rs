@@ -149,6 +149,18 @@ impl ReplayBuffer {
         self.next = (self.next + 1) % self.capacity;
     }
 
+    /// The least and the greatest stored reward (`(0, 0)` when empty; SMBPO's penalty).
+    pub fn reward_range(&self) -> (f32, f32) {
+        let r = &self.reward[..self.len];
+        if r.is_empty() {
+            return (0.0, 0.0);
+        }
+        r.iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            })
+    }
+
     /// Observation `i` (insertion order is not kept once the ring wraps).
     pub fn obs_at(&self, i: usize) -> &[f32] {
         &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]

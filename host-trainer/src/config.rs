@@ -19,34 +19,124 @@ pub const QUICK_PRESET: &str = include_str!("../presets/quick.toml");
 /// The `deploy` preset (the paper's schedule, device-sized agent networks, coverage rollouts).
 pub const DEPLOY_PRESET: &str = include_str!("../presets/deploy.toml");
 
-/// Which algorithm the loop runs.
+/// Which algorithm the loop runs: every id `host-trainer algos` lists, one file each in
+/// `crate::agents` (its settings on the shared pipeline: [`crate::agents::configure`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Algo {
     /// DRPO: SAC + DRC + shield policy + state-wise multiplier (the paper).
     Drpo,
+    /// SAC-Lagrangian: model-free, expected-cost critic, scalar multiplier.
+    SacLag,
+    /// RAC: model-free, deterministic reachability critic, state-wise multiplier.
+    Rac,
     /// The same model-based pipeline with no safety terms (no certificate, no shield, no λ).
     Mbpo,
+    /// Safe MBPO: MBPO with absorbing penalised unsafe transitions.
+    Smbpo,
+    /// Conservative safety critics: SAC-Lagrangian with a conservative cost critic and rejection.
+    Csc,
+    /// PPO-Lagrangian (on-policy).
+    PpoLag,
+    /// CPO (on-policy).
+    Cpo,
+    /// Ablation: no uncertainty, no shield.
+    DrpoVanilla,
+    /// Ablation: the distributional certificate, no shield.
+    DrpoUncertaintyOnly,
+    /// Ablation: the shield, no uncertainty.
+    DrpoShieldOnly,
+    /// Ablation: the constraint on `Z_β(·; π)`.
+    DrpoPiConstraint,
+}
+
+impl Algo {
+    /// Every algorithm, in `host-trainer algos`' order.
+    pub const ALL: [Algo; 12] = [
+        Algo::Drpo,
+        Algo::SacLag,
+        Algo::Rac,
+        Algo::Mbpo,
+        Algo::Smbpo,
+        Algo::Csc,
+        Algo::PpoLag,
+        Algo::Cpo,
+        Algo::DrpoVanilla,
+        Algo::DrpoUncertaintyOnly,
+        Algo::DrpoShieldOnly,
+        Algo::DrpoPiConstraint,
+    ];
+
+    /// The id `--algo` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Drpo => "drpo",
+            Algo::SacLag => "sac-lag",
+            Algo::Rac => "rac",
+            Algo::Mbpo => "mbpo",
+            Algo::Smbpo => "smbpo",
+            Algo::Csc => "csc",
+            Algo::PpoLag => "ppo-lag",
+            Algo::Cpo => "cpo",
+            Algo::DrpoVanilla => "drpo-vanilla",
+            Algo::DrpoUncertaintyOnly => "drpo-uncertainty-only",
+            Algo::DrpoShieldOnly => "drpo-shield-only",
+            Algo::DrpoPiConstraint => "drpo-pi-constraint",
+        }
+    }
 }
 
 impl std::str::FromStr for Algo {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "drpo" => Ok(Algo::Drpo),
-            "mbpo" => Ok(Algo::Mbpo),
-            _ => bail!("unknown algorithm {s:?}; known: drpo, mbpo"),
-        }
+        Algo::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .with_context(|| {
+                let known: Vec<&str> = Algo::ALL.iter().map(|a| a.name()).collect();
+                format!("unknown algorithm {s:?}; known: {}", known.join(", "))
+            })
     }
 }
 
 impl std::fmt::Display for Algo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Algo::Drpo => "drpo",
-            Algo::Mbpo => "mbpo",
-        })
+        f.write_str(self.name())
     }
+}
+
+/// What the constraint critic (the DRC network) learns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConstraintCritic {
+    /// DRPO's distributional reachability certificate: Gaussian `Q_h`, eq. 5 target with a
+    /// sampled `ζ'`, eq. 12 loss.
+    DistributionalReachability,
+    /// A deterministic reachability critic: the mean head alone, eq. 5 target with `ζ' = μ'`,
+    /// mean squared error (RAC; the ablations without uncertainty).
+    Reachability,
+    /// An expected discounted cost critic, `c = 1` at a violation (SAC-Lagrangian, CSC).
+    Cost,
+}
+
+/// Whose future the certificate describes: the next action of its Bellman target.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CertificateOf {
+    /// `a' ~ π_h(s')`: `Z_β(·; π_h)` (the paper).
+    Shield,
+    /// `a' ~ π(s')`: `Z_β(·; π)` (RAC, SAC-Lagrangian, the `drpo-pi-constraint` ablation).
+    Main,
+}
+
+/// The multiplier of the actor's constraint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MultiplierKind {
+    /// A network λ(s) (DRPO, RAC).
+    StateWise,
+    /// One scalar λ = softplus(ρ) ≥ 0 (SAC-Lagrangian, CSC).
+    Scalar,
 }
 
 /// How the agent's networks are initialised.
@@ -66,7 +156,8 @@ pub struct TrainConfig {
     // ---- run ----
     /// Task id as `tasks::TaskId` spells it (`cartpole-move`, `quadrotor`, ...).
     pub task: String,
-    /// Algorithm: `drpo` or `mbpo` (no safety terms).
+    /// Algorithm id (`host-trainer algos`); its defining settings are applied after the
+    /// preset and `--set` layers ([`crate::agents::configure`]).
     pub algo: Algo,
     /// Master seed; every random stream is derived from it (see `seeds`).
     pub seed: u64,
@@ -230,6 +321,34 @@ pub struct TrainConfig {
     pub multiplier_clamp_high: f32,
     /// λ's constraint is `Z_β ≤ multiplier_threshold` (feasibility mask and ascent; paper 0).
     pub multiplier_threshold: f32,
+
+    // ---- the baselines and ablations (crate::agents, one file each) ----
+    /// Fit a dynamics model and train on model rollouts (off: model-free, every batch real).
+    pub model_based: bool,
+    /// What the constraint critic learns (DRPO: the distributional reachability certificate).
+    pub constraint_critic: ConstraintCritic,
+    /// Whose future the certificate describes (DRPO: the shield policy's).
+    pub certificate_of: CertificateOf,
+    /// Train the shield policy π_h (eq. 17); off, λ(s) reads `Z(s, a ~ π)` as input and mask.
+    pub train_shield_policy: bool,
+    /// State-wise λ(s) or one scalar Lagrange multiplier.
+    pub multiplier_kind: MultiplierKind,
+    /// The scalar multiplier's constraint `mean Q_c(s, a ~ π) ≤ cost_limit` (discounted cost
+    /// units), and CSC's rejection threshold on `Q_c(s, a)`.
+    pub cost_limit: f32,
+    /// Learning rate of the scalar multiplier's ρ (λ = softplus(ρ)).
+    pub lagrange_lr: f32,
+    /// Initial scalar λ.
+    pub lagrange_init: f32,
+    /// SMBPO: an unsafe next state is absorbing with the target `−C/(1−γ)`.
+    pub violation_penalty: bool,
+    /// CSC's α_c: weight of the conservative term on the cost critic (0: none).
+    pub conservative_weight: f32,
+    /// CSC's rejection: draws of `a ~ π(s)` per training step (0: no rejection).
+    pub rejection_samples: usize,
+    /// End a training episode at its first violation (the paper's training; off for the
+    /// Φ⁻¹(β) sweep, which the paper runs without termination at a violation).
+    pub terminate_on_violation: bool,
 }
 
 impl Default for TrainConfig {
@@ -304,6 +423,18 @@ impl Default for TrainConfig {
             multiplier_clamp_low: -5.0,
             multiplier_clamp_high: 100.0,
             multiplier_threshold: 0.0,
+            model_based: true,
+            constraint_critic: ConstraintCritic::DistributionalReachability,
+            certificate_of: CertificateOf::Shield,
+            train_shield_policy: true,
+            multiplier_kind: MultiplierKind::StateWise,
+            cost_limit: 0.0,
+            lagrange_lr: 3e-4,
+            lagrange_init: 1.0,
+            violation_penalty: false,
+            conservative_weight: 0.0,
+            rejection_samples: 0,
+            terminate_on_violation: true,
         }
     }
 }
@@ -452,10 +583,9 @@ impl TrainConfig {
         let mut config: TrainConfig = table
             .try_into()
             .context("config: a value has the wrong type")?;
-        if config.algo == Algo::Mbpo {
-            config.certificate = false;
-            config.shield = false;
-        }
+        // the values as given, then with the algorithm's settings (it may zero knobs it lacks)
+        config.validate()?;
+        crate::agents::configure(&mut config);
         config.validate()?;
         Ok(config)
     }
@@ -486,6 +616,12 @@ impl TrainConfig {
     /// at least 1, and the pairs of bounds ordered.
     pub fn validate(&self) -> Result<()> {
         let c = self;
+        if matches!(c.algo, Algo::PpoLag | Algo::Cpo) {
+            bail!(
+                "algorithm {} is not implemented yet (README-trainer.md, \"Unfinished\")",
+                c.algo
+            );
+        }
         for (k, v, allowed) in c.real_ranges() {
             if !allowed.contains(v) {
                 bail!("config: {k} must be {}, got {v}", allowed.describe());
@@ -580,6 +716,10 @@ impl TrainConfig {
             ("multiplier_clamp_low", c.multiplier_clamp_low, Finite),
             ("multiplier_clamp_high", c.multiplier_clamp_high, Finite),
             ("multiplier_threshold", c.multiplier_threshold, Finite),
+            ("cost_limit", c.cost_limit, Finite),
+            ("lagrange_lr", c.lagrange_lr, AtLeastZero),
+            ("lagrange_init", c.lagrange_init, Positive),
+            ("conservative_weight", c.conservative_weight, AtLeastZero),
         ];
         if let Some(t) = c.target_entropy {
             v.push(("target_entropy", t, Finite));

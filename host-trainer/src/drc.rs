@@ -1,6 +1,7 @@
 //! The distributional reachability certificate (DRC): a Gaussian `N(μ(s,a), σ(s,a)²)` over the
 //! reachability value `Q_h` per constraint row (paper eq. 7, 12, 13; the authors' code (host-trainer/README-trainer.md),
-//! "DRC critic"), its Bellman target and its DSAC-style loss.
+//! "DRC critic"); its Bellman target (eq. 5) and its DSAC-style loss (eq. 12) are in
+//! `crate::losses::{drc_target, drc_loss}` (re-exported here).
 //!
 //! Network (the bundle layout of the bundle format (shield-core/README.md)): trunk on `[s, a]` with 2 × hidden ReLU, then a
 //! mean head and a log-σ head, each one hidden ReLU layer + a linear layer to `rows` outputs;
@@ -9,6 +10,8 @@
 //! The maths lives in small pure functions (tested on hand examples and against finite
 //! differences); the network wrapper only wires them to [`Mlp`]s.
 
+pub use crate::losses::drc_loss::drc_loss_element;
+pub use crate::losses::drc_target::{reachability_target, scale_constraint, target_sample};
 use crate::nn::{sigmoid, Activation, Matrix, Mlp, MlpCache, MlpGrads};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -93,49 +96,6 @@ pub fn soft_clamp(raw: f32, min: f32, max: f32) -> (f32, f32) {
     let upper = rules::soft_clamp_upper(raw, max);
     let value = rules::soft_clamp(raw, min, max);
     (value, sigmoid(upper - min) * sigmoid(max - raw))
-}
-
-/// Scale a raw constraint value as the authors do: `h·constraint_scale`, plus
-/// `constraint_offset` where `h > 0` (so a violation is clearly positive).
-pub fn scale_constraint(h: f32, scale: f32, offset: f32) -> f32 {
-    let s = h * scale;
-    if h > 0.0 {
-        s + offset
-    } else {
-        s
-    }
-}
-
-/// The reachability Bellman target (eq. 5/7) for one row: `y = (1−γ)·h + γ·max(h, ζ')`, and
-/// `y = h` when `s'` is terminal. `h` is the (scaled) constraint of the NEXT state `s'`, `ζ'` the
-/// target DRC's sample at `(s', a' ~ π_h(s'))`.
-pub fn reachability_target(h: f32, zeta_next: f32, gamma: f32, terminal: bool) -> f32 {
-    if terminal {
-        h
-    } else {
-        (1.0 - gamma) * h + gamma * h.max(zeta_next)
-    }
-}
-
-/// The target sample `ζ' = μ' + clamp(ε, −c, c)·σ'`.
-pub fn target_sample(mu: f32, sigma: f32, eps: f32, clip: f32) -> f32 {
-    mu + eps.clamp(-clip, clip) * sigma
-}
-
-/// One element of the DRC loss (DSAC-style stand-in for the KL of eq. 12), with `sg` the
-/// stop-gradient and `y_b = sg(μ) + clamp(y − sg(μ), −c, c)`:
-/// `L = (μ − y)² / (2·sg(σ)²) + (sg(μ) − y_b)² / (2·σ²) + log σ`.
-/// Returns `(L, ∂L/∂μ, ∂L/∂log σ)`, with `log σ` the (clamped) log-std.
-pub fn drc_loss_element(mu: f32, log_sigma: f32, y: f32, target_clip: f32) -> (f32, f32, f32) {
-    let var = (2.0 * log_sigma).exp();
-    let y_b = mu + (y - mu).clamp(-target_clip, target_clip);
-    let mean_term = (mu - y) * (mu - y) / (2.0 * var); // σ under sg: only μ learns here
-    let spread = (mu - y_b) * (mu - y_b); // μ under sg: only σ learns here
-    let std_term = spread / (2.0 * var);
-    let loss = mean_term + std_term + log_sigma;
-    let d_mu = (mu - y) / var;
-    let d_log_sigma = 1.0 - spread / var;
-    (loss, d_mu, d_log_sigma)
 }
 
 // ---------------------------------------------------------------- network
@@ -344,8 +304,7 @@ fn add_into(acc: &mut Matrix, x: &Matrix) {
     }
 }
 
-/// The DRC loss over a batch (mean over batch × rows) and its gradients with respect to the
-/// cache's μ and clamped log σ, written into `d_mu`, `d_log_std`.
+/// Eq. 12 on the cache's μ and clamped log σ ([`crate::losses::drc_loss::drc_loss`]).
 pub fn drc_loss(
     cache: &DrcCache,
     y: &Matrix,
@@ -353,29 +312,13 @@ pub fn drc_loss(
     d_mu: &mut Matrix,
     d_log_std: &mut Matrix,
 ) -> f32 {
-    let (n, rows) = cache.mu.shape();
-    d_mu.resize(n, rows);
-    d_log_std.resize(n, rows);
-    let scale = 1.0 / (n * rows) as f32;
-    let mut total = 0.0f64;
-    for i in 0..n * rows {
-        let (l, dm, ds) = drc_loss_element(
-            cache.mu.as_slice()[i],
-            cache.log_std.as_slice()[i],
-            y.as_slice()[i],
-            target_clip,
-        );
-        total += f64::from(l);
-        d_mu.as_mut_slice()[i] = dm * scale;
-        d_log_std.as_mut_slice()[i] = ds * scale;
-    }
-    (total * f64::from(scale)) as f32
+    crate::losses::drc_loss::drc_loss(&cache.mu, &cache.log_std, y, target_clip, d_mu, d_log_std)
 }
 
 /// `Z_β` per sample of the cache (max over rows of `μ + Φ⁻¹(β)·σ`, eq. 13:
 /// [`shield_core::rules::z_beta_rows`], the device's rule, NaN rows included), and the gradient of `mean_b Z_β` written into
 /// `d_mu`, `d_log_std` (one-hot on the arg-max row: `1/n` into μ, `Φ⁻¹(β)·σ/n` into log σ),
-/// each scaled by `weights[b]` when given (λ(s) in eq. 19). Returns the per-sample `Z_β`.
+/// each scaled by `weights[b]` when given. Returns the per-sample `Z_β`.
 pub fn z_beta_batch(
     cache: &DrcCache,
     phi_inv_beta: f32,
@@ -383,17 +326,40 @@ pub fn z_beta_batch(
     d_mu: &mut Matrix,
     d_log_std: &mut Matrix,
 ) -> Vec<f32> {
-    let (n, rows) = cache.mu.shape();
-    d_mu.resize(n, rows);
-    d_log_std.resize(n, rows);
+    let (z, rows) = z_beta_values(cache, phi_inv_beta);
+    let inv_n = 1.0 / z.len() as f32;
+    let d_z: Vec<f32> = (0..z.len())
+        .map(|b| weights.map_or(1.0, |w| w[b]) * inv_n)
+        .collect();
+    z_beta_backward(cache, phi_inv_beta, &rows, &d_z, d_mu, d_log_std);
+    z
+}
+
+/// `Z_β` per sample of the cache (eq. 13) and the arg-max row of each.
+pub fn z_beta_values(cache: &DrcCache, phi_inv_beta: f32) -> (Vec<f32>, Vec<usize>) {
+    let n = cache.mu.rows();
+    (0..n)
+        .map(|b| rules::z_beta_rows(cache.mu.row(b), cache.log_std.row(b), phi_inv_beta))
+        .unzip()
+}
+
+/// The chain rule of eq. 13: from `∂L/∂Z_β` per sample (`d_z`) and each sample's arg-max row
+/// (`rows`, from [`z_beta_values`]) to `∂L/∂μ` (`d_z` on that row) and `∂L/∂log σ`
+/// (`d_z·Φ⁻¹(β)·σ` there), zero elsewhere.
+pub fn z_beta_backward(
+    cache: &DrcCache,
+    phi_inv_beta: f32,
+    rows: &[usize],
+    d_z: &[f32],
+    d_mu: &mut Matrix,
+    d_log_std: &mut Matrix,
+) {
+    let (n, cols) = cache.mu.shape();
+    d_mu.resize(n, cols);
+    d_log_std.resize(n, cols);
     d_mu.fill(0.0);
     d_log_std.fill(0.0);
-    let inv_n = 1.0 / n as f32;
-    let mut z = Vec::with_capacity(n);
-    for b in 0..n {
-        let (zb, r) = rules::z_beta_rows(cache.mu.row(b), cache.log_std.row(b), phi_inv_beta);
-        z.push(zb);
-        let w = weights.map_or(1.0, |w| w[b]) * inv_n;
+    for (b, (&r, &w)) in rows.iter().zip(d_z).enumerate() {
         d_mu.set(b, r, w);
         d_log_std.set(
             b,
@@ -401,7 +367,6 @@ pub fn z_beta_batch(
             w * phi_inv_beta * rules::sigma(cache.log_std.get(b, r)),
         );
     }
-    z
 }
 
 /// Test helper shared by the finite-difference tests: add `delta` to parameter `idx` of `net`
@@ -460,57 +425,6 @@ mod tests {
                 (soft_clamp(raw + h, -4.0, 4.0).0 - soft_clamp(raw - h, -4.0, 4.0).0) / (2.0 * h);
             assert!((fd - soft_clamp(raw, -4.0, 4.0).1).abs() < 1e-3);
         }
-    }
-
-    #[test]
-    fn bellman_target_on_hand_examples() {
-        let g = 0.99;
-        // safe next state, certificate below h: y = (1−γ)h + γh = h
-        assert!((reachability_target(-1.0, -3.0, g, false) - (-1.0)).abs() < 1e-6);
-        // certificate above h: y = 0.01·(−1) + 0.99·0.5 = 0.485
-        assert!((reachability_target(-1.0, 0.5, g, false) - 0.485).abs() < 1e-6);
-        // violation h = 2 dominates a lower ζ': y = 2
-        assert!((reachability_target(2.0, 1.0, g, false) - 2.0).abs() < 1e-6);
-        // terminal: y = h whatever ζ' says
-        assert_eq!(reachability_target(-1.0, 10.0, g, true), -1.0);
-        assert_eq!(reachability_target(3.0, -10.0, g, true), 3.0);
-        // scaling and offset only where h > 0
-        assert_eq!(scale_constraint(-0.1, 10.0, 0.5), -1.0);
-        assert_eq!(scale_constraint(0.2, 10.0, 0.5), 2.5);
-        assert_eq!(scale_constraint(0.0, 10.0, 0.5), 0.0);
-        assert_eq!(target_sample(1.0, 2.0, 5.0, 2.0), 5.0);
-        assert_eq!(target_sample(1.0, 2.0, -0.5, 2.0), 0.0);
-    }
-
-    #[test]
-    fn drc_loss_gradients_match_finite_differences_of_the_stop_gradient_parts() {
-        // ∂L/∂μ: only the mean term has μ outside sg; ∂L/∂log σ: only the spread term and log σ.
-        let h = 1e-3f64;
-        for &(mu, ls, y) in &[
-            (0.3f32, -0.2f32, 1.1f32),
-            (2.0, 0.5, -7.0),
-            (-1.0, -1.5, -1.2),
-        ] {
-            let (_, dm, ds) = drc_loss_element(mu, ls, y, 5.0);
-            let (mu, ls, y) = (f64::from(mu), f64::from(ls), f64::from(y));
-            let mean_term = |m: f64| (m - y).powi(2) / (2.0 * (2.0 * ls).exp());
-            let yb = mu + (y - mu).clamp(-5.0, 5.0);
-            let std_term = |l: f64| (mu - yb).powi(2) / (2.0 * (2.0 * l).exp()) + l;
-            let fd_m = (mean_term(mu + h) - mean_term(mu - h)) / (2.0 * h);
-            let fd_s = (std_term(ls + h) - std_term(ls - h)) / (2.0 * h);
-            assert!(
-                (fd_m - f64::from(dm)).abs() < 1e-3 * (1.0 + fd_m.abs()),
-                "{fd_m} vs {dm}"
-            );
-            assert!(
-                (fd_s - f64::from(ds)).abs() < 1e-3 * (1.0 + fd_s.abs()),
-                "{fd_s} vs {ds}"
-            );
-        }
-        // the clamp of y − μ at ±5 caps the σ pull: y far away behaves like y = μ ± 5
-        let (_, _, ds_far) = drc_loss_element(0.0, 0.0, 100.0, 5.0);
-        let (_, _, ds_5) = drc_loss_element(0.0, 0.0, 5.0, 5.0);
-        assert_eq!(ds_far, ds_5);
     }
 
     #[test]

@@ -272,7 +272,12 @@ fn run_episode(
     // Coverage rows joined to the DRC's and π_h's batch of each update.
     let cover_rows = (cfg.batch_size as f32 * cfg.coverage_share).round() as usize;
     let mut block = Block::default();
-    env.set_mode(EpisodeMode::Train);
+    // The paper trains with episodes ending at the first violation; the Φ⁻¹(β) sweep without.
+    env.set_mode(if cfg.terminate_on_violation {
+        EpisodeMode::Train
+    } else {
+        EpisodeMode::Eval
+    });
     let mut obs = env.reset(state.rng_env.random());
     for _ in 0..cfg.steps_per_episode {
         // 1. act (random warm-up, then π with the switch) and store
@@ -318,7 +323,7 @@ fn run_episode(
             continue;
         }
         let since_warmup = state.env_steps - cfg.warmup_steps;
-        if since_warmup.is_multiple_of(cfg.model_refit_period) {
+        if cfg.model_based && since_warmup.is_multiple_of(cfg.model_refit_period) {
             let grad_steps = if since_warmup == 0 {
                 cfg.model_initial_steps
             } else {
@@ -334,18 +339,25 @@ fn run_episode(
                 .model
                 .fit(&x, &y, grad_steps, &mut state.rng_model, pool);
             state.last_nll = f64::from(report.last_nll);
+            if cfg.violation_penalty {
+                let (lo, hi) = state.real.reward_range();
+                state.agent.set_reward_range(lo, hi);
+            }
         }
-        // 2. model rollouts into the virtual buffer
-        model_rollout(
-            &state.agent,
-            &mut state.model,
-            scratch,
-            &state.real,
-            &mut state.virt,
-            &mut state.cover,
-            &plan,
-            &mut state.rng_rollout,
-        );
+        // 2. model rollouts into the virtual buffer (model-free algorithms: none, so every
+        // batch below comes from the real buffer)
+        if cfg.model_based {
+            model_rollout(
+                &state.agent,
+                &mut state.model,
+                scratch,
+                &state.real,
+                &mut state.virt,
+                &mut state.cover,
+                &plan,
+                &mut state.rng_rollout,
+            );
+        }
         // 3. agent updates on 10% real / 90% virtual batches
         for _ in 0..cfg.critic_updates_per_step {
             let batch = sample_mixed(

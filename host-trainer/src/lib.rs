@@ -11,6 +11,7 @@ pub mod drc;
 pub mod experiment;
 pub mod export;
 pub mod grid;
+pub mod losses;
 pub mod metrics;
 pub mod model;
 pub mod multiplier;

@@ -23,7 +23,9 @@ enum Command {
     Rollout(cli::tasks::RolloutArgs),
     /// Run one episode and draw it as a PNG.
     Render(cli::tasks::RenderArgs),
-    /// Train one run (DRPO or the MBPO-like baseline) into a run directory.
+    /// List the algorithms `--algo` takes, one line each.
+    Algos(cli::algos::AlgosArgs),
+    /// Train one run (any algorithm of `algos`) into a run directory.
     Train(cli::train::TrainArgs),
     /// Evaluate a run's networks through shield-core's line search.
     Eval(cli::train::EvalArgs),
@@ -45,6 +47,7 @@ fn main() -> ExitCode {
         Command::Tasks(args) => cli::tasks::run_tasks(&args),
         Command::Rollout(args) => cli::tasks::run_rollout(&args),
         Command::Render(args) => cli::tasks::run_render(&args),
+        Command::Algos(args) => cli::algos::run_algos(&args),
         Command::Train(args) => cli::train::run_train(&args),
         Command::Eval(args) => cli::train::run_eval(&args),
         // A refused int8 export (thresholds missed, nothing written) exits 1; errors exit 2.

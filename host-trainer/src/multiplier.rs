@@ -3,11 +3,9 @@
 //! Input `[s, Z_h]` with `Z_h = Z_β(s, π_h(s))`; 2 × hidden tanh; one linear output `o`, bounded by
 //! `λ = (ub/2)·(1 + tanh(2·o/ub)) ∈ (0, ub)`, `ub = λ_max`.
 //!
-//! Loss over a batch (mean over samples, each contributing one of two parts):
-//! - feasible (`Z_h ≤ 0`): dual ascent `−½·λ·sg(clamp(Z_β(s, a∼π), lb, ub_z))`: λ grows where
-//!   the main policy's certificate is positive and shrinks where it is negative;
-//! - infeasible (`Z_h > 0`, not even the shield can keep s safe): regress λ to `λ_max − 1`.
+//! Its two-part loss is `crate::losses::multiplier_loss` (re-exported here).
 
+pub use crate::losses::multiplier_loss::{multiplier_loss_element, MultiplierLossConfig};
 use crate::nn::{Activation, Matrix, Mlp, MlpCache, MlpGrads};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -16,38 +14,6 @@ use serde::{Deserialize, Serialize};
 pub fn bounded_lambda(o: f32, ub: f32) -> (f32, f32) {
     let t = (2.0 * o / ub).tanh();
     (0.5 * ub * (1.0 + t), 1.0 - t * t)
-}
-
-/// Settings of the multiplier loss.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct MultiplierLossConfig {
-    /// λ_max.
-    pub lambda_max: f32,
-    /// Lower clamp of `Z_β(s, a∼π)` in the ascent term.
-    pub clamp_low: f32,
-    /// Upper clamp of `Z_β(s, a∼π)` in the ascent term.
-    pub clamp_high: f32,
-    /// The constraint `Z_β ≤ threshold` λ enforces (paper 0): the feasibility mask is
-    /// `Z_h ≤ threshold` and the ascent is on `Z_π − threshold`.
-    pub threshold: f32,
-}
-
-/// Per-sample multiplier loss and `∂L/∂λ` (before the 1/n batch mean).
-pub fn multiplier_loss_element(
-    lambda: f32,
-    z_shield: f32,
-    z_pi: f32,
-    cfg: &MultiplierLossConfig,
-) -> (f32, f32) {
-    if z_shield <= cfg.threshold {
-        // feasible: ascent on λ·(Z_π − threshold) (sg: Z_π is a constant here)
-        let z = (z_pi - cfg.threshold).clamp(cfg.clamp_low, cfg.clamp_high);
-        (-0.5 * lambda * z, -0.5 * z)
-    } else {
-        // infeasible: λ → λ_max − 1
-        let e = lambda - (cfg.lambda_max - 1.0);
-        (e * e, 2.0 * e)
-    }
 }
 
 /// The multiplier network.
@@ -119,15 +85,14 @@ impl Multiplier {
         grads: &mut MlpGrads,
     ) -> f32 {
         let n = cache.lambda.len();
+        let (loss, d_lambda) =
+            crate::losses::multiplier_loss::multiplier_loss(&cache.lambda, z_shield, z_pi, cfg);
         cache.d_out.resize(n, 1);
-        let mut total = 0.0f64;
-        for b in 0..n {
-            let (l, dl) = multiplier_loss_element(cache.lambda[b], z_shield[b], z_pi[b], cfg);
-            total += f64::from(l);
-            cache.d_out.set(b, 0, dl * cache.d_lambda_d_o[b] / n as f32);
+        for (b, (&dl, &dl_do)) in d_lambda.iter().zip(&cache.d_lambda_d_o).enumerate() {
+            cache.d_out.set(b, 0, dl * dl_do / n as f32);
         }
         self.net.backward(&mut cache.net, &cache.d_out, grads);
-        (total / n as f64) as f32
+        loss as f32
     }
 }
 
@@ -152,38 +117,6 @@ mod tests {
         let mut c = MultiplierCache::default();
         m.forward(&obs, &[1e4, -1e4, 0.0], &mut c);
         assert!(c.lambda.iter().all(|l| (0.0..=50.0).contains(l)));
-    }
-
-    #[test]
-    fn loss_parts_on_hand_examples() {
-        let cfg = MultiplierLossConfig {
-            lambda_max: 50.0,
-            clamp_low: -5.0,
-            clamp_high: 100.0,
-            threshold: 0.0,
-        };
-        // feasible, π violates (Z_π = 2): loss −λ, gradient −1 → λ increases under descent
-        assert_eq!(multiplier_loss_element(2.0, -1.0, 2.0, &cfg), (-2.0, -1.0));
-        // feasible, π very safe (Z_π = −40 clamped to −5): gradient +2.5 → λ decreases
-        assert_eq!(multiplier_loss_element(2.0, 0.0, -40.0, &cfg), (5.0, 2.5));
-        // infeasible: (λ − 49)²
-        assert_eq!(multiplier_loss_element(45.0, 0.1, -3.0, &cfg), (16.0, -8.0));
-        // constraint Z ≤ −5 (the switch's margin): Z_h = −6 is feasible and Z_π = −3 violates
-        // it by 2, so λ grows (gradient −1) where the paper's Z ≤ 0 would shrink it (+1.5)
-        let margin = MultiplierLossConfig {
-            threshold: -5.0,
-            ..cfg
-        };
-        assert_eq!(
-            multiplier_loss_element(2.0, -6.0, -3.0, &margin),
-            (-2.0, -1.0)
-        );
-        assert_eq!(multiplier_loss_element(2.0, -6.0, -3.0, &cfg), (3.0, 1.5));
-        // Z_h = −4 is infeasible under the margin: regress to λ_max − 1
-        assert_eq!(
-            multiplier_loss_element(45.0, -4.0, -3.0, &margin),
-            (16.0, -8.0)
-        );
     }
 
     #[test]

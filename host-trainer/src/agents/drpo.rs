@@ -17,11 +17,17 @@
 
 use crate::agents::sac::{critic_input, q_network, PolicySample, SquashedGaussian};
 use crate::buffer::Batch;
-use crate::config::{Init, TrainConfig};
-use crate::drc::{
-    drc_loss, reachability_target, scale_constraint, target_sample, z_beta_batch, Drc, DrcCache,
-    DrcGrads,
-};
+use crate::config::{CertificateOf, ConstraintCritic, Init, MultiplierKind, TrainConfig};
+use crate::drc::{drc_loss, z_beta_backward, z_beta_batch, z_beta_values, Drc, DrcCache, DrcGrads};
+use crate::losses::actor_loss::actor_loss;
+use crate::losses::alpha_loss::alpha_loss;
+use crate::losses::conservative_cost_loss::conservative_cost_loss;
+use crate::losses::cost_target::cost_targets;
+use crate::losses::drc_target::{drc_targets, DrcTargetConfig};
+use crate::losses::multiplier_loss::lagrange_loss;
+use crate::losses::sac_target::soft_q_target;
+use crate::losses::shield_loss::shield_loss;
+use crate::losses::smbpo_target::{absorb_violations, violation_penalty};
 use crate::multiplier::{Multiplier, MultiplierCache, MultiplierLossConfig};
 use crate::nn::{
     clip_grad_norm, mse_loss, standard_normal, Adam, AdamConfig, CosineSchedule, Matrix, Mlp,
@@ -30,6 +36,10 @@ use crate::nn::{
 use crate::seeds::Rng;
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
+
+/// `host-trainer algos`' line.
+pub const SUMMARY: &str =
+    "DRPO (the paper): model-based SAC, distributional reachability certificate, shield policy, state-wise multiplier, training switch and line search";
 
 /// Losses and diagnostics of one update (NaN-free zeros for parts that did not run).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -94,6 +104,11 @@ pub struct DrpoAgent {
     /// The state-wise multiplier λ(s).
     pub multiplier: Multiplier,
     multiplier_opt: Adam,
+    /// The scalar multiplier's ρ, λ = softplus(ρ) (`multiplier_kind = "scalar"`).
+    pub lagrange_rho: f32,
+    lagrange_opt: Adam,
+    /// SMBPO's penalty `C` of the latest reward range (`violation_penalty`).
+    pub violation_cost: f32,
     /// Critic updates done.
     pub updates: u64,
     critic_schedule: CosineSchedule,
@@ -166,6 +181,10 @@ impl DrpoAgent {
             shield_opt: Adam::new(actor_cfg),
             multiplier,
             multiplier_opt: Adam::new(AdamConfig::new(cfg.multiplier_lr, cfg.weight_decay)),
+            // softplus⁻¹(λ₀) = ln(e^λ₀ − 1)
+            lagrange_rho: cfg.lagrange_init.exp_m1().ln(),
+            lagrange_opt: Adam::new(AdamConfig::new(cfg.lagrange_lr, 0.0)),
+            violation_cost: 0.0,
             updates: 0,
             critic_schedule: CosineSchedule {
                 lr0: cfg.critic_lr,
@@ -194,6 +213,26 @@ impl DrpoAgent {
     /// Whether the safety terms are on.
     pub fn certificate(&self) -> bool {
         self.cfg.certificate
+    }
+
+    /// Whether π_h learns (eq. 17) and serves as `Z_h`'s policy.
+    fn shield_trained(&self) -> bool {
+        self.cfg.certificate && self.cfg.train_shield_policy
+    }
+
+    /// The scalar multiplier λ = softplus(ρ).
+    pub fn lagrange_lambda(&self) -> f32 {
+        crate::nn::softplus(self.lagrange_rho)
+    }
+
+    /// SMBPO: the penalty `C` from the real buffer's raw reward range (as the critics learn it).
+    pub fn set_reward_range(&mut self, r_min: f32, r_max: f32) {
+        let (a, b) = (
+            self.cfg.training_reward(r_min),
+            self.cfg.training_reward(r_max),
+        );
+        self.violation_cost =
+            violation_penalty(a.min(b), a.max(b), self.cfg.gamma, self.cfg.rollout_horizon);
     }
 
     /// Observation width.
@@ -250,7 +289,10 @@ impl DrpoAgent {
                 .updates
                 .is_multiple_of(self.cfg.multiplier_every as u64)
         {
-            let (l, mean) = self.update_multiplier(batch, shared, rng, pool);
+            let (l, mean) = match self.cfg.multiplier_kind {
+                MultiplierKind::StateWise => self.update_multiplier(batch, shared, rng, pool),
+                MultiplierKind::Scalar => self.update_lagrange(batch, shared, rng, pool),
+            };
             stats.multiplier_loss = Some(l);
             stats.mean_lambda = Some(mean);
         }
@@ -292,14 +334,26 @@ impl DrpoAgent {
         };
         // Noise, drawn here in a fixed order: a' ~ π(s'), a'_h ~ π_h(s'), ε of ζ'.
         let eps_pi: Vec<f32> = (0..n * a_dim).map(|_| standard_normal(rng)).collect();
+        let distributional = cfg.constraint_critic == ConstraintCritic::DistributionalReachability;
         let (eps_h, eps_z): (Vec<f32>, Vec<f32>) = if cfg.certificate {
             (
                 (0..ns * a_dim).map(|_| standard_normal(rng)).collect(),
-                (0..ns * rows).map(|_| standard_normal(rng)).collect(),
+                (0..if distributional { ns * rows } else { 0 })
+                    .map(|_| standard_normal(rng))
+                    .collect(),
             )
         } else {
             (Vec::new(), Vec::new())
         };
+        // CSC's conservative term: Q_c at (s, a ~ π(s)) of the safety rows, noise drawn here
+        let conservative = cfg.certificate && cfg.conservative_weight > 0.0;
+        let x_pi_c = conservative.then(|| {
+            let obs_s = Matrix::from_vec(ns, o, safety.obs.clone());
+            let eps: Vec<f32> = (0..ns * a_dim).map(|_| standard_normal(rng)).collect();
+            let mut s = PolicySample::default();
+            self.actor.sample_with(&obs_s, &eps, &mut s);
+            critic_input(&obs_s, &s.action)
+        });
         let alpha = self.alpha();
         let x = critic_input(&obs, &act);
         let x_own;
@@ -313,11 +367,16 @@ impl DrpoAgent {
             &x_own
         };
 
-        // Targets. Phase A, side by side: a' ~ π(s') and a'_h ~ π_h(s'). Phase B: Q'₁, Q'₂ at
-        // (s', a') and the target DRC at (s', a'_h).
+        // Targets. Phase A, side by side: a' ~ π(s') and a'_h ~ π_h(s') (with the certificate of
+        // π, `certificate_of = "main"`, a second draw of π). Phase B: Q'₁, Q'₂ at (s', a') and
+        // the target DRC at (s', a'_h).
         let (mut next_pi, mut next_h) = (PolicySample::default(), PolicySample::default());
         {
-            let (actor, shield, next_obs) = (&self.actor, &self.shield_policy, &next_obs);
+            let next_policy = match cfg.certificate_of {
+                CertificateOf::Shield => &self.shield_policy,
+                CertificateOf::Main => &self.actor,
+            };
+            let (actor, shield, next_obs) = (&self.actor, next_policy, &next_obs);
             let (np, nh, eps_pi, eps_h) = (&mut next_pi, &mut next_h, &eps_pi, &eps_h);
             let certificate = cfg.certificate;
             pool.join(
@@ -351,40 +410,52 @@ impl DrpoAgent {
         }
 
         // --- SAC target: y_q = r' + γ(1−d)(min_k Q'_k(s', a') − α log π(a'|s'))
-        let mut y_q = Matrix::zeros(n, 1);
-        for b in 0..n {
-            let r = cfg.training_reward(batch.reward[b]);
-            let soft = q_t0.get(b, 0).min(q_t1.get(b, 0)) - alpha * next_pi.log_prob[b];
-            y_q.set(b, 0, r + cfg.gamma * (1.0 - batch.terminal[b]) * soft);
+        let rewards: Vec<f32> = batch
+            .reward
+            .iter()
+            .map(|&r| cfg.training_reward(r))
+            .collect();
+        let mut y_q = soft_q_target(
+            &rewards,
+            &batch.terminal,
+            q_t0.as_slice(),
+            q_t1.as_slice(),
+            &next_pi.log_prob,
+            alpha,
+            cfg.gamma,
+        );
+        if cfg.violation_penalty {
+            // SMBPO: an unsafe next state is absorbing at −C/(1−γ)
+            absorb_violations(&mut y_q, &batch.h, rows, self.violation_cost, cfg.gamma);
         }
+        let y_q = Matrix::from_vec(n, 1, y_q);
 
-        // --- DRC target (eq. 7): a'_h ~ π_h(s'), ζ' from the TARGET DRC, h = h(s') scaled
-        let mut y_z = Matrix::zeros(ns, rows);
-        if cfg.certificate {
-            for b in 0..ns {
-                let terminal = safety.terminal[b] > 0.5;
-                for r in 0..rows {
-                    let h = scale_constraint(
-                        safety.h[b * rows + r],
-                        cfg.constraint_scale,
-                        cfg.constraint_offset,
-                    );
-                    let zeta = target_sample(
-                        tc.mu.get(b, r),
-                        tc.log_std.get(b, r).exp(),
-                        eps_z[b * rows + r],
-                        cfg.target_noise_clip,
-                    );
-                    y_z.set(b, r, reachability_target(h, zeta, cfg.gamma, terminal));
-                }
+        // --- DRC target (eq. 5/7): a'_h ~ π_h(s'), ζ' from the TARGET DRC, h = h(s') scaled
+        let target_cfg = DrcTargetConfig {
+            gamma: cfg.gamma,
+            scale: cfg.constraint_scale,
+            offset: cfg.constraint_offset,
+            noise_clip: cfg.target_noise_clip,
+        };
+        let (h, term) = (&safety.h, &safety.terminal);
+        let y_z = match (cfg.certificate, cfg.constraint_critic) {
+            (false, _) => Matrix::zeros(ns, rows),
+            (true, ConstraintCritic::DistributionalReachability) => {
+                drc_targets(h, term, &tc.mu, &tc.log_std, Some(&eps_z), &target_cfg)
             }
-        }
+            // ζ' = μ': the deterministic critic's own value
+            (true, ConstraintCritic::Reachability) => {
+                drc_targets(h, term, &tc.mu, &tc.log_std, None, &target_cfg)
+            }
+            (true, ConstraintCritic::Cost) => cost_targets(h, term, &tc.mu, cfg.gamma),
+        };
 
         // --- gradient steps, side by side: Q1, Q2, DRC
         let lr = self.critic_schedule.lr(self.q_opt[0].steps());
         let clip = cfg.grad_clip;
         let certificate = cfg.certificate;
         let target_clip = cfg.target_clip;
+        let (conservative_weight, x_pi_c) = (cfg.conservative_weight, x_pi_c.as_ref());
         let mut q_losses = [0.0f32; 2];
         let mut drc_l = 0.0f32;
         {
@@ -402,12 +473,36 @@ impl DrpoAgent {
             if certificate {
                 let (drc, opt, out) = (&mut self.drc, &mut self.drc_opt, &mut drc_l);
                 jobs.push(Box::new(move || {
-                    // eq. 12 (DSAC-style): mean (μ−y)²/(2 sg(σ)²) + (sg(μ)−y_b)²/(2σ²) + log σ
                     drc.forward(x_s, c);
                     let (mut d_mu, mut d_ls) = (Matrix::default(), Matrix::default());
-                    *out = drc_loss(c, y_z, target_clip, &mut d_mu, &mut d_ls);
+                    *out = if distributional {
+                        // eq. 12 (DSAC-style): mean (μ−y)²/(2 sg(σ)²) + (sg(μ)−y_b)²/(2σ²) + log σ
+                        drc_loss(c, y_z, target_clip, &mut d_mu, &mut d_ls)
+                    } else {
+                        // a deterministic critic: mean squared error on μ, σ untouched
+                        d_ls = Matrix::zeros(c.mu.rows(), c.mu.cols());
+                        mse_loss(&c.mu, y_z, &mut d_mu)
+                    };
                     let g = g.get_or_insert_with(|| drc.zero_grads());
                     g.zero();
+                    if let Some(x_pi) = x_pi_c {
+                        // CSC eq. 2: + α_c·(mean Q_c(s, a_D) − mean Q_c(s, a ~ π))
+                        let mut c_pi = DrcCache::default();
+                        drc.forward(x_pi, &mut c_pi);
+                        let (mut d_data, mut d_pi) = (Matrix::default(), Matrix::default());
+                        *out += conservative_cost_loss(
+                            &c.mu,
+                            &c_pi.mu,
+                            conservative_weight,
+                            &mut d_data,
+                            &mut d_pi,
+                        );
+                        for (d, &e) in d_mu.as_mut_slice().iter_mut().zip(d_data.as_slice()) {
+                            *d += e;
+                        }
+                        let zeros = Matrix::zeros(c_pi.mu.rows(), c_pi.mu.cols());
+                        drc.backward(&mut c_pi, &d_pi, &zeros, Some(g));
+                    }
                     drc.backward(c, &d_mu, &d_ls, Some(g));
                     clip_grad_norm(&mut g.tensors_mut(), clip);
                     opt.set_lr(lr);
@@ -447,7 +542,7 @@ impl DrpoAgent {
         let (o, a_dim) = (self.obs_dim, self.act_dim);
         let obs = Matrix::from_vec(safety.n, o, safety.obs.clone());
         let eps_pi: Vec<f32> = (0..n * a_dim).map(|_| standard_normal(rng)).collect();
-        let eps_h: Vec<f32> = if self.cfg.certificate {
+        let eps_h: Vec<f32> = if self.shield_trained() {
             (0..safety.n * a_dim)
                 .map(|_| standard_normal(rng))
                 .collect()
@@ -471,12 +566,7 @@ impl DrpoAgent {
         }
         // α: J(α) = mean(−log α·(log π + H̄)); d/d log α = −mean(log π + H̄)
         let target_entropy = self.cfg.target_entropy.unwrap_or(-(a_dim as f32));
-        let g_alpha = -(g
-            .log_prob
-            .iter()
-            .map(|&l| f64::from(l + target_entropy))
-            .sum::<f64>()
-            / n as f64) as f32;
+        let (_, g_alpha) = alpha_loss(self.log_alpha, &g.log_prob, target_entropy);
         let mut la = [self.log_alpha];
         self.alpha_opt.step(&mut [&mut la[..]], &[&[g_alpha][..]]);
         self.log_alpha = la[0];
@@ -511,7 +601,7 @@ impl DrpoAgent {
         let alpha = self.alpha();
         let phi = self.cfg.phi_inv_beta;
         let certificate = self.cfg.certificate;
-        let inv_n = 1.0 / n as f32;
+        let train_shield = self.shield_trained();
 
         // Phase 1, side by side: the actor's sample through Q_k and the DRC at (s, a);
         // the shield's sample through the DRC at (s, a_h) (serves eq. 17, Z_h and λ's mask).
@@ -520,7 +610,7 @@ impl DrpoAgent {
         let mut pi_drc = DrcCache::default();
         let mut sh = PolicySample::default();
         let mut sh_drc = DrcCache::default();
-        let (q_values, d_a_q) = {
+        let q_values = {
             let (actor, qk, drc, shield) =
                 (&self.actor, &self.q[k], &self.drc, &self.shield_policy);
 
@@ -531,18 +621,13 @@ impl DrpoAgent {
                     actor.sample_with(obs, eps_pi, pi);
                     let x = critic_input(obs, &pi.action);
                     let q = qk.forward(&x, q_cache).clone();
-                    // ∂(−mean Q)/∂a: Q frozen here (input gradient only)
-                    let d_q = Matrix::from_vec(n, 1, vec![-inv_n; n]);
-                    let mut d_a = Matrix::default();
-                    qk.backward_input(q_cache, &d_q)
-                        .columns_into(o, a_dim, &mut d_a);
                     if certificate {
                         drc.forward(&x, pi_drc);
                     }
-                    (q, d_a)
+                    q
                 },
                 move || {
-                    if certificate {
+                    if train_shield {
                         shield.sample_with(obs_all, eps_h, sh);
                         drc.forward(&critic_input(obs_all, &sh.action), sh_drc);
                     }
@@ -552,50 +637,67 @@ impl DrpoAgent {
         };
 
         let mut certs = None;
-        let mut lambda = vec![0.0f32; n];
         let (mut d_mu_pi, mut d_ls_pi, mut d_mu_h, mut d_ls_h) = (
             Matrix::default(),
             Matrix::default(),
             Matrix::default(),
             Matrix::default(),
         );
-        let mut shield_mean = 0.0f64;
-        if certificate {
-            // eq. 17's gradient over all rows; λ's input Z_h on the paper's rows only
-            let mut z_h = z_beta_batch(&sh_drc, phi, None, &mut d_mu_h, &mut d_ls_h);
-            shield_mean = z_h.iter().map(|&z| f64::from(z)).sum::<f64>() / ns as f64;
-            z_h.truncate(n);
-            let mut mc = MultiplierCache::default();
-            self.multiplier.forward(obs, &z_h, &mut mc);
-            lambda.copy_from_slice(&mc.lambda); // λ(s) fixed in this step (eq. 19)
-            let z_pi = z_beta_batch(&pi_drc, phi, Some(&lambda), &mut d_mu_pi, &mut d_ls_pi);
+        let mut shield_loss_value = None;
+        let loss = if certificate {
+            let (z_pi, rows_pi) = z_beta_values(&pi_drc, phi);
+            let z_h = if train_shield {
+                // eq. 17 over all rows; λ's input Z_h on the paper's rows only
+                let (mut z_h, rows_h) = z_beta_values(&sh_drc, phi);
+                let (shield_mean, d_z_h) = shield_loss(&z_h);
+                z_beta_backward(&sh_drc, phi, &rows_h, &d_z_h, &mut d_mu_h, &mut d_ls_h);
+                shield_loss_value = Some(shield_mean as f32);
+                z_h.truncate(n);
+                z_h
+            } else {
+                z_pi.clone() // no shield policy: λ(s) reads the main policy's certificate
+            };
+            // λ fixed in this step (eq. 19)
+            let lambda = match self.cfg.multiplier_kind {
+                MultiplierKind::StateWise => {
+                    let mut mc = MultiplierCache::default();
+                    self.multiplier.forward(obs, &z_h, &mut mc);
+                    mc.lambda
+                }
+                MultiplierKind::Scalar => vec![self.lagrange_lambda(); n],
+            };
+            let loss = actor_loss(
+                alpha,
+                &pi.log_prob,
+                q_values.as_slice(),
+                Some((&lambda, &z_pi)),
+            );
+            z_beta_backward(
+                &pi_drc,
+                phi,
+                &rows_pi,
+                &loss.d_constraint,
+                &mut d_mu_pi,
+                &mut d_ls_pi,
+            );
             certs = Some(Certificates { z_h, z_pi });
-        }
-
-        // Losses (values) ------------------------------------------------------------
-        let mut actor_loss = 0.0f64;
-        for b in 0..n {
-            actor_loss += f64::from(alpha * pi.log_prob[b] - q_values.get(b, 0));
-        }
-        actor_loss /= n as f64;
-        let mut shield_loss = None;
-        if let Some(c) = &certs {
-            let penalty: f64 = (0..n)
-                .map(|b| f64::from(lambda[b] * c.z_pi[b]))
-                .sum::<f64>()
-                / n as f64;
-            actor_loss += penalty; // eq. 19: + mean λ(s)·Z_β(s, a; π_h)
-            shield_loss = Some(shield_mean as f32); // eq. 17
-        }
+            loss
+        } else {
+            actor_loss(alpha, &pi.log_prob, q_values.as_slice(), None)
+        };
+        let (d_log_prob, d_q) = (&loss.d_log_prob, Matrix::from_vec(n, 1, loss.d_q.clone()));
 
         // Phase 2, side by side: actor backward (Q and λ·Z_β paths) and shield backward.
-        let (actor, shield, drc) = (&self.actor, &self.shield_policy, &self.drc);
+        let (actor, shield, drc, qk) = (&self.actor, &self.shield_policy, &self.drc, &self.q[k]);
         let (pi_ref, pi_drc, sh, sh_drc) = (&mut pi, &mut pi_drc, &mut sh, &mut sh_drc);
-        let (d_a_q, d_mu_pi, d_ls_pi, d_mu_h, d_ls_h) =
-            (&d_a_q, &d_mu_pi, &d_ls_pi, &d_mu_h, &d_ls_h);
+        let (d_mu_pi, d_ls_pi, d_mu_h, d_ls_h) = (&d_mu_pi, &d_ls_pi, &d_mu_h, &d_ls_h);
+        let q_cache = &mut q_cache;
         let (actor_grads, shield_grads) = pool.join(
             move || {
-                let mut d_a = d_a_q.clone();
+                // ∂J/∂a through Q_k: Q frozen here (input gradient only)
+                let mut d_a = Matrix::default();
+                qk.backward_input(q_cache, &d_q)
+                    .columns_into(o, a_dim, &mut d_a);
                 if certificate {
                     let mut d_z = Matrix::default();
                     drc.backward(pi_drc, d_mu_pi, d_ls_pi, None)
@@ -605,11 +707,11 @@ impl DrpoAgent {
                     }
                 }
                 let mut g = actor.net.zero_grads();
-                actor.backward(pi_ref, &d_a, &vec![alpha * inv_n; n], &mut g);
+                actor.backward(pi_ref, &d_a, d_log_prob, &mut g);
                 g
             },
             move || {
-                certificate.then(|| {
+                train_shield.then(|| {
                     let mut d_a = Matrix::default();
                     drc.backward(sh_drc, d_mu_h, d_ls_h, None)
                         .columns_into(o, a_dim, &mut d_a);
@@ -620,8 +722,8 @@ impl DrpoAgent {
             },
         );
         ActorShieldGrads {
-            actor_loss: actor_loss as f32,
-            shield_loss,
+            actor_loss: loss.value as f32,
+            shield_loss: shield_loss_value,
             actor_grads,
             shield_grads,
             log_prob: pi.log_prob.clone(),
@@ -639,11 +741,7 @@ impl DrpoAgent {
         pool: &Pool,
     ) -> (f32, f32) {
         let n = batch.n;
-        let obs = Matrix::from_vec(n, self.obs_dim, batch.obs.clone());
-        let certs = match shared {
-            Some(c) => c,
-            None => self.certificates(&obs, rng, pool),
-        };
+        let (obs, certs) = self.multiplier_batch(batch, shared, rng, pool);
         let cfg = MultiplierLossConfig {
             lambda_max: self.cfg.lambda_max,
             clamp_low: self.cfg.multiplier_clamp_low,
@@ -665,11 +763,51 @@ impl DrpoAgent {
         (loss, mean as f32)
     }
 
-    /// `Z_h = Z_β(s, a_h ~ π_h)` and `Z_π = Z_β(s, a ~ π)` for a batch, side by side. The noise is
+    /// The scalar multiplier (SAC-Lagrangian, CSC): one step of ρ on
+    /// `−softplus(ρ)·(mean Z(s, a ~ π) − cost_limit)` (`losses::multiplier_loss::lagrange_loss`),
+    /// on this batch's certificates from the actor step when it ran. Returns (loss, λ).
+    pub fn update_lagrange(
+        &mut self,
+        batch: &Batch,
+        shared: Option<Certificates>,
+        rng: &mut Rng,
+        pool: &Pool,
+    ) -> (f32, f32) {
+        let (_, certs) = self.multiplier_batch(batch, shared, rng, pool);
+        let cost = certs.z_pi.iter().map(|&z| f64::from(z)).sum::<f64>() / batch.n as f64;
+        let (loss, g) = lagrange_loss(self.lagrange_rho, cost as f32, self.cfg.cost_limit);
+        let mut rho = [self.lagrange_rho];
+        self.lagrange_opt.step(&mut [&mut rho[..]], &[&[g][..]]);
+        self.lagrange_rho = rho[0];
+        (loss, self.lagrange_lambda())
+    }
+
+    /// A multiplier update's observations and certificates: the actor step's when it ran on
+    /// this update, else drawn now.
+    fn multiplier_batch(
+        &self,
+        batch: &Batch,
+        shared: Option<Certificates>,
+        rng: &mut Rng,
+        pool: &Pool,
+    ) -> (Matrix, Certificates) {
+        let obs = Matrix::from_vec(batch.n, self.obs_dim, batch.obs.clone());
+        let certs = match shared {
+            Some(c) => c,
+            None => self.certificates(&obs, rng, pool),
+        };
+        (obs, certs)
+    }
+
+    /// `Z_h = Z_β(s, a_h ~ π_h)` and `Z_π = Z_β(s, a ~ π)` for a batch, side by side (without a
+    /// trained shield policy `Z_h` is `Z_π`). The noise is
     /// drawn first, π_h's then π's, the order of two successive `sample` calls.
     fn certificates(&self, obs: &Matrix, rng: &mut Rng, pool: &Pool) -> Certificates {
         let len = obs.rows() * self.act_dim;
-        let eps_h: Vec<f32> = (0..len).map(|_| standard_normal(rng)).collect();
+        let train_shield = self.shield_trained();
+        let eps_h: Vec<f32> = (0..if train_shield { len } else { 0 })
+            .map(|_| standard_normal(rng))
+            .collect();
         let eps_pi: Vec<f32> = (0..len).map(|_| standard_normal(rng)).collect();
         let (drc, phi) = (&self.drc, self.cfg.phi_inv_beta);
         let z = |policy: &SquashedGaussian, eps: &[f32]| {
@@ -681,6 +819,13 @@ impl DrpoAgent {
             z_beta_batch(&c, phi, None, &mut d1, &mut d2)
         };
         let (shield, actor) = (&self.shield_policy, &self.actor);
+        if !train_shield {
+            let z_pi = z(actor, &eps_pi);
+            return Certificates {
+                z_h: z_pi.clone(),
+                z_pi,
+            };
+        }
         let (z_h, z_pi) = pool.join(|| z(shield, &eps_h), || z(actor, &eps_pi));
         Certificates { z_h, z_pi }
     }
@@ -691,6 +836,10 @@ impl DrpoAgent {
     /// it by the deterministic `π_h(s)` unless `Z_β(s, a; π_h) <= train_threshold` ([`switch`]).
     /// Returns the executed action and whether the switch intervened.
     pub fn act(&self, obs: &[f32], rng: &mut Rng) -> (Vec<f32>, bool) {
+        if self.cfg.certificate && self.cfg.rejection_samples > 0 {
+            let k = self.cfg.rejection_samples;
+            return crate::agents::csc::rejection_action(self, obs, k, self.cfg.cost_limit, rng);
+        }
         let o = Matrix::from_vec(1, self.obs_dim, obs.to_vec());
         let (a, mask) = self.switched_actions(&o, rng);
         (a.into_vec(), mask[0])
@@ -980,6 +1129,95 @@ mod tests {
             checked += 1;
         }
         assert!(checked > 20 && !lambda_used.is_empty());
+    }
+
+    /// `certificate_of = "main"` (RAC, SAC-Lagrangian, `drpo-pi-constraint`) is the paper's
+    /// critic update with π in π_h's place in the DRC target: bit for bit.
+    #[test]
+    fn the_certificate_of_pi_is_the_shield_target_with_pi_in_its_place() {
+        let (mut main, batch) = tiny(true);
+        crate::drc::bump_param(&mut main.shield_policy.net, 0, 0.5); // π_h ≠ π (the x weight)
+        main.cfg.certificate_of = CertificateOf::Main;
+        let mut as_shield = main.clone();
+        as_shield.cfg.certificate_of = CertificateOf::Shield;
+        as_shield.shield_policy = main.actor.clone();
+        let mut paper = main.clone();
+        paper.cfg.certificate_of = CertificateOf::Shield;
+        let pool = Pool::new(1);
+        let rng = Seeds::new(3).rng(Stream::Update);
+        for agent in [&mut main, &mut as_shield, &mut paper] {
+            agent.update_critics(&batch, &batch, &mut rng.clone(), &pool);
+        }
+        assert!(main.drc == as_shield.drc && main.q == as_shield.q);
+        let mut o = MlpCache::default();
+        let obs = Matrix::from_vec(batch.n, 4, batch.next_obs.clone());
+        let (a, b) = (
+            main.actor.deterministic(&obs, &mut o),
+            main.shield_policy.deterministic(&obs, &mut o),
+        );
+        assert!(a != b, "π_h ≠ π");
+        assert!(main.drc != paper.drc, "π_h's target differs");
+    }
+
+    /// The scalar multiplier ascends: λ grows when the batch's mean cost estimate is above the
+    /// limit and falls when it is below.
+    #[test]
+    fn the_scalar_multiplier_grows_above_the_cost_limit_and_falls_below() {
+        let (mut agent, batch) = tiny(true);
+        agent.cfg.multiplier_kind = MultiplierKind::Scalar;
+        let pool = Pool::new(1);
+        let mut rng = Seeds::new(4).rng(Stream::Update);
+        let lambda0 = agent.lagrange_lambda();
+        assert!((lambda0 - agent.cfg.lagrange_init).abs() < 1e-6);
+        let mut up = agent.clone();
+        up.cfg.cost_limit = -1e3;
+        up.update_lagrange(&batch, None, &mut rng, &pool);
+        let mut down = agent.clone();
+        down.cfg.cost_limit = 1e3;
+        down.update_lagrange(&batch, None, &mut rng, &pool);
+        assert!(up.lagrange_lambda() > lambda0 && down.lagrange_lambda() < lambda0);
+        assert_eq!(
+            agent.multiplier, up.multiplier,
+            "the network λ(s) is not used"
+        );
+    }
+
+    /// SMBPO's penalty from the reward range as the critics learn it (`quick`: reward scale 1,
+    /// no bonus, horizon 5, γ 0.99): C = (r_max − r_min)/γ⁵ − r_max.
+    #[test]
+    fn smbpo_penalty_follows_the_reward_range() {
+        let (mut agent, _) = tiny(false);
+        agent.set_reward_range(0.0, 0.81);
+        let want = 0.81 / 0.99f32.powi(5) - 0.81;
+        assert_eq!(agent.violation_cost, want);
+    }
+
+    /// CSC's rejection: the first draw when it passes, else the draw of least `Q_c`; the same
+    /// stream gives the same draws either way.
+    #[test]
+    fn csc_rejection_keeps_a_passing_first_draw_else_takes_the_least_cost_draw() {
+        let (agent, _) = tiny(true);
+        let obs = [0.3f32, -0.2, 0.05, 0.0];
+        let rng = Seeds::new(5).rng(Stream::Act);
+        let (first, rejected) =
+            crate::agents::csc::rejection_action(&agent, &obs, 8, f32::INFINITY, &mut rng.clone());
+        assert!(!rejected);
+        let (least, rejected) = crate::agents::csc::rejection_action(
+            &agent,
+            &obs,
+            8,
+            f32::NEG_INFINITY,
+            &mut rng.clone(),
+        );
+        // the same 8 draws by hand
+        let o = Matrix::from_rows(&vec![obs.to_vec(); 8]);
+        let mut s = PolicySample::default();
+        agent.actor.sample(&o, &mut rng.clone(), &mut s);
+        assert_eq!(first, s.action.row(0));
+        let q = agent.z_beta(&o, &s.action);
+        let best = (0..8).fold(0, |b, i| if q[i] < q[b] { i } else { b });
+        assert_eq!(least, s.action.row(best));
+        assert_eq!(rejected, best != 0);
     }
 
     #[test]

@@ -1,7 +1,62 @@
-//! Agents, one algorithm per file: `drpo` (the paper; with `certificate = false` the MBPO-like
-//! baseline on the same pipeline). `sac` holds the SAC pieces they share.
+//! Agents, one algorithm per file. Every off-policy algorithm runs the one agent of `drpo` (the
+//! paper's networks, optimisers and update plan: twin Q, a constraint critic, the shield
+//! policy, a multiplier), each file setting what makes it that algorithm ([`configure`]) and
+//! holding the pieces only it has; the on-policy ones (`ppo_lag`, `cpo`) share `on_policy`.
+//! `sac` holds the SAC pieces they share; the losses are in `crate::losses`.
 
+pub mod csc;
 pub mod drpo;
+pub mod drpo_pi_constraint;
+pub mod drpo_shield_only;
+pub mod drpo_uncertainty_only;
+pub mod drpo_vanilla;
+pub mod mbpo;
+pub mod rac;
 pub mod sac;
+pub mod sac_lag;
+pub mod smbpo;
 
 pub use drpo::{switch, DrpoAgent, UpdateStats};
+
+use crate::config::{Algo, TrainConfig};
+
+/// One line about `algo` (`host-trainer algos`).
+pub fn summary(algo: Algo) -> &'static str {
+    match algo {
+        Algo::Drpo => drpo::SUMMARY,
+        Algo::SacLag => sac_lag::SUMMARY,
+        Algo::Rac => rac::SUMMARY,
+        Algo::Mbpo => mbpo::SUMMARY,
+        Algo::Smbpo => smbpo::SUMMARY,
+        Algo::Csc => csc::SUMMARY,
+        Algo::PpoLag => "PPO-Lagrangian (Ray et al. 2019): on-policy PPO with a scalar Lagrange multiplier (not implemented yet)",
+        Algo::Cpo => "CPO (Achiam et al. 2017): on-policy trust-region step with a cost constraint (not implemented yet)",
+        Algo::DrpoVanilla => drpo_vanilla::SUMMARY,
+        Algo::DrpoUncertaintyOnly => drpo_uncertainty_only::SUMMARY,
+        Algo::DrpoShieldOnly => drpo_shield_only::SUMMARY,
+        Algo::DrpoPiConstraint => drpo_pi_constraint::SUMMARY,
+    }
+}
+
+/// Apply the settings that define `cfg.algo` on the shared pipeline (after the preset and
+/// `--set` layers: an algorithm's defining settings win; its hyper-parameters come from the
+/// preset and may be overridden).
+pub fn configure(cfg: &mut TrainConfig) {
+    match cfg.algo {
+        Algo::Drpo | Algo::PpoLag | Algo::Cpo => {}
+        Algo::SacLag => sac_lag::configure(cfg),
+        Algo::Rac => rac::configure(cfg),
+        Algo::Mbpo => mbpo::configure(cfg),
+        Algo::Smbpo => smbpo::configure(cfg),
+        Algo::Csc => csc::configure(cfg),
+        Algo::DrpoVanilla => drpo_vanilla::configure(cfg),
+        Algo::DrpoUncertaintyOnly => drpo_uncertainty_only::configure(cfg),
+        Algo::DrpoShieldOnly => drpo_shield_only::configure(cfg),
+        Algo::DrpoPiConstraint => drpo_pi_constraint::configure(cfg),
+    }
+    if cfg.algo != Algo::Csc {
+        // CSC's knobs live in the presets' [defaults]; no other algorithm has them
+        cfg.conservative_weight = 0.0;
+        cfg.rejection_samples = 0;
+    }
+}

@@ -4,6 +4,7 @@
 
 use std::process::ExitCode;
 
+pub mod algos;
 pub mod experiment;
 pub mod quantize;
 pub mod report;

@@ -20,7 +20,7 @@ pub struct TrainArgs {
     /// Task (cartpole-move, quadrotor, point-goal, car-goal, point-goal1, car-goal1).
     #[arg(long)]
     pub task: String,
-    /// Algorithm: drpo, or mbpo (same pipeline, no safety terms).
+    /// Algorithm id (`host-trainer algos` lists them).
     #[arg(long, default_value = "drpo")]
     pub algo: Algo,
     /// Master seed.
