@@ -252,9 +252,14 @@ pub fn gemv_block<E: WeightElem, const B: usize>(
 }
 
 /// [`reference::partial_f32`] with the accelerated kernel where there is one (the same sums in
-/// the same order: from the bias, `j` ascending over the leading inputs `x`).
+/// the same order: from the bias, `j` ascending over the leading inputs `x`, at most `MAX_OBS`;
+/// more go to the reference).
 pub fn partial_f32_fast(l: &F32Layer<'_>, x: &[f32], acc: &mut [f32]) {
-    let mut xb = [[0.0f32; 1]; MAX_WIDTH];
+    // The leading inputs are the observation: MAX_OBS of them, not MAX_WIDTH (stack).
+    if x.len() > crate::MAX_OBS {
+        return reference::partial_f32(l, x, acc);
+    }
+    let mut xb = [[0.0f32; 1]; crate::MAX_OBS];
     for (d, v) in xb.iter_mut().zip(x) {
         *d = [*v];
     }
