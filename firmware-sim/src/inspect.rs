@@ -70,6 +70,26 @@ pub fn describe_bundle(bundle: &Bundle<'_>, len: usize) -> String {
         h.provenance.env_steps,
         h.provenance.source_rev.as_str()
     );
+    match bundle.fault_policy() {
+        Some(f) => {
+            let _ = writeln!(
+                s,
+                "  format v2, fault policy: {}",
+                crate::certify_faults::describe_policy(f)
+            );
+            let _ = writeln!(
+                s,
+                "    plausibility table (low .. high, max step per step):"
+            );
+            for i in 0..usize::from(h.obs_dim) {
+                let (lo, hi, st) = f.entry(i);
+                let _ = writeln!(s, "      {i}: {lo} .. {hi}, {st}");
+            }
+        }
+        None => {
+            let _ = writeln!(s, "  format v1: no fault policy (the firmware's defaults)");
+        }
+    }
     let _ = writeln!(s, "  networks:");
     s.push_str(&network_line("DRC trunk", &p.drc.trunk));
     s.push_str(&network_line("DRC mu", &p.drc.mu));

@@ -719,6 +719,32 @@ fn the_shipped_bundles_certify_at_the_margin_they_carry() {
             "{}: held-out violations with the shield",
             path.display()
         );
+        // Issue 15: a shipped bundle carries its fault policy (format v2), and the fault part of
+        // the campaign (every kind x 1, 4, 16 frames x every episode) reproduces the table of
+        // the report committed beside it (`weights/<name>-certify/certificate.json`).
+        assert!(
+            Bundle::parse(&bytes).unwrap().fault_policy().is_some(),
+            "{}: no fault policy (firmware-sim plausibility)",
+            path.display()
+        );
+        let f = &v["faults"];
+        let cells = f["table"].as_array().unwrap();
+        assert_eq!(cells.len(), 6 * 3, "{}", path.display());
+        let episodes = v["episodes"].as_array().unwrap().len() as u64;
+        assert!(cells
+            .iter()
+            .all(|c| c["episodes"].as_u64() == Some(episodes)));
+        let stem = path.file_stem().unwrap().to_str().unwrap();
+        let committed = weights.join(format!("{stem}-certify/certificate.json"));
+        let committed: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&committed).unwrap()).unwrap();
+        assert_eq!(
+            f["table"],
+            committed["faults"]["table"],
+            "{}",
+            path.display()
+        );
+        assert_eq!(f["target_met"], committed["faults"]["target_met"]);
         // The attack is real: each of the task's attacking controllers violates without the
         // shield in at least half of its held-out episodes (the other families are reported;
         // on navigation most of them never reach a hazard from these starts).
