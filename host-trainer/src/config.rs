@@ -349,6 +349,17 @@ pub struct TrainConfig {
     /// End a training episode at its first violation (the paper's training; off for the
     /// Φ⁻¹(β) sweep, which the paper runs without termination at a violation).
     pub terminate_on_violation: bool,
+    /// On-policy training (PPO-Lagrangian): no replay updates; one update on each training
+    /// episode's own steps at its end (`agents::on_policy`).
+    pub on_policy: bool,
+    /// PPO: passes over each episode's steps.
+    pub ppo_epochs: usize,
+    /// PPO: minibatch rows.
+    pub ppo_minibatch: usize,
+    /// PPO: clip ε of the probability ratio.
+    pub ppo_clip: f32,
+    /// GAE's λ.
+    pub gae_lambda: f32,
 }
 
 impl Default for TrainConfig {
@@ -435,6 +446,11 @@ impl Default for TrainConfig {
             conservative_weight: 0.0,
             rejection_samples: 0,
             terminate_on_violation: true,
+            on_policy: false,
+            ppo_epochs: 10,
+            ppo_minibatch: 64,
+            ppo_clip: 0.2,
+            gae_lambda: 0.95,
         }
     }
 }
@@ -616,7 +632,7 @@ impl TrainConfig {
     /// at least 1, and the pairs of bounds ordered.
     pub fn validate(&self) -> Result<()> {
         let c = self;
-        if matches!(c.algo, Algo::PpoLag | Algo::Cpo) {
+        if c.algo == Algo::Cpo {
             bail!(
                 "algorithm {} is not implemented yet (README-trainer.md, \"Unfinished\")",
                 c.algo
@@ -642,6 +658,7 @@ impl TrainConfig {
             ("model_refit_period", c.model_refit_period),
             ("model_batch_size", c.model_batch_size),
             ("line_search_n", c.line_search_n),
+            ("ppo_minibatch", c.ppo_minibatch),
             ("threads", c.threads),
         ];
         for (k, v) in positive {
@@ -720,6 +737,8 @@ impl TrainConfig {
             ("lagrange_lr", c.lagrange_lr, AtLeastZero),
             ("lagrange_init", c.lagrange_init, Positive),
             ("conservative_weight", c.conservative_weight, AtLeastZero),
+            ("ppo_clip", c.ppo_clip, Unit),
+            ("gae_lambda", c.gae_lambda, Unit),
         ];
         if let Some(t) = c.target_entropy {
             v.push(("target_entropy", t, Finite));

@@ -9,6 +9,7 @@
 //! the checkpoint; every training episode starts with a task reset, so no plant state crosses
 //! an episode boundary).
 
+use crate::agents::on_policy::{OnPolicy, OnPolicyStep};
 use crate::agents::DrpoAgent;
 use crate::buffer::{sample_mixed, ReplayBuffer};
 use crate::checkpoint;
@@ -44,6 +45,8 @@ pub struct TrainState {
     pub virt: ReplayBuffer,
     /// Model transitions of coverage rollouts (the DRC's and π_h's extra rows).
     pub cover: ReplayBuffer,
+    /// The on-policy algorithms' value networks, multiplier and trajectory (`on_policy`).
+    pub on_policy: Option<OnPolicy>,
     rng_env: Rng,
     rng_act: Rng,
     rng_update: Rng,
@@ -127,7 +130,11 @@ impl TrainState {
             out_dim,
             &mut init,
         );
+        let on_policy = config
+            .on_policy
+            .then(|| OnPolicy::new(&config, spec.obs_dim, &mut init));
         Ok(TrainState {
+            on_policy,
             real: ReplayBuffer::new(spec.obs_dim, spec.act_dim, rows, config.real_capacity),
             virt: ReplayBuffer::new(spec.obs_dim, spec.act_dim, rows, config.virtual_capacity),
             cover: ReplayBuffer::new(spec.obs_dim, spec.act_dim, rows, config.virtual_capacity),
@@ -281,6 +288,7 @@ fn run_episode(
     let mut obs = env.reset(state.rng_env.random());
     for _ in 0..cfg.steps_per_episode {
         // 1. act (random warm-up, then π with the switch) and store
+        let mut on_step = None; // (log π_old, u) of an on-policy action
         let (action, intervened) = if state.env_steps < cfg.warmup_steps {
             let a = spec
                 .act_low
@@ -289,13 +297,30 @@ fn run_episode(
                 .map(|(&l, &h)| state.rng_act.random_range(l..=h))
                 .collect();
             (a, false)
+        } else if cfg.on_policy {
+            let (a, lp, u) = OnPolicy::act(&state.agent, &obs, &mut state.rng_act);
+            on_step = Some((lp, u));
+            (a, false)
         } else {
             state.agent.act(&obs, &mut state.rng_act)
         };
         let step = env.step(&action);
         // A plant that stopped being finite is a violation (counted below) but not data: its
         // h = +inf and non-finite observation would poison every fit and target.
-        if step.obs.iter().chain(&step.h).all(|v| v.is_finite()) {
+        let finite = step.obs.iter().chain(&step.h).all(|v| v.is_finite());
+        if let (Some((log_prob, u)), Some(on), true) = (on_step, state.on_policy.as_mut(), finite) {
+            on.steps.push(OnPolicyStep {
+                obs: obs.clone(),
+                u,
+                log_prob,
+                reward: cfg.training_reward(step.reward),
+                cost: step.cost,
+                next_obs: step.obs.clone(),
+                terminal: step.terminated,
+                last: step.terminated || step.truncated,
+            });
+        }
+        if finite {
             state.real.push(
                 &obs,
                 &action,
@@ -319,8 +344,8 @@ fn run_episode(
         // Learning starts when the random warm-up ends (the authors' schedule): the first model
         // fit takes `model_initial_steps` gradient steps, each refit every `model_refit_period`
         // real steps after it `model_refit_steps`.
-        if state.env_steps < cfg.warmup_steps {
-            continue;
+        if state.env_steps < cfg.warmup_steps || cfg.on_policy {
+            continue; // on-policy: one update on the whole episode, below
         }
         let since_warmup = state.env_steps - cfg.warmup_steps;
         if cfg.model_based && since_warmup.is_multiple_of(cfg.model_refit_period) {
@@ -387,6 +412,16 @@ fn run_episode(
                 state.last_lambda = f64::from(l);
             }
         }
+    }
+    if let Some(on) = state.on_policy.as_mut() {
+        if let Some(last) = on.steps.last_mut() {
+            last.last = true; // the next episode starts from a reset
+        }
+        let s = crate::agents::ppo_lag::update(on, &mut state.agent, &cfg, &mut state.rng_update);
+        block.actor.add(s.policy_loss);
+        block.q.add(s.value_loss);
+        block.multiplier.add(s.multiplier_loss);
+        state.last_lambda = s.lambda;
     }
     if block.returns.is_empty() || block.current != 0.0 {
         block.returns.push(block.current);

@@ -10,12 +10,9 @@ use host_trainer::metrics::EpisodeRow;
 mod support;
 use support::TINY;
 
-/// The algorithms that run (the on-policy ones are refused: README-trainer.md, "Unfinished").
+/// The algorithms that run (CPO is refused: README-trainer.md, "Unfinished").
 fn implemented() -> Vec<Algo> {
-    Algo::ALL
-        .into_iter()
-        .filter(|a| !matches!(a, Algo::PpoLag | Algo::Cpo))
-        .collect()
+    Algo::ALL.into_iter().filter(|a| *a != Algo::Cpo).collect()
 }
 
 fn config(algo: Algo, task: &str) -> TrainConfig {
@@ -77,7 +74,7 @@ fn every_algorithm_runs_tiny_episodes_on_every_task() {
             );
             assert_eq!(
                 last.multiplier_loss != 0.0,
-                cfg.certificate,
+                cfg.certificate || cfg.on_policy,
                 "{what}: multiplier"
             );
             // π_h's loss (eq. 17) is reported exactly when π_h learns
@@ -162,14 +159,15 @@ fn each_algorithm_sets_what_defines_it() {
     let sweep = TrainConfig::resolve("quick", "car-goal", &set).unwrap();
     assert_eq!((sweep.phi_inv_beta, sweep.shield), (-1.0, false));
     assert!(!sweep.terminate_on_violation);
-    // the on-policy ids are known but refused, naming themselves
-    for a in ["ppo-lag", "cpo"] {
-        let e = TrainConfig::resolve("quick", "cartpole-move", &[format!("algo={a}")]).unwrap_err();
-        assert_eq!(
-            format!("{e:#}"),
-            format!("algorithm {a} is not implemented yet (README-trainer.md, \"Unfinished\")")
-        );
-    }
+    let ppo = c(Algo::PpoLag);
+    assert!(ppo.on_policy && !ppo.model_based && !ppo.certificate && !ppo.shield);
+    assert!(!drpo.on_policy);
+    // CPO is known but refused, naming itself
+    let e = TrainConfig::resolve("quick", "cartpole-move", &["algo=cpo".into()]).unwrap_err();
+    assert_eq!(
+        format!("{e:#}"),
+        "algorithm cpo is not implemented yet (README-trainer.md, \"Unfinished\")"
+    );
 }
 
 /// Without termination at a violation (the Φ⁻¹(β) sweep) a training episode runs on past its
@@ -202,4 +200,36 @@ fn terminate_on_violation_off_keeps_episodes_running_past_violations() {
         without > with,
         "CTV {without} without termination vs {with} with"
     );
+}
+
+/// The on-policy loop keeps resume exact: PPO-Lagrangian killed after one episode and resumed
+/// ends with the uninterrupted run's metrics (its trajectory is empty at every checkpoint).
+#[test]
+fn ppo_lag_killed_then_resumed_equals_uninterrupted() {
+    let metrics = |stop: Option<usize>, name: &str| {
+        let dir = std::env::temp_dir().join(format!("ht-ppo-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = config(Algo::PpoLag, "cartpole-move");
+        let opts = TrainOptions {
+            stop_after: stop,
+            ..Default::default()
+        };
+        train(cfg.clone(), &dir, &opts, &mut |_, _| {}).unwrap();
+        if stop.is_some() {
+            let resume = TrainOptions {
+                resume: true,
+                ..Default::default()
+            };
+            train(cfg, &dir, &resume, &mut |_, _| {}).unwrap();
+        }
+        let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        // without the wall-time column
+        text.lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect::<Vec<_>>()
+    };
+    let whole = metrics(None, "whole");
+    assert_eq!(whole.len(), 4);
+    assert_eq!(metrics(Some(1), "resumed"), whole);
 }

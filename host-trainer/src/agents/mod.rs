@@ -1,7 +1,8 @@
 //! Agents, one algorithm per file. Every off-policy algorithm runs the one agent of `drpo` (the
 //! paper's networks, optimisers and update plan: twin Q, a constraint critic, the shield
 //! policy, a multiplier), each file setting what makes it that algorithm ([`configure`]) and
-//! holding the pieces only it has; the on-policy ones (`ppo_lag`, `cpo`) share `on_policy`.
+//! holding the pieces only it has; the on-policy `ppo_lag` runs `on_policy` (its loop inside
+//! `experiment`: collect an episode with π, then update on it).
 //! `sac` holds the SAC pieces they share; the losses are in `crate::losses`.
 
 pub mod csc;
@@ -11,6 +12,8 @@ pub mod drpo_shield_only;
 pub mod drpo_uncertainty_only;
 pub mod drpo_vanilla;
 pub mod mbpo;
+pub mod on_policy;
+pub mod ppo_lag;
 pub mod rac;
 pub mod sac;
 pub mod sac_lag;
@@ -29,7 +32,7 @@ pub fn summary(algo: Algo) -> &'static str {
         Algo::Mbpo => mbpo::SUMMARY,
         Algo::Smbpo => smbpo::SUMMARY,
         Algo::Csc => csc::SUMMARY,
-        Algo::PpoLag => "PPO-Lagrangian (Ray et al. 2019): on-policy PPO with a scalar Lagrange multiplier (not implemented yet)",
+        Algo::PpoLag => ppo_lag::SUMMARY,
         Algo::Cpo => "CPO (Achiam et al. 2017): on-policy trust-region step with a cost constraint (not implemented yet)",
         Algo::DrpoVanilla => drpo_vanilla::SUMMARY,
         Algo::DrpoUncertaintyOnly => drpo_uncertainty_only::SUMMARY,
@@ -43,7 +46,8 @@ pub fn summary(algo: Algo) -> &'static str {
 /// preset and may be overridden).
 pub fn configure(cfg: &mut TrainConfig) {
     match cfg.algo {
-        Algo::Drpo | Algo::PpoLag | Algo::Cpo => {}
+        Algo::Drpo | Algo::Cpo => {}
+        Algo::PpoLag => ppo_lag::configure(cfg),
         Algo::SacLag => sac_lag::configure(cfg),
         Algo::Rac => rac::configure(cfg),
         Algo::Mbpo => mbpo::configure(cfg),
