@@ -204,17 +204,8 @@ pub fn requant_double_centred<const B: usize>(
     let _ = (acc, q, shift, out_zero, lo, &out);
     #[cfg(target_arch = "x86_64")]
     if B >= 8 && q >= 0 && x86::has_avx2() {
-        for (a, o) in acc.chunks(8).zip(out.chunks_mut(8)) {
-            let mut lanes = [0i32; 8];
-            for (d, s) in lanes.iter_mut().zip(a) {
-                *d = *s;
-            }
-            // SAFETY: AVX2 present (checked above).
-            let r = unsafe { x86::requant8(lanes, q, shift, out_zero, lo) };
-            for (d, s) in o.iter_mut().zip(r) {
-                *d = s;
-            }
-        }
+        // SAFETY: AVX2 present (checked above).
+        unsafe { x86::requant_lanes(acc, q, shift, out_zero, lo, out) };
         return true;
     }
     false

@@ -486,6 +486,7 @@ fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
 /// # Safety
 /// AVX2 available ([`has_avx2`]).
 #[target_feature(enable = "avx2")]
+#[inline]
 pub(crate) unsafe fn requant8(acc: [i32; 8], q: i32, shift: i8, out_zero: i8, lo: i32) -> [f32; 8] {
     let shift = i32::from(shift).clamp(-31, 30);
     let (left, right) = (shift.max(0), (-shift).max(0));
@@ -542,4 +543,31 @@ fn high31(p: __m256i) -> __m256i {
         ),
     );
     _mm256_srli_epi64::<31>(t)
+}
+
+/// [`requant8`] over all `B` lanes, eight at a time (the last group padded), inlined into one
+/// AVX2 function.
+///
+/// # Safety
+/// AVX2 available ([`has_avx2`]).
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn requant_lanes<const B: usize>(
+    acc: &[i32; B],
+    q: i32,
+    shift: i8,
+    out_zero: i8,
+    lo: i32,
+    out: &mut [f32; B],
+) {
+    for (a, o) in acc.chunks(8).zip(out.chunks_mut(8)) {
+        let mut lanes = [0i32; 8];
+        for (d, s) in lanes.iter_mut().zip(a) {
+            *d = *s;
+        }
+        // SAFETY: AVX2 (function contract).
+        let r = unsafe { requant8(lanes, q, shift, out_zero, lo) };
+        for (d, s) in o.iter_mut().zip(r) {
+            *d = s;
+        }
+    }
 }
