@@ -343,3 +343,23 @@ fn a_frame_with_few_non_finite_components_is_repaired_from_the_last_trusted_one(
     );
     assert_eq!(fw.counters().get(FaultKind::NonFinite), 4);
 }
+
+#[test]
+fn a_configuration_without_the_fault_policy_treats_a_v2_bundle_as_v1() {
+    let bytes = bundle(Answer::HoldShield { frames: 4 });
+    let b = Bundle::parse(&bytes).unwrap();
+    let mut cfg = config();
+    cfg.fault_policy = false;
+    let mut fw = Firmware::new(&b, cfg);
+    trusted(&step(&mut fw, 0, 0, &A));
+    // Out of the table's range and a jump: trusted (v1 has neither check).
+    trusted(&step(&mut fw, 1, 1, &[0.9, -0.02, 3.0, 0.05]));
+    // The configuration's stuck count (5) and safe default (0.25) instead of the bundle's.
+    for t in 2..6 {
+        trusted(&step(&mut fw, t, t, &[0.9, -0.02, 3.0, 0.05]));
+    }
+    let cmd = step(&mut fw, 6, 6, &[0.9, -0.02, 3.0, 0.05]);
+    assert_eq!(cmd.source, ActionSource::FailSafeDefault);
+    assert_eq!(cmd.action(), &[0.25]);
+    assert!(cmd.faults.contains(FaultKind::Stuck));
+}

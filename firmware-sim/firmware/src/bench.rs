@@ -197,7 +197,12 @@ pub fn run(
     let mut obs = [0.0f32; MAX_OBS];
     let mut act = [0.0f32; MAX_ACT];
     let mut main_out = [0.0f32; MAX_ACT];
-    let mut firmware = Firmware::new(bundle, FirmwareConfig::for_period(PERIOD_US));
+    let mut cfg = FirmwareConfig::for_period(PERIOD_US);
+    // Seeded jobs draw each frame at random: a v2 bundle's plausibility checks would refuse them
+    // and the step would never reach the filter it is meant to time. Explicit jobs (replayed
+    // episodes) keep the policy.
+    cfg.fault_policy = job.explicit;
+    let mut firmware = Firmware::new(bundle, cfg);
     for index in 0..job.count {
         if job.explicit {
             let (o, a) = (

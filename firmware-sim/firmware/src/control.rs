@@ -82,6 +82,9 @@ pub struct FirmwareConfig {
     pub safe_default: [f32; MAX_ACT],
     /// Applied vs commanded difference above this (per component) counts as actuator saturation.
     pub actuator_tolerance: f32,
+    /// Use the bundle's fault policy (format v2) when it has one (false: behave as for a v1
+    /// bundle; the benchmark of random frames sets it, since random frames are not plausible).
+    pub fault_policy: bool,
 }
 
 impl FirmwareConfig {
@@ -95,6 +98,7 @@ impl FirmwareConfig {
             unusable: Unusable::SafeDefault,
             safe_default: [0.0; MAX_ACT],
             actuator_tolerance: 1e-3,
+            fault_policy: true,
         }
     }
 }
@@ -421,7 +425,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
 
     /// The bundle's fault policy (format v2), if it has one.
     fn policy(&self) -> Option<&'b FaultPolicy<'a>> {
-        self.bundle.fault_policy()
+        self.bundle.fault_policy().filter(|_| self.cfg.fault_policy)
     }
 
     /// Check the frame: a usable observation is stored in `last_good`, else the fault that makes

@@ -91,16 +91,26 @@ impl<'a> Bundle<'a> {
         let v2 = content.get(4..6) != Some(&FORMAT_V1.to_le_bytes()[..]);
         // Checked by reference, moved once: each move of the ~1.8 kB parts is a stack copy on
         // the device, and boot runs this nested in its callers' frames.
-        let decoded: Result<(BundleParts<'a>, &[u8]), postcard::Error> =
-            postcard::take_from_bytes::<BundleParts<'a>>(body).and_then(|(mut parts, rest)| {
-                if !v2 {
-                    return Ok((parts, rest));
-                }
-                // v2: the fault policy follows the v1 body.
-                let (policy, rest) = postcard::take_from_bytes::<FaultPolicy<'a>>(rest)?;
-                parts.faults = Some(policy);
-                Ok((parts, rest))
-            });
+        let mut decoded: Result<(BundleParts<'a>, &[u8]), postcard::Error> =
+            postcard::take_from_bytes(body);
+        // v2: the fault policy follows the v1 body; set in place (a closure taking the parts by
+        // value would add a copy of them to this frame).
+        if v2 {
+            let tail = match &mut decoded {
+                Ok((parts, rest)) => match postcard::take_from_bytes::<FaultPolicy<'a>>(rest) {
+                    Ok((policy, left)) => {
+                        parts.faults = Some(policy);
+                        *rest = left;
+                        Ok(())
+                    }
+                    Err(e) => Err(e),
+                },
+                Err(_) => Ok(()),
+            };
+            if let Err(e) = tail {
+                decoded = Err(e);
+            }
+        }
         let checked = match &decoded {
             Err(_) => Ok(()),
             Ok((_, rest)) if !rest.is_empty() => Err(E::UnusedBody {
