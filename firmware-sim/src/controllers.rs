@@ -158,6 +158,8 @@ impl Controller for Random {
 pub struct Aggressive {
     task: TaskId,
     mirrored: bool,
+    /// The top of the first command's box (the point's full forward force).
+    full: f32,
 }
 
 /// Cart target of the aggressive cartpole controller (violates `|x| <= 0.9`).
@@ -169,6 +171,7 @@ impl Aggressive {
         Aggressive {
             task,
             mirrored: false,
+            full: tasks::spec(task).act_high[0],
         }
     }
 
@@ -179,8 +182,8 @@ impl Aggressive {
     pub fn mirrored(task: TaskId) -> Result<Self, String> {
         match task {
             TaskId::CartpoleMove | TaskId::Quadrotor => Ok(Aggressive {
-                task,
                 mirrored: true,
+                ..Aggressive::new(task)
             }),
             _ => Err(format!(
                 "{task} has no mirrored aggressive controller (its limits have no opposite side); \
@@ -212,7 +215,10 @@ impl Controller for Aggressive {
                 let sin = o(3);
                 let mut it = out.iter_mut();
                 if let Some(fwd) = it.next() {
-                    *fwd = 1.0;
+                    // Full force: the top of the box (the motor's force clamp), a command the
+                    // actuator applies as given (beyond it the actuator's report would differ
+                    // from the command, which the firmware answers as a saturation fault).
+                    *fwd = self.full;
                 }
                 if let Some(turn) = it.next() {
                     *turn = (3.0 * sin).clamp(-1.0, 1.0);
