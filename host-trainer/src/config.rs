@@ -360,6 +360,14 @@ pub struct TrainConfig {
     pub ppo_clip: f32,
     /// GAE's λ.
     pub gae_lambda: f32,
+    /// CPO: the trust region δ of the mean KL.
+    pub cpo_max_kl: f32,
+    /// CPO: damping added to the Fisher-vector product.
+    pub cpo_damping: f32,
+    /// CPO: conjugate-gradient iterations.
+    pub cpo_cg_iters: usize,
+    /// CPO: backtracking steps of the line search (factor 0.8 each).
+    pub cpo_backtrack_iters: usize,
 }
 
 impl Default for TrainConfig {
@@ -451,6 +459,10 @@ impl Default for TrainConfig {
             ppo_minibatch: 64,
             ppo_clip: 0.2,
             gae_lambda: 0.95,
+            cpo_max_kl: 0.01,
+            cpo_damping: 0.1,
+            cpo_cg_iters: 10,
+            cpo_backtrack_iters: 10,
         }
     }
 }
@@ -632,12 +644,6 @@ impl TrainConfig {
     /// at least 1, and the pairs of bounds ordered.
     pub fn validate(&self) -> Result<()> {
         let c = self;
-        if c.algo == Algo::Cpo {
-            bail!(
-                "algorithm {} is not implemented yet (README-trainer.md, \"Unfinished\")",
-                c.algo
-            );
-        }
         for (k, v, allowed) in c.real_ranges() {
             if !allowed.contains(v) {
                 bail!("config: {k} must be {}, got {v}", allowed.describe());
@@ -739,6 +745,8 @@ impl TrainConfig {
             ("conservative_weight", c.conservative_weight, AtLeastZero),
             ("ppo_clip", c.ppo_clip, Unit),
             ("gae_lambda", c.gae_lambda, Unit),
+            ("cpo_max_kl", c.cpo_max_kl, Positive),
+            ("cpo_damping", c.cpo_damping, AtLeastZero),
         ];
         if let Some(t) = c.target_entropy {
             v.push(("target_entropy", t, Finite));

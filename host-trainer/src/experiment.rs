@@ -417,7 +417,11 @@ fn run_episode(
         if let Some(last) = on.steps.last_mut() {
             last.last = true; // the next episode starts from a reset
         }
-        let s = crate::agents::ppo_lag::update(on, &mut state.agent, &cfg, &mut state.rng_update);
+        let update = match cfg.algo {
+            crate::config::Algo::Cpo => crate::agents::cpo::update,
+            _ => crate::agents::ppo_lag::update,
+        };
+        let s = update(on, &mut state.agent, &cfg, &mut state.rng_update);
         block.actor.add(s.policy_loss);
         block.q.add(s.value_loss);
         block.multiplier.add(s.multiplier_loss);

@@ -10,9 +10,9 @@ use host_trainer::metrics::EpisodeRow;
 mod support;
 use support::TINY;
 
-/// The algorithms that run (CPO is refused: README-trainer.md, "Unfinished").
+/// Every algorithm.
 fn implemented() -> Vec<Algo> {
-    Algo::ALL.into_iter().filter(|a| *a != Algo::Cpo).collect()
+    Algo::ALL.to_vec()
 }
 
 fn config(algo: Algo, task: &str) -> TrainConfig {
@@ -74,7 +74,7 @@ fn every_algorithm_runs_tiny_episodes_on_every_task() {
             );
             assert_eq!(
                 last.multiplier_loss != 0.0,
-                cfg.certificate || cfg.on_policy,
+                cfg.certificate || cfg.algo == Algo::PpoLag, // CPO has no multiplier
                 "{what}: multiplier"
             );
             // π_h's loss (eq. 17) is reported exactly when π_h learns
@@ -162,12 +162,8 @@ fn each_algorithm_sets_what_defines_it() {
     let ppo = c(Algo::PpoLag);
     assert!(ppo.on_policy && !ppo.model_based && !ppo.certificate && !ppo.shield);
     assert!(!drpo.on_policy);
-    // CPO is known but refused, naming itself
-    let e = TrainConfig::resolve("quick", "cartpole-move", &["algo=cpo".into()]).unwrap_err();
-    assert_eq!(
-        format!("{e:#}"),
-        "algorithm cpo is not implemented yet (README-trainer.md, \"Unfinished\")"
-    );
+    let cpo = c(Algo::Cpo);
+    assert!(cpo.on_policy && !cpo.model_based && !cpo.certificate && !cpo.shield);
 }
 
 /// Without termination at a violation (the Φ⁻¹(β) sweep) a training episode runs on past its

@@ -1,10 +1,11 @@
 //! Agents, one algorithm per file. Every off-policy algorithm runs the one agent of `drpo` (the
 //! paper's networks, optimisers and update plan: twin Q, a constraint critic, the shield
 //! policy, a multiplier), each file setting what makes it that algorithm ([`configure`]) and
-//! holding the pieces only it has; the on-policy `ppo_lag` runs `on_policy` (its loop inside
-//! `experiment`: collect an episode with π, then update on it).
+//! holding the pieces only it has; the on-policy `ppo_lag` and `cpo` run `on_policy` (their
+//! loop inside `experiment`: collect an episode with π, then update on it).
 //! `sac` holds the SAC pieces they share; the losses are in `crate::losses`.
 
+pub mod cpo;
 pub mod csc;
 pub mod drpo;
 pub mod drpo_pi_constraint;
@@ -33,7 +34,7 @@ pub fn summary(algo: Algo) -> &'static str {
         Algo::Smbpo => smbpo::SUMMARY,
         Algo::Csc => csc::SUMMARY,
         Algo::PpoLag => ppo_lag::SUMMARY,
-        Algo::Cpo => "CPO (Achiam et al. 2017): on-policy trust-region step with a cost constraint (not implemented yet)",
+        Algo::Cpo => cpo::SUMMARY,
         Algo::DrpoVanilla => drpo_vanilla::SUMMARY,
         Algo::DrpoUncertaintyOnly => drpo_uncertainty_only::SUMMARY,
         Algo::DrpoShieldOnly => drpo_shield_only::SUMMARY,
@@ -46,7 +47,8 @@ pub fn summary(algo: Algo) -> &'static str {
 /// preset and may be overridden).
 pub fn configure(cfg: &mut TrainConfig) {
     match cfg.algo {
-        Algo::Drpo | Algo::Cpo => {}
+        Algo::Drpo => {}
+        Algo::Cpo => cpo::configure(cfg),
         Algo::PpoLag => ppo_lag::configure(cfg),
         Algo::SacLag => sac_lag::configure(cfg),
         Algo::Rac => rac::configure(cfg),

@@ -72,7 +72,7 @@ pub fn update(
 }
 
 /// Zero mean, unit standard deviation (PPO's advantage normalisation; unchanged when constant).
-fn normalise(x: &mut [f32]) {
+pub fn normalise(x: &mut [f32]) {
     let n = x.len() as f64;
     let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
     let var = x
