@@ -352,11 +352,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
         };
         let command = match checked {
             Err(FaultKind::NonFinite) if self.repairable(input.frame.obs) => {
-                // The fault is counted, the repaired frame takes the usual path.
-                let repaired = self.repaired(input.frame.obs);
-                let mut c = self.usable_step(&repaired, main, faults);
-                c.faults.insert(FaultKind::NonFinite);
-                c
+                self.repaired_step(input.frame.obs, main, faults)
             }
             Err(kind) => {
                 faults.insert(kind);
@@ -377,9 +373,20 @@ impl<'b, 'a> Firmware<'b, 'a> {
         command
     }
 
+    /// The repaired frame through the usual path, its `non-finite` fault counted. Not inlined:
+    /// its frame buffer would otherwise sit in `step`'s frame under every filter call.
+    #[inline(never)]
+    fn repaired_step(&self, obs: &[f32], main: MainSource<'_>, faults: FaultSet) -> Command {
+        let repaired = self.repaired(obs);
+        let mut c = self.usable_step(&repaired, main, faults);
+        c.faults.insert(FaultKind::NonFinite);
+        c
+    }
+
     /// Whether a non-finite frame may be repaired: the policy allows as many non-finite
     /// components, the blind period is within its repair bound, and the finite components
     /// pass the range and change checks against the last trusted frame.
+    #[inline(never)]
     fn repairable(&self, obs: &[f32]) -> bool {
         let (Some(p), Some(_)) = (self.policy(), self.last_good.as_ref()) else {
             return false;
@@ -450,7 +457,14 @@ impl<'b, 'a> Firmware<'b, 'a> {
         let in_range = policy.is_none_or(|p| p.check(obs.get(..n).unwrap_or(&[]), None).is_ok());
         // A stuck sensor keeps sending new frames with bit-identical values.
         let new_frame = self.prev_timestamp != Some(frame.timestamp_us);
-        let (anchor, anchor_in_range) = (self.prev_obs, self.prev_in_range && new_frame);
+        // Whether the frame just before (fresh and in range) vouches for this one, checked before
+        // it is overwritten (no copy of it on the stack).
+        let anchored = new_frame
+            && self.prev_in_range
+            && policy.is_some_and(|p| {
+                p.check(first(&obs, n), Some((first(&self.prev_obs, n), 1)))
+                    .is_ok()
+            });
         if new_frame {
             let same = obs
                 .iter()
@@ -471,7 +485,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
             if !new_frame {
                 return Err(FaultKind::Stale);
             }
-            self.plausible(p, &obs, &anchor, anchor_in_range)?;
+            self.plausible(p, &obs, anchored)?;
         }
         if stuck_frames > 0 && self.same_count >= stuck_frames {
             return Err(FaultKind::Stuck);
@@ -492,8 +506,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
         &self,
         p: &FaultPolicy<'_>,
         obs: &[f32; MAX_OBS],
-        anchor: &[f32; MAX_OBS],
-        anchor_in_range: bool,
+        anchored: bool,
     ) -> Result<(), FaultKind> {
         let n = self.obs_dim;
         let cut = |o| first(o, n);
@@ -506,9 +519,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
             .as_ref()
             .map(|l| (cut(l), self.blind.saturating_add(1)));
         match p.check(cut(obs), last) {
-            Err(Implausible::Jump { .. }) if anchor_in_range => {
-                p.check(cut(obs), Some((cut(anchor), 1))).map_err(kind)
-            }
+            Err(Implausible::Jump { .. }) if anchored => Ok(()),
             r => r.map_err(kind),
         }
     }
@@ -549,6 +560,8 @@ impl<'b, 'a> Firmware<'b, 'a> {
     /// The bundle's answer to an untrusted frame: `π_h` on the last trusted frame (held, or
     /// carried forward) while the blind period lasts at most the answer's `frames`, else the
     /// safe default.
+    // Not inlined (nor its answers): their buffers stay out of `step`'s frame.
+    #[inline(never)]
     fn answer(&self, p: &FaultPolicy<'_>, faults: FaultSet) -> Command {
         let Some(last) = self.last_good.as_ref() else {
             return self.safe_default(faults);
@@ -580,6 +593,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
 
     /// The mean of the last two trusted steps' commands (the one there is, or the safe default
     /// when none).
+    #[inline(never)]
     fn mean_command(&self, faults: FaultSet) -> Command {
         let action = match self.trusted_commands {
             [Some(a), Some(b)] => {
@@ -604,6 +618,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
 
     /// The filter on `obs` with the safe default as the proposal (the safe default itself when
     /// the filter fails).
+    #[inline(never)]
     fn filter_default(&self, obs: &[f32; MAX_OBS], faults: FaultSet) -> Command {
         let safe = self.safe_action();
         let prop = safe.get(..self.act_dim).unwrap_or(&[]);
