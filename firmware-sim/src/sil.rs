@@ -295,7 +295,7 @@ pub fn booted_bytes(flash: &Flash) -> Option<&[u8]> {
         .map(|(_, payload)| payload)
 }
 
-/// Check that the bundle fits the task (name and dimensions).
+/// Check that the bundle fits the task (name, dimensions, and an action box inside the task's).
 ///
 /// # Errors
 /// A message naming the mismatch.
@@ -318,6 +318,23 @@ pub fn check_bundle_task(bundle: &Bundle<'_>, task: &dyn Task) -> anyhow::Result
             spec.id,
             spec.obs_dim,
             spec.act_dim
+        );
+    }
+    // A box wider than the plant's would command what the actuator clips, and the clipped
+    // report reads as an actuator fault on every such step (measured on CarGoal: README-trainer,
+    // "The navigation robots' action boxes").
+    let inside = (0..spec.act_dim).all(|i| {
+        h.act_low.get(i).is_some_and(|&l| l >= spec.act_low[i])
+            && h.act_high.get(i).is_some_and(|&u| u <= spec.act_high[i])
+    });
+    if !inside {
+        bail!(
+            "the bundle's action box {:?} .. {:?} is not inside task {}'s {:?} .. {:?} (a bundle trained for another box: re-export it for this plant)",
+            h.act_low.as_slice(),
+            h.act_high.as_slice(),
+            spec.id,
+            spec.act_low,
+            spec.act_high
         );
     }
     Ok(())
@@ -658,4 +675,30 @@ pub fn run_with<W: Write>(
         },
         protocol,
     })))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{bundle, Synthetic};
+
+    /// The task's own box passes; a box wider than the plant's (one the actuator would clip) is
+    /// refused with a message naming both boxes.
+    #[test]
+    fn a_bundle_with_a_box_wider_than_the_plants_is_refused() {
+        let task = tasks::make(TaskId::PointGoal, EpisodeMode::Eval);
+        let own = bundle(&Synthetic::new(TaskId::PointGoal));
+        let b = Bundle::parse(&own).unwrap();
+        check_bundle_task(&b, task.as_ref()).unwrap();
+
+        let mut parts = b.parts().clone();
+        parts.header.act_high[0] = 1.0;
+        let wide = bundle_build::write_parts(&parts).unwrap();
+        let err = check_bundle_task(&Bundle::parse(&wide).unwrap(), task.as_ref()).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("action box") && msg.contains("point-goal"),
+            "{msg}"
+        );
+    }
 }
