@@ -36,16 +36,17 @@ fn python_with_numpy() -> Result<String, String> {
     Err(why.join("; "))
 }
 
+/// A Python with numpy, or `None` after saying that `test` is skipped and why.
+fn python_or_skip(test: &str) -> Option<String> {
+    python_with_numpy()
+        .map_err(|why| say(&format!("{test} SKIPPED: {why} (install python3-numpy)")))
+        .ok()
+}
+
 #[test]
 fn python_reader_reproduces_the_golden_vectors() {
-    let py = match python_with_numpy() {
-        Ok(py) => py,
-        Err(why) => {
-            say(&format!(
-                "python reader test SKIPPED: {why} (install python3-numpy)"
-            ));
-            return;
-        }
+    let Some(py) = python_or_skip("python reader test") else {
+        return;
     };
     let out = Command::new(&py)
         .arg("tools/python/check_golden.py")
@@ -108,14 +109,8 @@ fn hex(xs: impl IntoIterator<Item = f32>) -> Vec<String> {
 /// corrupted policy with shield-core's error text.
 #[test]
 fn python_reader_reads_every_bundles_fault_policy_as_shield_core() {
-    let py = match python_with_numpy() {
-        Ok(py) => py,
-        Err(why) => {
-            say(&format!(
-                "python fault-policy test SKIPPED: {why} (install python3-numpy)"
-            ));
-            return;
-        }
+    let Some(py) = python_or_skip("python fault-policy test") else {
+        return;
     };
     let mut v2 = 0;
     let mut last_v2: Option<Vec<u8>> = None;
