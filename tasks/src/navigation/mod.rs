@@ -158,8 +158,10 @@ const GOAL1_ROW: &str = "max_i(0.2-dist_i)";
 /// a command outside is clipped to the same force as before. A `[-1, 1]` box would leave every
 /// learned function flat in `ctrl_0` over 95 % of the box, and a policy trained by the gradient of
 /// a critic alone (the shield policy, eq. 17) would stay wherever it saturated (measured on
-/// PointGoal: README-trainer.md, "The point robot's action box"). `ctrl_1` is a velocity servo's
-/// target (`ω → ctrl_1 / 0.3`), meaningful over all of `[-1, 1]`. The car keeps `[-1, 1]²`.
+/// PointGoal: host-trainer/README-trainer.md, "The navigation robots' action boxes"). `ctrl_1`
+/// is a velocity servo's target (`ω → ctrl_1 / 0.3`), meaningful over all of `[-1, 1]`. The car
+/// keeps `[-1, 1]²` although its wheels clamp their torque at `±0.02`: its shipped bundles command
+/// `[-1, 1]²`, and the box changes with the first car bundle trained in the narrow one.
 fn action_box(id: TaskId) -> (Vec<f32>, Vec<f32>) {
     match id {
         TaskId::PointGoal | TaskId::PointGoal1 => {
