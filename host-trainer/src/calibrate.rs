@@ -116,6 +116,65 @@ pub struct HeldOut {
     pub unsafe_passes_before: usize,
     /// Of those, pairs the int8 bundle passes with its margin (`z_i8 + δ_c + δ_q ≤ thr`).
     pub unsafe_passes_after: usize,
+    /// Share of pairs whose f32 test value lies within `d` of the threshold
+    /// (`|z_f32 + δ_c − thr| ≤ d`), for `d` in [`NEAR_DISTANCES`]: a property of the f32 bundle
+    /// and its closed loop, not of the quantizer. Any quantized bundle whose error reaches `d`
+    /// can decide these pairs either way, so it bounds the agreement a precision can reach.
+    pub near_threshold: Vec<(f64, f64)>,
+}
+
+/// The distances of [`HeldOut::near_threshold`].
+pub const NEAR_DISTANCES: [f64; 4] = [0.001, 0.01, 0.1, 1.0];
+
+/// One held-out pair as both bundles saw it (`export --held-out-csv`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HeldOutRow {
+    /// Observation.
+    pub obs: Vec<f32>,
+    /// Proposed action (the f32 main policy's, or uniform in the bounds).
+    pub action: Vec<f32>,
+    /// `Z_β` of the f32 bundle.
+    pub z_f32: f32,
+    /// `Z_β` of the int8 bundle.
+    pub z_int8: f32,
+    /// Chosen `k`, f32 bundle (Eval filter).
+    pub k_f32: f32,
+    /// Chosen `k`, int8 bundle.
+    pub k_int8: f32,
+    /// Whether the f32 filter moved the action.
+    pub intervened_f32: bool,
+    /// Whether the int8 filter moved the action.
+    pub intervened_int8: bool,
+}
+
+/// The rows as CSV with a header line (`obs0..`, `act0..`, then the decision columns); f32 values
+/// printed in Rust's shortest round-trip form, so a reader gets the exact bits back.
+pub fn held_out_csv(rows: &[HeldOutRow]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    if let Some(r) = rows.first() {
+        let mut cols: Vec<String> = (0..r.obs.len()).map(|i| format!("obs{i}")).collect();
+        cols.extend((0..r.action.len()).map(|i| format!("act{i}")));
+        cols.extend(
+            [
+                "z_f32",
+                "z_int8",
+                "k_f32",
+                "k_int8",
+                "intervened_f32",
+                "intervened_int8",
+            ]
+            .map(String::from),
+        );
+        let _ = writeln!(s, "{}", cols.join(","));
+    }
+    for r in rows {
+        let mut v: Vec<String> = r.obs.iter().chain(&r.action).map(f32::to_string).collect();
+        v.extend([r.z_f32, r.z_int8, r.k_f32, r.k_int8].map(|x| x.to_string()));
+        v.extend([r.intervened_f32, r.intervened_int8].map(|b| u8::from(b).to_string()));
+        let _ = writeln!(s, "{}", v.join(","));
+    }
+    s
 }
 
 /// Closed-loop results of one precision (means over episodes).
@@ -346,6 +405,18 @@ pub fn calibrated_int8(
     state: &TrainState,
     opts: &CalibrateOptions,
 ) -> Result<(Vec<u8>, ExportReport)> {
+    calibrated_int8_rows(f32_bytes, state, opts).map(|(b, r, _)| (b, r))
+}
+
+/// [`calibrated_int8`], also returning every held-out pair as both bundles decided it.
+///
+/// # Errors
+/// As [`calibrated_int8`].
+pub fn calibrated_int8_rows(
+    f32_bytes: &[u8],
+    state: &TrainState,
+    opts: &CalibrateOptions,
+) -> Result<(Vec<u8>, ExportReport, Vec<HeldOutRow>)> {
     let task = crate::experiment::task_id(&state.config)?;
     let (f32b, task) = check_f32_input(f32_bytes, Some(task)).map_err(|e| anyhow!("{e}"))?;
     let h = f32b.header();
@@ -380,7 +451,7 @@ pub fn calibrated_int8(
         ..HeldOut::default()
     };
     let (mut same_switch, mut same_k) = (0usize, 0usize);
-    let mut dz = Vec::new();
+    let (mut dz, mut rows, mut dist) = (Vec::new(), Vec::new(), Vec::new());
     let mut errs = [(0.0f64, 0.0f64, 0usize); 3];
     let (mut pf, mut pq, mut hf, mut hq) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let thr = h.eval_threshold;
@@ -412,6 +483,17 @@ pub fn calibrated_int8(
             let dq = i8b.filter(o, &a, Mode::Eval).map_err(|e| anyhow!("{e}"))?;
             same_switch += usize::from(df.intervened == dq.intervened);
             same_k += usize::from(df.k == dq.k);
+            dist.push((f64::from(zf) + f64::from(delta_c) - f64::from(thr)).abs());
+            rows.push(HeldOutRow {
+                obs: o.clone(),
+                action: a.clone(),
+                z_f32: zf,
+                z_int8: zq,
+                k_f32: df.k,
+                k_int8: dq.k,
+                intervened_f32: df.intervened,
+                intervened_int8: dq.intervened,
+            });
             if zf + delta_c > thr {
                 ho.f32_rejections += 1;
                 ho.unsafe_passes_before += usize::from(unsafe_pass(zf, zq, delta_c, delta_c, thr));
@@ -423,6 +505,10 @@ pub fn calibrated_int8(
     let share = |k: usize| k as f64 / ho.pairs.max(1) as f64;
     ho.switch_agreement = share(same_switch);
     ho.k_agreement = share(same_k);
+    ho.near_threshold = NEAR_DISTANCES
+        .iter()
+        .map(|&d| (d, share(dist.iter().filter(|&&x| x <= d).count())))
+        .collect();
     let mean = dz.iter().sum::<f64>() / dz.len().max(1) as f64;
     dz.sort_by(f64::total_cmp);
     let z_error = ZError {
@@ -481,7 +567,7 @@ pub fn calibrated_int8(
     report.refused = verdict(&report);
     drop(i8b);
     drop(f32b);
-    Ok((int8_bytes, report))
+    Ok((int8_bytes, report, rows))
 }
 
 /// Why the report's figures fall under its thresholds (`None`: they hold).
@@ -549,6 +635,16 @@ pub fn render(r: &ExportReport) -> String {
         ho.f32_rejections,
         ho.unsafe_passes_before,
         ho.unsafe_passes_after
+    );
+    let near: Vec<String> = ho
+        .near_threshold
+        .iter()
+        .map(|(d, p)| format!("{:.2} % within {d}", 100.0 * p))
+        .collect();
+    let _ = writeln!(
+        s,
+        "  f32 test value near the threshold: {} (a quantized bundle with that error may decide these either way)",
+        near.join(", ")
     );
     let _ = writeln!(
         s,
@@ -626,6 +722,43 @@ mod tests {
             verdict(&r).unwrap(),
             "chosen-k agreement 0.9900 < 0.9950; 2 unsafe passes after the int8 margin > 0"
         );
+    }
+
+    #[test]
+    fn the_held_out_csv_names_its_columns_and_keeps_the_bits() {
+        let row = HeldOutRow {
+            obs: vec![0.1, -3.0e-9],
+            action: vec![f32::MIN_POSITIVE],
+            z_f32: -12.999_999,
+            z_int8: -13.5,
+            k_f32: 0.7,
+            k_int8: 0.6,
+            intervened_f32: true,
+            intervened_int8: false,
+        };
+        let csv = held_out_csv(std::slice::from_ref(&row));
+        let mut lines = csv.lines();
+        assert_eq!(
+            lines.next(),
+            Some("obs0,obs1,act0,z_f32,z_int8,k_f32,k_int8,intervened_f32,intervened_int8")
+        );
+        let v: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let back: Vec<f32> = v[..7].iter().map(|x| x.parse().unwrap()).collect();
+        let want = [
+            0.1,
+            -3.0e-9,
+            f32::MIN_POSITIVE,
+            -12.999_999,
+            -13.5,
+            0.7,
+            0.6,
+        ];
+        for (b, w) in back.iter().zip(want) {
+            assert_eq!(b.to_bits(), w.to_bits());
+        }
+        assert_eq!(&v[7..], ["1", "0"]);
+        assert_eq!(lines.next(), None);
+        assert_eq!(held_out_csv(&[]), "");
     }
 
     #[test]

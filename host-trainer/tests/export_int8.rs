@@ -36,6 +36,7 @@ fn args(run: &Path, out: &Path, min_agreement: f64) -> ExportArgs {
         min_agreement,
         max_unsafe_passes: usize::MAX,
         range_coverage: 1.0,
+        held_out_csv: None,
     }
 }
 
@@ -45,9 +46,12 @@ fn int8_export_round_trips_holds_its_margin_and_writes_nothing_when_refused() {
     let run = d.join("run");
     tiny_run(&run);
 
-    // Accepted (thresholds lowered): bundle and report written.
+    // Accepted (thresholds lowered): bundle, report and the held-out pairs written.
     let out = d.join("shield-int8.bin");
-    assert!(run_export(&args(&run, &out, 0.0)).unwrap());
+    let csv = d.join("pairs.csv");
+    let mut accepted = args(&run, &out, 0.0);
+    accepted.held_out_csv = Some(csv.clone());
+    assert!(run_export(&accepted).unwrap());
     let bytes = std::fs::read(&out).unwrap();
     let b = Bundle::parse(&bytes).unwrap();
     assert_eq!(b.header().precision, Precision::Int8);
@@ -58,6 +62,47 @@ fn int8_export_round_trips_holds_its_margin_and_writes_nothing_when_refused() {
         serde_json::from_str(&std::fs::read_to_string(report_path(&out)).unwrap()).unwrap();
     assert_eq!(report["int8_crc"], format!("{:08x}", b.crc()));
     assert!(report["held_out"]["pairs"].as_u64().unwrap() >= 400);
+
+    // The CSV holds exactly the report's pairs, and its columns give the report's figures back.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(&head[..5], ["obs0", "obs1", "obs2", "obs3", "act0"]);
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| {
+            // Each value is an f32 in shortest round-trip form: parse as f32, then widen.
+            l.split(',')
+                .map(|x| f64::from(x.parse::<f32>().unwrap()))
+                .collect()
+        })
+        .collect();
+    let ho = &report["held_out"];
+    assert_eq!(rows.len() as u64, ho["pairs"].as_u64().unwrap());
+    let share = |f: &dyn Fn(&[f64]) -> bool| {
+        rows.iter().filter(|r| f(r)).count() as f64 / rows.len() as f64
+    };
+    assert_eq!(
+        share(&|r| r[7] == r[8]),
+        ho["switch_agreement"].as_f64().unwrap()
+    );
+    assert_eq!(
+        share(&|r| r[9] == r[10]),
+        ho["k_agreement"].as_f64().unwrap()
+    );
+    let (thr, dc) = (
+        f64::from(b.header().eval_threshold),
+        f64::from(report["certification_margin"].as_f64().unwrap() as f32),
+    );
+    let near = ho["near_threshold"].as_array().unwrap();
+    assert_eq!(near.len(), 4);
+    for pair in near {
+        let (dist, p) = (pair[0].as_f64().unwrap(), pair[1].as_f64().unwrap());
+        assert_eq!(
+            share(&|r| (r[5] + dc - thr).abs() <= dist),
+            p,
+            "within {dist}"
+        );
+    }
 
     // The guarantee, on the pairs the margin was fitted on: every pair the f32 bundle rejects,
     // the int8 bundle rejects.

@@ -176,3 +176,69 @@ fn python_reader_reads_every_bundles_fault_policy_as_shield_core() {
         );
     }
 }
+
+/// `precision_study.py` re-implements the DRC, `π_h` and the Eval line search in float64 and
+/// refuses (exit 1) when that model does not reproduce the CSV's f32 certificates and chosen `k`.
+/// On pairs whose int8 columns are the f32 ones it must run through and report the exact
+/// (f64/f64) scheme as deciding every pair like f32 with no unsafe pass.
+#[test]
+fn precision_study_reproduces_the_f32_bundle_it_studies() {
+    let Some(py) = python_or_skip("precision study test") else {
+        return;
+    };
+    let path = workspace().join("weights/cartpole-move.bin");
+    let bytes = std::fs::read(&path).unwrap();
+    let b = shield_core::Bundle::parse(&bytes).unwrap();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(7);
+    let mut rows = Vec::new();
+    for _ in 0..400 {
+        use rand::Rng as _;
+        let obs: Vec<f32> = (0..4)
+            .map(|i| rng.random_range(-1.0..1.0) * [0.9, 2.0, 0.2, 2.0][i])
+            .collect();
+        let action = vec![rng.random_range(-1.0f32..1.0)];
+        let z = b.z_beta(&obs, &action).unwrap();
+        let d = b.filter(&obs, &action, shield_core::Mode::Eval).unwrap();
+        rows.push(host_trainer::calibrate::HeldOutRow {
+            obs,
+            action,
+            z_f32: z,
+            z_int8: z,
+            k_f32: d.k,
+            k_int8: d.k,
+            intervened_f32: d.intervened,
+            intervened_int8: d.intervened,
+        });
+    }
+    let csv = std::env::temp_dir().join(format!("precision-study-{}.csv", std::process::id()));
+    std::fs::write(&csv, host_trainer::calibrate::held_out_csv(&rows)).unwrap();
+    let out = Command::new(&py)
+        .arg("tools/python/precision_study.py")
+        .arg(&path)
+        .arg(&csv)
+        .current_dir(workspace())
+        .output()
+        .expect("run precision_study.py");
+    let _ = std::fs::remove_file(&csv);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "precision_study.py failed:\n{stdout}{stderr}"
+    );
+    let exact: Vec<&str> = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("f64/f64"))
+        .unwrap_or_else(|| panic!("no f64/f64 row:\n{stdout}"))
+        .split_whitespace()
+        .collect();
+    assert_eq!(exact[5..], ["100.00", "100.00", "0"], "{stdout}");
+    let shipped: Vec<&str> = stdout
+        .lines()
+        .find(|l| l.contains("shipped int8"))
+        .unwrap_or_else(|| panic!("no shipped row:\n{stdout}"))
+        .split_whitespace()
+        .collect();
+    // Its |dz| columns compare the CSV's f32 values with the float64 model (≈ 1e-4 here).
+    assert_eq!(shipped[6..], ["100.00", "100.00"], "{stdout}");
+}

@@ -103,6 +103,10 @@ pub struct ExportArgs {
     /// saturates outliers for finer resolution elsewhere).
     #[arg(long, default_value_t = 1.0)]
     pub range_coverage: f64,
+    /// int8: also write every held-out pair (observation, action, both certificates, both
+    /// decisions) to this CSV, for studies of the precision (`tools/python/precision_study.py`).
+    #[arg(long, value_name = "PAIRS.csv")]
+    pub held_out_csv: Option<PathBuf>,
 }
 
 fn source_rev() -> String {
@@ -231,8 +235,13 @@ pub fn run_export(args: &ExportArgs) -> Result<bool> {
         range_coverage: args.range_coverage,
     };
     crate::calibrate::check_options(&opts)?;
-    let (bytes, report) = crate::calibrate::calibrated_int8(&f32_bytes, &state, &opts)?;
+    let (bytes, report, rows) = crate::calibrate::calibrated_int8_rows(&f32_bytes, &state, &opts)?;
     print!("{}", crate::calibrate::render(&report));
+    if let Some(p) = &args.held_out_csv {
+        // Written even when the export is refused: the pairs explain the refusal.
+        crate::checkpoint::write_atomic(p, crate::calibrate::held_out_csv(&rows).as_bytes())?;
+        println!("{}: {} held-out pairs", p.display(), rows.len());
+    }
     if report.refused.is_some() {
         eprintln!(
             "export refused: nothing written (lower --min-agreement or raise --max-unsafe-passes to accept)"
