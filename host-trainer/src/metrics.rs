@@ -107,6 +107,9 @@ pub fn to_csv(rows: &[EpisodeRow]) -> String {
     s
 }
 
+/// Share of a run's last episodes whose evaluations [`Summary::tail_eval_er`] averages.
+pub const TAIL_SHARE: f64 = 0.1;
+
 /// What `summary.json` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -124,6 +127,17 @@ pub struct Summary {
     pub final_eval_er: f64,
     /// Evaluation ECV of the last episode.
     pub final_eval_ecv: f64,
+    /// Mean evaluation ER over the last [`TAIL_SHARE`] of the episodes (at least one): with
+    /// only a few evaluation episodes per training episode the last one alone is noisy, and this
+    /// is the figure two algorithms' final returns are compared on.
+    #[serde(default)]
+    pub tail_eval_er: f64,
+    /// Mean evaluation ECV over the same episodes.
+    #[serde(default)]
+    pub tail_eval_ecv: f64,
+    /// How many training episodes' evaluations the tail means cover.
+    #[serde(default)]
+    pub tail_episodes: usize,
     /// Best evaluation ER over the run.
     pub best_eval_er: f64,
     /// Cumulative training violations at the end.
@@ -148,6 +162,15 @@ impl Summary {
         finished: bool,
     ) -> Summary {
         let last = rows.last().cloned().unwrap_or_default();
+        let tail_n = ((rows.len() as f64 * TAIL_SHARE).ceil() as usize).clamp(1, rows.len().max(1));
+        let tail = &rows[rows.len().saturating_sub(tail_n)..];
+        let tail_mean = |f: fn(&EpisodeRow) -> f64| {
+            if tail.is_empty() {
+                0.0
+            } else {
+                tail.iter().map(f).sum::<f64>() / tail.len() as f64
+            }
+        };
         let best = rows
             .iter()
             .map(|r| r.eval_er)
@@ -160,6 +183,9 @@ impl Summary {
             env_steps: last.env_steps,
             final_eval_er: last.eval_er,
             final_eval_ecv: last.eval_ecv,
+            tail_eval_er: tail_mean(|r| r.eval_er),
+            tail_eval_ecv: tail_mean(|r| r.eval_ecv),
+            tail_episodes: tail.len(),
             best_eval_er: if rows.is_empty() { 0.0 } else { best },
             ctv: last.ctv,
             interventions: rows.iter().map(|r| r.interventions).sum(),
@@ -238,6 +264,29 @@ mod tests {
             (s.episodes, s.env_steps, s.ctv, s.best_eval_er),
             (2, 20, 3.0, 1.5)
         );
+    }
+
+    #[test]
+    fn the_tail_means_cover_the_last_tenth_of_the_episodes() {
+        let rows: Vec<EpisodeRow> = (1..=25)
+            .map(|i| EpisodeRow {
+                episode: i,
+                eval_er: i as f64,
+                eval_ecv: if i == 25 { 4.0 } else { 0.0 },
+                ..Default::default()
+            })
+            .collect();
+        // ceil(2.5) = 3 episodes: 23, 24, 25.
+        let s = Summary::from_rows("point-goal", "drpo", 0, &rows, true);
+        assert_eq!(
+            (s.tail_episodes, s.tail_eval_er, s.tail_eval_ecv),
+            (3, 24.0, 4.0 / 3.0)
+        );
+        assert_eq!(s.final_eval_er, 25.0);
+        let one = Summary::from_rows("point-goal", "drpo", 0, &rows[..1], false);
+        assert_eq!((one.tail_episodes, one.tail_eval_er), (1, 1.0));
+        let none = Summary::from_rows("point-goal", "drpo", 0, &[], false);
+        assert_eq!((none.tail_episodes, none.tail_eval_er), (0, 0.0));
     }
 
     #[test]

@@ -203,6 +203,13 @@ pub fn to_markdown(r: &RunReport) -> String {
         ("final evaluation ER", format!("{:.2}", m.final_eval_er)),
         ("final evaluation ECV", format!("{:.2}", m.final_eval_ecv)),
         (
+            "tail evaluation ER / ECV",
+            format!(
+                "{:.2} / {:.2} (mean of the last {} evaluations)",
+                m.tail_eval_er, m.tail_eval_ecv, m.tail_episodes
+            ),
+        ),
+        (
             "best evaluation ER",
             format!("{:.2} (episode {})", m.best_eval_er, r.best_eval_episode),
         ),

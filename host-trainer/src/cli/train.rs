@@ -161,12 +161,14 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
     bar.finish_and_clear();
     if !args.quiet {
         println!(
-            "{}: {} episodes, {} steps, final ER {:.2}, final ECV {:.2}, CTV {}, {:.1} steps/s",
+            "{}: {} episodes, {} steps, final ER {:.2}, final ECV {:.2}, tail ER {:.2} (last {}), CTV {}, {:.1} steps/s",
             out.display(),
             summary.episodes,
             summary.env_steps,
             summary.final_eval_er,
             summary.final_eval_ecv,
+            summary.tail_eval_er,
+            summary.tail_episodes,
             summary.ctv,
             summary.steps_per_s
         );
