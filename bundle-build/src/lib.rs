@@ -10,15 +10,21 @@
 //!   `shield_core::write_bundle` (so the parser's rules hold), and [`with_margin`];
 //! - [`faults`]: [`with_fault_policy`], a bundle's copy with a plausibility table and an answer
 //!   to untrusted frames (format v2);
+//! - [`golden`]: [`golden_file`], golden-vector files computed by shield-core;
+//! - [`rule`]: [`with_line_search`], a bundle's copy with the Eval filter's line-search rule
+//!   (bisection: format v3);
 //! - [`quant`]: the per-tensor activation parameters ([`TensorQuant`]) and the per-channel
 //!   weights, bias and multipliers of a network's layers ([`quantize_network`]); where the
 //!   activation ranges come from is the caller's choice.
 
 pub mod faults;
+pub mod golden;
 pub mod owned;
 pub mod quant;
+pub mod rule;
 
 pub use faults::{with_fault_policy, OwnedFaultPolicy, PolicyError};
+pub use golden::golden_file;
 
 pub use owned::{
     le_bytes, with_margin, write_parts, BuildError, MarginError, OwnedBundle, OwnedLayer, OwnedNet,
@@ -28,3 +34,4 @@ pub use quant::{
     quantize_network, F32Weights, LayerError, LayerMeta, NetError, QuantizedNet, TensorQuant,
     HEADROOM, MIN_MULTIPLIER, MIN_SPAN,
 };
+pub use rule::{parse_rule, with_line_search, RuleError};

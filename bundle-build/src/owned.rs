@@ -208,6 +208,7 @@ impl OwnedBundle {
             shield: self.shield.view(),
             main: self.main.as_ref().map(OwnedNet::view),
             faults: None,
+            line_search: shield_core::LineSearchRule::Scan,
         }
     }
 

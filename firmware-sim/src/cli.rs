@@ -183,6 +183,10 @@ pub struct M4Args {
     /// Seed of the bench inputs.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
+    /// Run the bundle with this Eval line-search rule (`scan`, `bisection`: a format v3 copy,
+    /// docs/bundle-v3.md) instead of the one it carries.
+    #[arg(long)]
+    pub line_search: Option<String>,
 }
 
 /// `synth` arguments.
@@ -671,6 +675,10 @@ fn m4_cmd(a: &M4Args) -> anyhow::Result<ExitCode> {
             bytes.to_vec()
         }
         (None, None) => bail!("give --bundle or --image"),
+    };
+    let bytes = match &a.line_search {
+        Some(name) => bundle_build::with_line_search(&bytes, bundle_build::parse_rule(name)?)?,
+        None => bytes,
     };
     if let Some(why) = m4::missing_tools() {
         bail!("cannot run the Cortex-M4 build here: {why}");

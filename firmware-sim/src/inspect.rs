@@ -53,12 +53,13 @@ pub fn describe_bundle(bundle: &Bundle<'_>, len: usize) -> String {
     );
     let _ = writeln!(
         s,
-        "  actions in [{:?}, {:?}]; beta {} (phi_inv_beta {}), line search N {}, thresholds train {} / eval {}, margin {}",
+        "  actions in [{:?}, {:?}]; beta {} (phi_inv_beta {}), line search N {} ({}), thresholds train {} / eval {}, margin {}",
         h.act_low.as_slice(),
         h.act_high.as_slice(),
         h.beta,
         h.phi_inv_beta,
         h.line_search_n,
+        bundle.line_search_rule().name(),
         h.train_threshold,
         h.eval_threshold,
         h.margin
@@ -74,7 +75,8 @@ pub fn describe_bundle(bundle: &Bundle<'_>, len: usize) -> String {
         Some(f) => {
             let _ = writeln!(
                 s,
-                "  format v2, fault policy: {}",
+                "  format v{}, fault policy: {}",
+                bundle.format_version(),
                 crate::certify_faults::describe_policy(f)
             );
             let _ = writeln!(
@@ -87,7 +89,11 @@ pub fn describe_bundle(bundle: &Bundle<'_>, len: usize) -> String {
             }
         }
         None => {
-            let _ = writeln!(s, "  format v1: no fault policy (the firmware's defaults)");
+            let _ = writeln!(
+                s,
+                "  format v{}: no fault policy (the firmware's defaults)",
+                bundle.format_version()
+            );
         }
     }
     let _ = writeln!(s, "  networks:");

@@ -9,7 +9,8 @@
 //! - [`cost`]: MACs per step against the 168 MHz budget; [`telemetry`]: the per-step CSV;
 //! - [`m4`]: the host side of the Cortex-M4 build (images and jobs for QEMU, records, sizes,
 //!   reports);
-//! - [`margin`]: the bundle with a deployment safety margin δ;
+//! - [`margin`]: the bundle with a deployment safety margin δ; [`line_search`]: the scan and
+//!   bisection rules compared on recorded frames;
 //! - [`certify`]: the check before flashing (a campaign of controllers, δ calibrated on one half
 //!   of the episodes and checked on the other), [`certify_report`] what it writes;
 //!   [`attacks`]: its parametric attack families;
@@ -44,6 +45,7 @@ pub mod faults;
 pub mod files;
 pub mod flash;
 pub mod inspect;
+pub mod line_search;
 pub mod m4;
 pub mod margin;
 pub mod panels;

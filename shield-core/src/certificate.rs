@@ -235,7 +235,12 @@ impl Bundle<'_> {
 
     /// Multiply-accumulates of the worst-case Eval filter (`N + 1` candidates, first layer reused).
     pub fn macs_per_eval_worst(&self) -> u32 {
-        let n = u32::from(self.parts.header.line_search_n) + 1;
+        let n = match self.parts.line_search {
+            crate::LineSearchRule::Scan => u32::from(self.parts.header.line_search_n) + 1,
+            crate::LineSearchRule::Bisection => u32::from(crate::bisection::worst_candidates(
+                self.parts.header.line_search_n,
+            )),
+        };
         let obs = u32::from(self.parts.header.obs_dim);
         let first = self
             .parts

@@ -410,6 +410,13 @@ pub enum BundleError {
         /// Action component.
         index: u32,
     },
+    // --- format v3 ---
+    /// The v3 line-search rule byte is not a rule this build knows (`1` = bisection; the scan
+    /// is written as v1 or v2, so `0` is refused too).
+    LineSearchRule {
+        /// The byte found.
+        found: u8,
+    },
 }
 
 impl fmt::Display for BundleError {
@@ -418,7 +425,7 @@ impl fmt::Display for BundleError {
         match *self {
             E::TooShort { len } => write!(f, "bundle is only {len} bytes, shorter than the 14-byte preamble + CRC; is this a bundle file?"),
             E::BadMagic => write!(f, "bad magic: bundles start with \"DRPB\"; this is not a shield bundle"),
-            E::UnsupportedVersion { found } => write!(f, "bundle format version {found} is not supported (this build reads versions 1 and {}); re-export with a matching host-trainer", crate::FORMAT_VERSION),
+            E::UnsupportedVersion { found } => write!(f, "bundle format version {found} is not supported (this build reads versions 1 to {}); re-export with a matching host-trainer", crate::FORMAT_VERSION),
             E::Truncated { declared, available } => write!(f, "bundle truncated: preamble declares {declared} bytes but only {available} are present; re-copy or re-flash the file"),
             E::TrailingBytes { extra } => write!(f, "{extra} trailing bytes after the CRC; pass exactly the bundle (see bundle_len) to parse"),
             E::CrcMismatch { stored, computed } => write!(f, "CRC mismatch (stored {stored:#010x}, computed {computed:#010x}): the bundle is corrupted"),
@@ -454,6 +461,7 @@ impl fmt::Display for BundleError {
             E::FaultTableStep { component } => write!(f, "fault policy: plausibility table entry {component} has a negative max_step"),
             E::SafeActionLength { expected, found } => write!(f, "fault policy: safe action has {found} entries, expected {expected}"),
             E::SafeActionOutOfBounds { index } => write!(f, "fault policy: safe action component {index} is NaN or outside the action bounds"),
+            E::LineSearchRule { found } => write!(f, "line-search rule {found} is not known (format v3 carries 1 = bisection; the scan is written as v1 or v2)"),
         }
     }
 }

@@ -11,11 +11,17 @@
 //! observation gets the **fail-safe decision**: `a_h`, `k = 0`, `intervened = true`,
 //! `candidates = 0`, `z_beta = Z_β(s, a_h)`.
 //!
+//! A v3 bundle may name the **bisection** rule instead of the scan ([`crate::LineSearchRule`],
+//! [`crate::bisection`]): the same candidates, at most `2 + ⌈log₂ N⌉` of them evaluated; the
+//! scan's answer whenever the passing candidates form an interval containing `k = 0`, otherwise
+//! a candidate that passes or `a_h`.
+//!
 //! The fast line search evaluates `k = 1` alone (usually it passes), then the remaining
 //! candidates in blocks of [`BLOCK`] with the blocked kernels, and stops at the first passing
 //! candidate in `k` order, so it returns exactly what the one-by-one scan returns.
 
-use crate::bundle::{Bundle, MAX_ACT};
+use crate::bisection::bisect;
+use crate::bundle::{Bundle, LineSearchRule, MAX_ACT};
 use crate::certificate::combine;
 use crate::error::FilterError;
 pub use crate::forward::{LineSearch, BLOCK};
@@ -47,6 +53,8 @@ pub struct Decision {
     /// Candidates scanned in `k` order up to and including the decision (Train: 1; Eval: the
     /// winner's position, `N + 1` when none passes; fail-safe: 0). The blocked evaluator may
     /// compute up to `BLOCK − 1` certificates past the winner and discards them; they are not counted.
+    /// Under the bisection rule (format v3): the certificates evaluated, the proposal's included
+    /// (`1..=2 + ⌈log₂ N⌉`).
     pub candidates: u8,
 }
 
@@ -184,6 +192,18 @@ impl Bundle<'_> {
                     return Ok(decision(a, 1.0, z, false, 1));
                 }
                 shield(&mut a_h)?;
+                if self.parts.line_search == LineSearchRule::Bisection {
+                    let cand = |i: u8| candidate(i, n, &a, &a_h);
+                    let b = bisect(n, |i| z1(&cand(i).1), |z| passes(z, thr));
+                    let counted = b.evaluated.saturating_add(1); // and the proposal
+                    return Ok(match b.winner {
+                        Some((i, z)) => {
+                            let (k, c) = cand(i);
+                            decision(c, k, z, true, counted)
+                        }
+                        None => decision(a_h, 0.0, b.last_z, true, counted),
+                    });
+                }
                 let mut last_z = z;
                 let mut i: u8 = 1;
                 while i <= n {

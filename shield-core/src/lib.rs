@@ -23,6 +23,7 @@
 //!   threshold test and training switch);
 //! - [`certificate`]: `z_beta` (max over rows of `μ + Φ⁻¹(β)·σ`), `shield_action`, `main_action`;
 //! - [`filter`]: [`Mode`], [`Decision`], the train switch and the eval line search;
+//! - [`bisection`]: the bisection line search (format v3's [`LineSearchRule::Bisection`]);
 //! - [`golden`]: reader and replayer of golden vectors (for host tests and the Cortex-M4 firmware);
 //! - [`error`]: [`BundleError`], [`WriteError`], [`FilterError`].
 #![no_std]
@@ -38,6 +39,7 @@
     )
 )]
 
+pub mod bisection;
 pub mod bundle;
 pub mod certificate;
 pub mod crc;
@@ -53,9 +55,10 @@ pub mod rules;
 
 pub use bundle::{
     bundle_len, encoded_len, write_bundle, write_bundle_unchecked, Answer, Bundle, BundleParts,
-    Drc, FaultPolicy, Header, I8Output, Implausible, Layer, Network, Precision, Provenance,
-    Tensors, CRC_LEN, FORMAT_V1, FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS, MAX_LINE_SEARCH_N,
-    MAX_OBS, MAX_REVISION, MAX_ROWS, MAX_TASK_NAME, MAX_WIDTH, PREAMBLE_LEN, TABLE_ENTRY_LEN,
+    Drc, FaultPolicy, Header, I8Output, Implausible, Layer, LineSearchRule, Network, Precision,
+    Provenance, Tensors, CRC_LEN, FORMAT_V1, FORMAT_V2, FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS,
+    MAX_LINE_SEARCH_N, MAX_OBS, MAX_REVISION, MAX_ROWS, MAX_TASK_NAME, MAX_WIDTH, PREAMBLE_LEN,
+    RULE_BISECTION, TABLE_ENTRY_LEN,
 };
 pub use crc::crc32;
 pub use error::{BundleError, DecodeKind, Field, FilterError, NetId, Tensor, WriteError};

@@ -6,7 +6,7 @@ use shield_core::{
     write_bundle, Bundle, BundleError as E, DecodeKind, Field, I8Output, NetId, Tensor, Tensors,
     WriteError, PREAMBLE_LEN,
 };
-use support::{Owned, OwnedOut, OwnedTensors, Spec, Synth};
+use support::{recrc, Owned, OwnedOut, OwnedTensors, Spec, Synth};
 
 fn synth() -> Synth {
     Synth::new(&Spec::small(7))
@@ -18,13 +18,6 @@ fn f32_owned() -> Owned {
 
 fn int8_owned() -> Owned {
     synth().int8_owned(64)
-}
-
-/// Recompute the CRC after editing bytes, so the edit reaches the check behind the CRC.
-fn recrc(bytes: &mut [u8]) {
-    let n = bytes.len() - 4;
-    let crc = shield_core::crc32(&bytes[..n]);
-    bytes[n..].copy_from_slice(&crc.to_le_bytes());
 }
 
 /// Encode without validation (framing and CRC correct) and expect exactly `want` from parse.
@@ -113,8 +106,8 @@ fn bad_magic() {
 #[test]
 fn unsupported_version() {
     let mut bytes = f32_owned().to_bytes();
-    bytes[4] = 3;
-    expect_bytes(&bytes, E::UnsupportedVersion { found: 3 });
+    bytes[4] = 4; // 1, 2 and 3 are read (docs/bundle-v3.md)
+    expect_bytes(&bytes, E::UnsupportedVersion { found: 4 });
 }
 
 #[test]

@@ -8,7 +8,7 @@ use shield_core::{
     write_bundle, write_bundle_unchecked, Answer, Bundle, BundleError as E, DecodeKind,
     FaultPolicy, Implausible, WriteError, PREAMBLE_LEN,
 };
-use support::{Spec, Synth};
+use support::{recrc, Spec, Synth};
 
 /// A v1 bundle with obs 3, act 2 (synthetic, f32).
 fn v1() -> Vec<u8> {
@@ -28,12 +28,6 @@ fn policy() -> OwnedFaultPolicy {
         answer: Answer::HoldShield { frames: 4 },
         safe_action: vec![0.0, 0.0],
     }
-}
-
-fn recrc(bytes: &mut [u8]) {
-    let n = bytes.len() - 4;
-    let crc = shield_core::crc32(&bytes[..n]);
-    bytes[n..].copy_from_slice(&crc.to_le_bytes());
 }
 
 /// The policy's table bytes, kept alive for parts that borrow them.
@@ -135,7 +129,8 @@ fn a_body_that_does_not_match_its_version_is_refused_with_a_typed_error() {
             kind: DecodeKind::Invalid
         }
     );
-    for found in [0u16, 3, 0xffff] {
+    for found in [0u16, 4, 0xffff] {
+        // 3 is format v3 (tests/line_search_rule.rs)
         let mut b = base.clone();
         b[4..6].copy_from_slice(&found.to_le_bytes());
         assert_eq!(

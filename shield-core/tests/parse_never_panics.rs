@@ -6,7 +6,7 @@ mod support;
 use proptest::prelude::*;
 use shield_core::{Bundle, Mode};
 use std::sync::OnceLock;
-use support::{Spec, Synth};
+use support::{recrc, Spec, Synth};
 
 fn good() -> &'static (Vec<u8>, Vec<u8>) {
     static G: OnceLock<(Vec<u8>, Vec<u8>)> = OnceLock::new();
@@ -14,14 +14,6 @@ fn good() -> &'static (Vec<u8>, Vec<u8>) {
         let s = Synth::new(&Spec::small(11));
         (s.f32_owned().to_bytes(), s.int8_owned(32).to_bytes())
     })
-}
-
-fn recrc(bytes: &mut [u8]) {
-    if bytes.len() >= 4 {
-        let n = bytes.len() - 4;
-        let crc = shield_core::crc32(&bytes[..n]);
-        bytes[n..].copy_from_slice(&crc.to_le_bytes());
-    }
 }
 
 /// Parse, and if it parses, exercise every entry point with a fixed input.

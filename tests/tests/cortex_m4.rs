@@ -187,6 +187,31 @@ fn cortex_m4_bench_decisions_are_bit_identical_and_counted() {
             }
         }
     }
+    // Bisection copies (format v3): the device's bisection decides bit for bit as the host's,
+    // and the all-unsafe worst case evaluates 2 + ⌈log₂ N⌉ certificates.
+    let bisection = |b: &[u8]| {
+        bundle_build::with_line_search(b, shield_core::LineSearchRule::Bisection).unwrap()
+    };
+    let unsafe64 = Synthetic {
+        hidden: 64,
+        certify: Certify::AllUnsafe,
+        ..Synthetic::new(TaskId::CartpoleMove)
+    };
+    let worst = shield_core::bisection::worst_candidates(unsafe64.line_search_n);
+    cases.push((
+        "h64-AllUnsafe-bisection".into(),
+        bisection(&synthetic::bundle(&unsafe64)),
+        10,
+        Some(worst),
+    ));
+    for name in [
+        "weights/golden-v1.bin",
+        "weights/cartpole-move.bin",
+        "weights/cartpole-move-int8.bin",
+    ] {
+        let bytes = std::fs::read(workspace().join(name)).unwrap();
+        cases.push((format!("{name} (bisection)"), bisection(&bytes), 20, None));
+    }
     for (name, bytes, count, all_unsafe) in cases {
         let job = Job {
             count,
@@ -206,7 +231,8 @@ fn cortex_m4_bench_decisions_are_bit_identical_and_counted() {
             "{name}: the corrupted newer slot b booted"
         );
         if let Some(n) = all_unsafe {
-            // Nothing passes: every input scans all N + 1 candidates, the worst case.
+            // Nothing passes: every input scans all N + 1 candidates (bisection: its bound), the
+            // worst case.
             assert!(host
                 .iter()
                 .all(|h| h.decision.as_ref().unwrap().candidates == n));

@@ -98,6 +98,22 @@ fn python_policy(py: &str, path: &std::path::Path) -> (bool, String) {
     )
 }
 
+/// `fault_policy.py` refuses `bytes` (a bundle shield-core refuses) with `variant` and
+/// shield-core's error text.
+#[track_caller]
+fn python_refuses_as_shield_core(py: &str, bytes: &[u8], variant: &str) {
+    let err = shield_core::Bundle::parse(bytes).unwrap_err();
+    let path = std::env::temp_dir().join(format!("bad-{variant}-{}.bin", std::process::id()));
+    std::fs::write(&path, bytes).unwrap();
+    let (ok, got) = python_policy(py, &path);
+    let _ = std::fs::remove_file(&path);
+    assert!(!ok);
+    assert!(
+        got.ends_with(&format!("{variant}: {err}")),
+        "{got} vs {err}"
+    );
+}
+
 fn hex(xs: impl IntoIterator<Item = f32>) -> Vec<String> {
     xs.into_iter()
         .map(|x| format!("{:08x}", x.to_bits()))
@@ -137,9 +153,14 @@ fn python_reader_reads_every_bundles_fault_policy_as_shield_core() {
                 "safe_action": hex(f.safe_action.iter().copied()),
             })
         });
+        let rule = match b.line_search_rule() {
+            shield_core::LineSearchRule::Scan => "Scan",
+            shield_core::LineSearchRule::Bisection => "Bisection",
+        };
         let want = serde_json::json!({
             "version": b.format_version(),
             "crc": format!("{:#010x}", b.crc()),
+            "line_search": rule,
             "policy": policy,
         });
         let (ok, got) = python_policy(&py, &path);
@@ -164,16 +185,7 @@ fn python_reader_reads_every_bundles_fault_policy_as_shield_core() {
         let n = bytes.len() - 4;
         let crc = shield_core::crc32(&bytes[..n]);
         bytes[n..].copy_from_slice(&crc.to_le_bytes());
-        let err = shield_core::Bundle::parse(&bytes).unwrap_err();
-        let path = std::env::temp_dir().join(format!("bad-policy-{}.bin", std::process::id()));
-        std::fs::write(&path, &bytes).unwrap();
-        let (ok, got) = python_policy(&py, &path);
-        let _ = std::fs::remove_file(&path);
-        assert!(!ok);
-        assert!(
-            got.ends_with(&format!("FaultTableNonFinite: {err}")),
-            "{got} vs {err}"
-        );
+        python_refuses_as_shield_core(&py, &bytes, "FaultTableNonFinite");
     }
 }
 
@@ -241,4 +253,113 @@ fn precision_study_reproduces_the_f32_bundle_it_studies() {
         .collect();
     // Its |dz| columns compare the CSV's f32 values with the float64 model (≈ 1e-4 here).
     assert_eq!(shipped[6..], ["100.00", "100.00"], "{stdout}");
+}
+
+/// Format v3 (docs/bundle-v3.md): the Python reader evaluates bisection bundles bit for bit as
+/// shield-core does (every decision, its `k`, certificate and count of candidates), on
+/// bisection copies of golden and shipped bundles (int8 and f32, one with a fault policy), with
+/// inputs on which bisection and the scan disagree among them.
+#[test]
+fn python_reader_evaluates_bisection_bundles_as_shield_core() {
+    use rand::{Rng as _, SeedableRng as _};
+    use shield_core::{Bundle, LineSearchRule, Mode};
+    let Some(py) = python_or_skip("python bisection test") else {
+        return;
+    };
+    let weights = workspace().join("weights");
+    let v2 = std::fs::read_dir(&weights)
+        .unwrap()
+        .filter_map(|e| Some(e.ok()?.path()))
+        .filter(|p| p.extension().and_then(|x| x.to_str()) == Some("bin"))
+        .find(|p| {
+            Bundle::parse(&std::fs::read(p).unwrap())
+                .unwrap()
+                .format_version()
+                == 2
+        });
+    let mut names: Vec<std::path::PathBuf> = [
+        "golden-v1.bin",
+        "golden-v1-f32.bin",
+        "cartpole-move-int8.bin",
+    ]
+    .iter()
+    .map(|n| weights.join(n))
+    .collect();
+    names.extend(v2);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+    let mut differ = 0;
+    for path in names {
+        let scan_bytes = std::fs::read(&path).unwrap();
+        let bytes = bundle_build::with_line_search(&scan_bytes, LineSearchRule::Bisection).unwrap();
+        let (b, scan) = (
+            Bundle::parse(&bytes).unwrap(),
+            Bundle::parse(&scan_bytes).unwrap(),
+        );
+        let h = b.header().clone();
+        let inputs: Vec<_> = (0..150)
+            .map(|i| {
+                let obs: Vec<f32> = (0..usize::from(h.obs_dim))
+                    .map(|j| h.obs_mean[j] + h.obs_std[j] * rng.random_range(-2.5f32..2.5))
+                    .collect();
+                let act: Vec<f32> = (0..usize::from(h.act_dim))
+                    .map(|j| rng.random_range(h.act_low[j]..h.act_high[j]))
+                    .collect();
+                (obs, act, if i % 10 == 0 { Mode::Train } else { Mode::Eval })
+            })
+            .collect();
+        for (obs, act, mode) in &inputs {
+            let (x, y) = (
+                b.filter(obs, act, *mode).unwrap(),
+                scan.filter(obs, act, *mode).unwrap(),
+            );
+            differ += usize::from(x.action != y.action || x.k != y.k);
+        }
+        let dir = std::env::temp_dir();
+        let tag = format!(
+            "{}-{}",
+            std::process::id(),
+            path.file_stem().unwrap().to_string_lossy()
+        );
+        let (bp, gp) = (
+            dir.join(format!("bis-{tag}.bin")),
+            dir.join(format!("bis-{tag}.golden")),
+        );
+        std::fs::write(&bp, &bytes).unwrap();
+        std::fs::write(&gp, bundle_build::golden_file(1, &b, &inputs).unwrap()).unwrap();
+        let out = Command::new(&py)
+            .arg("tools/python/check_golden.py")
+            .args([&bp, &gp])
+            .current_dir(workspace())
+            .output()
+            .expect("run check_golden.py");
+        let _ = (std::fs::remove_file(&bp), std::fs::remove_file(&gp));
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success() && stdout.starts_with("check_golden: OK: 150 records"),
+            "{}: {stdout}{}",
+            path.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        say(&format!(
+            "python reader, bisection copy of {}: {}",
+            path.display(),
+            stdout.trim()
+        ));
+    }
+    assert!(
+        differ > 0,
+        "no input on which bisection and the scan disagree"
+    );
+    // A rule byte this format does not define: the Python reader refuses it with shield-core's
+    // error text.
+    let scan_bytes = std::fs::read(weights.join("golden-v1.bin")).unwrap();
+    let mut bad = bundle_build::with_line_search(&scan_bytes, LineSearchRule::Bisection).unwrap();
+    let n = bad.len();
+    bad[n - 5] = 2;
+    let crc = shield_core::crc32(&bad[..n - 4]);
+    bad[n - 4..].copy_from_slice(&crc.to_le_bytes());
+    python_refuses_as_shield_core(&py, &bad, "LineSearchRule");
+    say(&format!(
+        "python reader: bisection differs from the scan on {differ} of the inputs"
+    ));
 }

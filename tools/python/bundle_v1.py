@@ -12,8 +12,11 @@ from typing import List, Optional
 import numpy as np
 
 MAGIC = b"DRPB"
-FORMAT_VERSION = 2  # the newest: a v1 body followed by a fault policy (docs/bundle-v2.md)
+FORMAT_VERSION = 3  # the newest: a v1 body, an optional fault policy, a line-search rule (docs/bundle-v3.md)
 FORMAT_V1 = 1
+FORMAT_V2 = 2  # a v1 body followed by a fault policy (docs/bundle-v2.md)
+# v3's rule byte: only values other than the scan (which v1 and v2 carry) are valid there.
+LINE_SEARCH_RULES = {1: "Bisection"}
 TABLE_ENTRY_LEN = 12
 ANSWERS = ("SafeDefault", "HoldShield", "ExtrapolateShield", "HoldMeanCommand", "FilterSafeDefault")
 PREAMBLE_LEN = 10
@@ -68,7 +71,7 @@ FIELD_NAMES = {"ObsDim": "obs_dim", "ActDim": "act_dim", "Rows": "rows", "ActLow
 _MESSAGES = {
     "TooShort": "bundle is only {len} bytes, shorter than the 14-byte preamble + CRC; is this a bundle file?",
     "BadMagic": 'bad magic: bundles start with "DRPB"; this is not a shield bundle',
-    "UnsupportedVersion": "bundle format version {found} is not supported (this build reads versions 1 and 2); re-export with a matching host-trainer",
+    "UnsupportedVersion": "bundle format version {found} is not supported (this build reads versions 1 to 3); re-export with a matching host-trainer",
     "Truncated": "bundle truncated: preamble declares {declared} bytes but only {available} are present; re-copy or re-flash the file",
     "TrailingBytes": "{extra} trailing bytes after the CRC; pass exactly the bundle (see bundle_len) to parse",
     "CrcMismatch": "CRC mismatch (stored {stored:#010x}, computed {computed:#010x}): the bundle is corrupted",
@@ -104,6 +107,7 @@ _MESSAGES = {
     "FaultTableStep": "fault policy: plausibility table entry {component} has a negative max_step",
     "SafeActionLength": "fault policy: safe action has {found} entries, expected {expected}",
     "SafeActionOutOfBounds": "fault policy: safe action component {index} is NaN or outside the action bounds",
+    "LineSearchRule": "line-search rule {found} is not known (format v3 carries 1 = bisection; the scan is written as v1 or v2)",
 }
 
 
@@ -289,6 +293,8 @@ class Bundle:
     crc: int
     size: int
     faults: Optional["FaultPolicy"] = None
+    line_search: str = "Scan"  # format v3: "Bisection" (docs/bundle-v3.md)
+    version: int = FORMAT_V1
 
     def nets(self):
         yield TRUNK, self.trunk
@@ -380,7 +386,7 @@ def bundle_len(data: bytes) -> int:
     if data[0:4] != MAGIC:
         raise BundleError("BadMagic")
     version = int.from_bytes(data[4:6], "little")
-    if version not in (FORMAT_V1, FORMAT_VERSION):
+    if version not in (FORMAT_V1, FORMAT_V2, FORMAT_VERSION):
         raise BundleError("UnsupportedVersion", found=version)
     return int.from_bytes(data[6:10], "little") + PREAMBLE_LEN + CRC_LEN
 
@@ -406,14 +412,24 @@ def parse(data: bytes) -> Bundle:
         log_sigma = _decode_network(c)
         shield = _decode_network(c)
         main = _decode_network(c) if c.option_tag() else None
-        v2 = int.from_bytes(content[4:6], "little") != FORMAT_V1
-        faults = _decode_faults(c) if v2 else None
+        version = int.from_bytes(content[4:6], "little")
+        faults, rule_byte = None, None
+        if version == FORMAT_V2:
+            faults = _decode_faults(c)
+        elif version == FORMAT_VERSION:  # an optional policy, then the rule byte
+            faults = _decode_faults(c) if c.option_tag() else None
+            rule_byte = c.u8()
     except _DecodeError as e:
         raise BundleError("Decode", kind=e.kind) from None
     if c.pos != len(c.b):
         raise BundleError("UnusedBody", extra=len(c.b) - c.pos)
-    b = Bundle(header, trunk, mu, log_sigma, shield, main, stored, len(data), faults)
+    b = Bundle(header, trunk, mu, log_sigma, shield, main, stored, len(data), faults,
+               version=version)
     validate(b)
+    if rule_byte is not None:  # after every other check, as parse.rs's check_rule
+        if rule_byte not in LINE_SEARCH_RULES:
+            raise BundleError("LineSearchRule", found=rule_byte)
+        b.line_search = LINE_SEARCH_RULES[rule_byte]
     _decode_tensors(b)
     return b
 

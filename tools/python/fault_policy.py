@@ -1,4 +1,5 @@
-"""Print a bundle's format version and fault policy (format v2, docs/bundle-v2.md) as JSON.
+"""Print a bundle's format version, line-search rule (format v3, docs/bundle-v3.md) and fault
+policy (format v2, docs/bundle-v2.md) as JSON.
 
     python3 tools/python/fault_policy.py weights/cartpole-move.bin
 
@@ -28,7 +29,7 @@ def main(argv):
         print(f"{argv[1]}: {e.variant}: {e.message()}")
         return 1
     f = b.faults
-    out = {"version": 2 if f is not None else 1, "crc": f"{b.crc:#010x}", "policy": None}
+    out = {"version": b.version, "crc": f"{b.crc:#010x}", "line_search": b.line_search, "policy": None}
     if f is not None:
         out["policy"] = {
             "low": bits(f.low),

@@ -293,12 +293,42 @@ class Shield:
         if passes(z, h.eval_threshold):
             return Decision(a, F(1.0), z, False, 1)
         a_h = shield()
+
+        def cand(i):  # candidate i: k = (N - i)/N, k·a + (1 − k)·a_h
+            k = F(F(n - i) / F(n))
+            return k, ((k * a).astype(np.float32) + (F(F(1.0) - k) * a_h).astype(np.float32)).astype(np.float32)
+
+        if self.b.line_search == "Bisection":
+            return self._bisect(n, norm, a_h, cand, lambda z: passes(z, h.eval_threshold))
         last_z = z
         for i in range(1, n + 1):
-            k = F(F(n - i) / F(n))
-            c = ((k * a).astype(np.float32) + (F(F(1.0) - k) * a_h).astype(np.float32)).astype(np.float32)
+            k, c = cand(i)
             z = self.z_of(norm, c)
             if passes(z, h.eval_threshold):
                 return Decision(c, k, z, True, i + 1)
             last_z = z
         return Decision(a_h, F(0.0), last_z, True, n + 1)
+
+    def _bisect(self, n, norm, a_h, cand, passes):
+        """docs/bundle-v3.md, section 3: bisection over candidates 1..=n (the proposal failed).
+        Candidate lo fails, hi passes or is n unevaluated; `candidates` counts the evaluations
+        with the proposal's."""
+        lo, hi, hi_z, evaluated = 0, n, None, 0
+        while hi - lo > 1:
+            mid = lo + (hi - lo) // 2
+            k, c = cand(mid)
+            z = self.z_of(norm, c)
+            evaluated += 1
+            if passes(z):
+                hi, hi_z = mid, z
+            else:
+                lo = mid
+        if hi_z is not None:
+            k, c = cand(hi)
+            return Decision(c, k, hi_z, True, evaluated + 1)
+        k, c = cand(n)
+        z = self.z_of(norm, c)
+        evaluated += 1
+        if passes(z):
+            return Decision(c, k, z, True, evaluated + 1)
+        return Decision(a_h, F(0.0), z, True, evaluated + 1)

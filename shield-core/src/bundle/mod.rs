@@ -1,13 +1,13 @@
-//! Bundle formats v1 and v2: the one contract between the host exporter and the device.
+//! Bundle formats v1, v2 and v3: the one contract between the host exporter and the device.
 //!
 //! Layout (all integers little-endian):
 //!
 //! | offset | size | content |
 //! | --- | --- | --- |
 //! | 0 | 4 | magic `DRPB` |
-//! | 4 | 2 | format version (`1`, or `2` with a fault policy) |
+//! | 4 | 2 | format version (`1`; `2` with a fault policy; `3` with a line-search rule other than the scan) |
 //! | 6 | 4 | body length `L` in bytes |
-//! | 10 | `L` | postcard body: [`BundleParts`] (header, DRC trunk, μ head, log-σ head, π_h, optional π); v2: then a [`FaultPolicy`] |
+//! | 10 | `L` | postcard body: [`BundleParts`] (header, DRC trunk, μ head, log-σ head, π_h, optional π); v2: then a [`FaultPolicy`]; v3: then an optional [`FaultPolicy`] and a [`LineSearchRule`] byte |
 //! | 10 + `L` | 4 | CRC-32 (IEEE) of bytes `0 .. 10 + L` |
 //!
 //! Magic and version come before the postcard body because postcard is not self-describing: an
@@ -18,9 +18,11 @@
 
 pub mod faults;
 pub(crate) mod parse;
+pub mod rule;
 mod write;
 
 pub use faults::{Answer, FaultPolicy, Implausible, TABLE_ENTRY_LEN};
+pub use rule::{LineSearchRule, RULE_BISECTION};
 
 pub use parse::bundle_len;
 pub use write::{encoded_len, write_bundle, write_bundle_unchecked};
@@ -31,12 +33,15 @@ use serde::{Deserialize, Serialize};
 
 /// The four bytes every bundle starts with.
 pub const MAGIC: [u8; 4] = *b"DRPB";
-/// The newest format version this build reads and writes: 2, a v1 body followed by a
-/// [`FaultPolicy`]. The writer writes [`FORMAT_V1`] for parts without one, so every v1 bundle
-/// (and golden file) keeps its bytes.
-pub const FORMAT_VERSION: u16 = 2;
-/// Format v1: no fault policy. Still read and written.
+/// The newest format version this build reads and writes: 3, a v1 body followed by an optional
+/// [`FaultPolicy`] and a [`LineSearchRule`] byte. The writer writes the oldest version that
+/// carries the parts ([`FORMAT_V1`] without a policy, [`FORMAT_V2`] with one, 3 only for a rule
+/// other than the scan), so every v1 and v2 bundle (and golden file) keeps its bytes.
+pub const FORMAT_VERSION: u16 = 3;
+/// Format v1: no fault policy, the scan. Still read and written.
 pub const FORMAT_V1: u16 = 1;
+/// Format v2: a v1 body followed by a [`FaultPolicy`], the scan. Still read and written.
+pub const FORMAT_V2: u16 = 2;
 /// Bytes before the postcard body: magic, version, body length.
 pub const PREAMBLE_LEN: usize = 10;
 /// Bytes of the trailing CRC-32.
@@ -244,6 +249,23 @@ pub struct BundleParts<'a> {
     /// and sets version 2, the parser reads it there.
     #[serde(skip)]
     pub faults: Option<FaultPolicy<'a>>,
+    /// The Eval filter's line-search rule. Not part of the derived encoding either: the scan
+    /// (the default) is what v1 and v2 mean; any other rule makes the writer append it after
+    /// the optional policy and set version 3.
+    #[serde(skip)]
+    pub line_search: LineSearchRule,
+}
+
+impl BundleParts<'_> {
+    /// The version these parts are written as: 3 for a rule other than the scan, else 2 with a
+    /// fault policy, else 1 (so v1 and v2 bundles keep their bytes).
+    pub fn format_version(&self) -> u16 {
+        match (self.line_search, &self.faults) {
+            (LineSearchRule::Bisection, _) => FORMAT_VERSION,
+            (LineSearchRule::Scan, Some(_)) => FORMAT_V2,
+            (LineSearchRule::Scan, None) => FORMAT_V1,
+        }
+    }
 }
 
 /// A parsed, validated bundle. Evaluation cannot fail on a `Bundle` except through bad run-time
@@ -275,13 +297,15 @@ impl<'a> Bundle<'a> {
         self.parts.faults.as_ref()
     }
 
-    /// The format version the bundle was read as (1 or 2).
+    /// The format version the bundle was read as (1, 2 or 3): each bundle has exactly one,
+    /// the oldest that carries its parts ([`BundleParts::format_version`]).
     pub fn format_version(&self) -> u16 {
-        if self.parts.faults.is_some() {
-            FORMAT_VERSION
-        } else {
-            FORMAT_V1
-        }
+        self.parts.format_version()
+    }
+
+    /// The Eval filter's line-search rule ([`LineSearchRule::Scan`] for v1 and v2 bundles).
+    pub fn line_search_rule(&self) -> LineSearchRule {
+        self.parts.line_search
     }
 
     /// Whether the bundle carries a main policy π.

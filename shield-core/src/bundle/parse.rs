@@ -5,8 +5,10 @@
 
 use super::{
     faults::{FaultPolicy, TABLE_ENTRY_LEN},
+    rule::LineSearchRule,
     Bundle, BundleParts, Header, I8Output, Network, Precision, Tensors, CRC_LEN, FORMAT_V1,
-    FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS, MAX_OBS, MAX_ROWS, MAX_WIDTH, PREAMBLE_LEN,
+    FORMAT_V2, FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS, MAX_OBS, MAX_ROWS, MAX_WIDTH,
+    PREAMBLE_LEN,
 };
 use crate::crc::crc32;
 use crate::error::{BundleError as E, Field, NetId, Tensor};
@@ -31,7 +33,7 @@ pub fn bundle_len(bytes: &[u8]) -> Result<usize, E> {
         return Err(E::BadMagic);
     }
     let version = u16::from_le_bytes([v_at(version, 0), v_at(version, 1)]);
-    if version != FORMAT_V1 && version != FORMAT_VERSION {
+    if !(FORMAT_V1..=FORMAT_VERSION).contains(&version) {
         return Err(E::UnsupportedVersion { found: version });
     }
     let body_len = u32::from_le_bytes([
@@ -88,26 +90,19 @@ impl<'a> Bundle<'a> {
             return Err(E::CrcMismatch { stored, computed });
         }
         let body = content.get(PREAMBLE_LEN..).ok_or(E::TooShort { len: 0 })?;
-        let v2 = content.get(4..6) != Some(&FORMAT_V1.to_le_bytes()[..]);
+        let version = match content.get(4..6) {
+            Some([lo, hi]) => u16::from_le_bytes([*lo, *hi]),
+            _ => FORMAT_V1,
+        };
         // Checked by reference, moved once: each move of the ~1.8 kB parts is a stack copy on
         // the device, and boot runs this nested in its callers' frames.
         let mut decoded: Result<(BundleParts<'a>, &[u8]), postcard::Error> =
             postcard::take_from_bytes(body);
-        // v2: the fault policy follows the v1 body; set in place (a closure taking the parts by
-        // value would add a copy of them to this frame).
-        if v2 {
-            let tail = match &mut decoded {
-                Ok((parts, rest)) => match postcard::take_from_bytes::<FaultPolicy<'a>>(rest) {
-                    Ok((policy, left)) => {
-                        parts.faults = Some(policy);
-                        *rest = left;
-                        Ok(())
-                    }
-                    Err(e) => Err(e),
-                },
-                Err(_) => Ok(()),
-            };
-            if let Err(e) = tail {
+        // v2 / v3: what follows the v1 body, set in place (a closure taking the parts by value
+        // would add a copy of them to this frame). `rule_byte` is v3's, checked after the parts.
+        let mut rule_byte = None;
+        if version != FORMAT_V1 {
+            if let Err(e) = decode_tail(&mut decoded, version == FORMAT_V2, &mut rule_byte) {
                 decoded = Err(e);
             }
         }
@@ -116,13 +111,53 @@ impl<'a> Bundle<'a> {
             Ok((_, rest)) if !rest.is_empty() => Err(E::UnusedBody {
                 extra: sat_u32(rest.len()),
             }),
-            Ok((parts, _)) => validate(parts),
+            Ok((parts, _)) => validate(parts).and_then(|()| check_rule(rule_byte)),
         };
         match (decoded, checked) {
             (Err(e), _) => Err(E::Decode { kind: e.into() }),
             (Ok(_), Err(e)) => Err(e),
-            (Ok((parts, _)), Ok(())) => Ok(Bundle { parts, crc: stored }),
+            (Ok((mut parts, _)), Ok(())) => {
+                if let Some(rule) = rule_byte.and_then(LineSearchRule::from_byte) {
+                    parts.line_search = rule;
+                }
+                Ok(Bundle { parts, crc: stored })
+            }
         }
+    }
+}
+
+/// Decode what follows the v1 body: v2 a [`FaultPolicy`]; v3 an `Option<FaultPolicy>` and the
+/// rule byte (into `rule_byte`, validated later by [`check_rule`]). Advances the decoded rest.
+fn decode_tail<'a>(
+    decoded: &mut Result<(BundleParts<'a>, &'a [u8]), postcard::Error>,
+    v2: bool,
+    rule_byte: &mut Option<u8>,
+) -> Result<(), postcard::Error> {
+    let Ok((parts, rest)) = decoded else {
+        return Ok(());
+    };
+    if v2 {
+        let (policy, left) = postcard::take_from_bytes::<FaultPolicy<'a>>(rest)?;
+        parts.faults = Some(policy);
+        *rest = left;
+    } else {
+        let (policy, left) = postcard::take_from_bytes::<Option<FaultPolicy<'a>>>(rest)?;
+        let (rule, left) = postcard::take_from_bytes::<u8>(left)?;
+        parts.faults = policy;
+        *rule_byte = Some(rule);
+        *rest = left;
+    }
+    Ok(())
+}
+
+/// v3's rule byte names a rule this build knows other than the scan (which v1 and v2 carry), so
+/// that every bundle has one version. `None` (v1, v2): nothing to check.
+fn check_rule(rule_byte: Option<u8>) -> Result<(), E> {
+    match rule_byte {
+        Some(found) if LineSearchRule::from_byte(found).is_none() => {
+            Err(E::LineSearchRule { found })
+        }
+        _ => Ok(()),
     }
 }
 

@@ -1,7 +1,8 @@
 //! The writer: serialise [`BundleParts`] into a caller buffer (host exporter, tests, fuzz seeds).
 
 use super::{
-    parse::validate, BundleParts, CRC_LEN, FORMAT_V1, FORMAT_VERSION, MAGIC, PREAMBLE_LEN,
+    parse::validate, rule::LineSearchRule, BundleParts, CRC_LEN, FORMAT_V2, MAGIC, PREAMBLE_LEN,
+    RULE_BISECTION,
 };
 use crate::crc::crc32;
 use crate::error::WriteError;
@@ -32,22 +33,12 @@ pub fn write_bundle_unchecked(
     let small = WriteError::BufferTooSmall { capacity };
     let (pre, rest) = out.split_at_mut_checked(PREAMBLE_LEN).ok_or(small)?;
     let body_room = rest.len().checked_sub(CRC_LEN).ok_or(small)?;
+    let version = parts.format_version();
     let body_len = {
         let body = rest.get_mut(..body_room).ok_or(small)?;
         let v1 = postcard::to_slice(parts, body).map_err(|_| small)?.len();
-        match &parts.faults {
-            // v2: the fault policy right after the v1 body.
-            Some(f) => {
-                let tail = body.get_mut(v1..).ok_or(small)?;
-                v1 + postcard::to_slice(f, tail).map_err(|_| small)?.len()
-            }
-            None => v1,
-        }
-    };
-    let version = if parts.faults.is_some() {
-        FORMAT_VERSION
-    } else {
-        FORMAT_V1
+        let tail = body.get_mut(v1..).ok_or(small)?;
+        v1 + write_tail(parts, version, tail).ok_or(small)?
     };
     let body_len32 = u32::try_from(body_len).map_err(|_| small)?;
     pre.copy_from_slice(&[
@@ -70,12 +61,40 @@ pub fn write_bundle_unchecked(
     Ok(content_len + CRC_LEN)
 }
 
+/// What follows the v1 body, into `out`; its length, `None` when `out` is too small.
+/// v1: nothing; v2: the fault policy; v3: the optional fault policy and the rule byte.
+fn write_tail(parts: &BundleParts<'_>, version: u16, out: &mut [u8]) -> Option<usize> {
+    match version {
+        FORMAT_V2 => Some(postcard::to_slice(&parts.faults.as_ref()?, out).ok()?.len()),
+        super::FORMAT_VERSION => {
+            let n = postcard::to_slice(&parts.faults, &mut *out).ok()?.len();
+            *out.get_mut(n)? = rule_byte(parts.line_search);
+            Some(n + 1)
+        }
+        _ => Some(0),
+    }
+}
+
+/// The v3 byte of a rule (the scan has none: it is written as v1 or v2).
+fn rule_byte(rule: LineSearchRule) -> u8 {
+    match rule {
+        LineSearchRule::Scan => 0,
+        LineSearchRule::Bisection => RULE_BISECTION,
+    }
+}
+
 /// Exact number of bytes [`write_bundle`] will write for `parts` (size the buffer with it).
 pub fn encoded_len(parts: &BundleParts<'_>) -> usize {
-    let tail = parts
-        .faults
-        .as_ref()
-        .map_or(Ok(0), postcard::experimental::serialized_size);
+    let tail = match parts.format_version() {
+        FORMAT_V2 => parts
+            .faults
+            .as_ref()
+            .map_or(Ok(0), postcard::experimental::serialized_size),
+        super::FORMAT_VERSION => {
+            postcard::experimental::serialized_size(&parts.faults).map(|n| n + 1)
+        }
+        _ => Ok(0),
+    };
     let body = postcard::experimental::serialized_size(parts)
         .and_then(|v1| tail.map(|t| v1 + t))
         .unwrap_or(usize::MAX - PREAMBLE_LEN - CRC_LEN);

@@ -10,10 +10,7 @@
 use super::{Owned, OwnedOut, OwnedTensors, Spec, Synth};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use shield_core::golden::{
-    encode_header, record_len_v, GoldenRecord, GOLDEN_HEADER_LEN, GOLDEN_VERSION,
-    GOLDEN_VERSION_MAIN,
-};
+use shield_core::golden::{GOLDEN_VERSION, GOLDEN_VERSION_MAIN};
 use shield_core::qmlp::{self, I8Layer, Out};
 use shield_core::{requantize, Bundle, I8Output, Mode, Rounding, Tensors};
 
@@ -93,32 +90,7 @@ pub fn golden_file(bundle_bytes: &[u8]) -> Vec<u8> {
 
 /// A golden file of `version` with the records of `inputs` computed with `b`.
 pub fn encode_file(version: u16, b: &Bundle<'_>, inputs: &[(Vec<f32>, Vec<f32>, Mode)]) -> Vec<u8> {
-    let h = b.header();
-    let (od, ad) = (usize::from(h.obs_dim), usize::from(h.act_dim));
-    let rl = record_len_v(version, od, ad);
-    let mut out = vec![0u8; GOLDEN_HEADER_LEN + inputs.len() * rl + 4];
-    encode_header(
-        version,
-        h.obs_dim,
-        h.act_dim,
-        b.crc(),
-        inputs.len() as u32,
-        &mut out,
-    );
-    for (i, (obs, act, mode)) in inputs.iter().enumerate() {
-        let rec = if version == GOLDEN_VERSION {
-            GoldenRecord::compute(b, obs, act, *mode)
-        } else {
-            GoldenRecord::compute_with_main(b, obs, act, *mode)
-        }
-        .unwrap();
-        let at = GOLDEN_HEADER_LEN + i * rl;
-        assert_eq!(rec.encode(version, od, ad, &mut out[at..at + rl]), rl);
-    }
-    let n = out.len() - 4;
-    let crc = shield_core::crc32(&out[..n]);
-    out[n..].copy_from_slice(&crc.to_le_bytes());
-    out
+    bundle_build::golden_file(version, b, inputs).unwrap()
 }
 
 /// Records in each version-2 golden file.

@@ -21,6 +21,16 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shield_core::{Bundle, Header, Precision, Provenance, Rounding};
 
+/// Recompute a bundle's CRC after editing its bytes, so the edit reaches the checks behind the
+/// CRC (shorter than a CRC: unchanged).
+pub fn recrc(bytes: &mut [u8]) {
+    if bytes.len() >= 4 {
+        let n = bytes.len() - 4;
+        let crc = shield_core::crc32(&bytes[..n]);
+        bytes[n..].copy_from_slice(&crc.to_le_bytes());
+    }
+}
+
 /// Shape and knobs of a synthetic bundle.
 #[derive(Clone, Debug)]
 pub struct Spec {
