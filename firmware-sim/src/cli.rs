@@ -187,6 +187,10 @@ pub struct M4Args {
     /// docs/bundle-v3.md) instead of the one it carries.
     #[arg(long)]
     pub line_search: Option<String>,
+    /// Count the dense-layer kernels alone instead: every layer of every network, for one and
+    /// two candidates (instructions per multiply-accumulate, outputs checked against the host).
+    #[arg(long)]
+    pub layers: bool,
 }
 
 /// `synth` arguments.
@@ -690,6 +694,18 @@ fn m4_cmd(a: &M4Args) -> anyhow::Result<ExitCode> {
             "warning: the panic-never release link failed; measuring the find-panics build:\n{}",
             m4::panic_lines(e)
         );
+    }
+    if a.layers {
+        return match crate::m4_layers::layer_bench(&elf, "cli-layers", &bytes, a.seed) {
+            Ok(r) => {
+                print!("{}", crate::m4_layers::layer_report(&r));
+                Ok(ExitCode::SUCCESS)
+            }
+            Err(e) => {
+                eprintln!("firmware-sim: {e:#}");
+                Ok(ExitCode::from(1))
+            }
+        };
     }
     let f = match m4::bench_bundle(&elf, "cli", &bytes, a.count, a.seed) {
         Ok(f) => f,

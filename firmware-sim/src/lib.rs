@@ -8,7 +8,7 @@
 //! - [`faults`]: the `--faults` spec and fault models; [`controllers`]: the built-in controllers;
 //! - [`cost`]: MACs per step against the 168 MHz budget; [`telemetry`]: the per-step CSV;
 //! - [`m4`]: the host side of the Cortex-M4 build (images and jobs for QEMU, records, sizes,
-//!   reports);
+//!   reports); [`m4_layers`]: the dense-layer kernels alone on the Cortex-M4;
 //! - [`margin`]: the bundle with a deployment safety margin δ; [`line_search`]: the scan and
 //!   bisection rules compared on recorded frames;
 //! - [`certify`]: the check before flashing (a campaign of controllers, δ calibrated on one half
@@ -47,6 +47,7 @@ pub mod flash;
 pub mod inspect;
 pub mod line_search;
 pub mod m4;
+pub mod m4_layers;
 pub mod margin;
 pub mod panels;
 pub mod picture;

@@ -318,3 +318,53 @@ fn cortex_m4_replays_a_sil_run_bit_for_bit() {
         f.step.max
     ));
 }
+
+/// The layer bench (`firmware-sim m4 --layers`): every layer of int8 and f32 bundles through
+/// the device's dense-layer kernels alone, for one and two candidates, outputs bit-identical to
+/// the host's; prints the instructions per multiply-accumulate of each hidden layer.
+#[test]
+fn cortex_m4_layer_kernels_are_bit_identical_and_counted() {
+    let Some(elf) = elf() else { return };
+    let mut cases: Vec<(String, Vec<u8>)> = Vec::new();
+    for name in [
+        "weights/golden-v1.bin",
+        "weights/golden-v1-f32.bin",
+        "weights/golden-v1-ties-single.bin",
+    ] {
+        cases.push((name.into(), std::fs::read(workspace().join(name)).unwrap()));
+    }
+    for hidden in [64u16, 256] {
+        let s = Synthetic {
+            hidden,
+            ..Synthetic::new(TaskId::CartpoleMove)
+        };
+        cases.push((format!("h{hidden} f32"), synthetic::bundle(&s)));
+    }
+    for (name, bytes) in cases {
+        let recs = firmware_sim::m4_layers::layer_bench(&elf, &name, &bytes, 7)
+            .unwrap_or_else(|e| panic!("{e:#}"));
+        let b = shield_core::Bundle::parse(&bytes).unwrap();
+        let layers: usize = [
+            &b.parts().drc.trunk,
+            &b.parts().drc.mu,
+            &b.parts().drc.log_sigma,
+            &b.parts().shield,
+        ]
+        .iter()
+        .map(|n| n.layers.len())
+        .sum::<usize>()
+            + b.parts().main.as_ref().map_or(0, |m| m.layers.len());
+        assert_eq!(
+            recs.len(),
+            2 * layers,
+            "{name}: one record per layer and block size"
+        );
+        for r in recs.iter().filter(|r| r.n_in >= 16 && r.n_out >= 16) {
+            say(&format!(
+                "cortex-m4 layer kernels, {name}: net {} layer {} {}×{} × {} candidates: {} instructions, {:.2} per MAC",
+                r.net, r.layer, r.n_out, r.n_in, r.lanes, r.insns,
+                r.insns as f64 / r.macs() as f64
+            ));
+        }
+    }
+}

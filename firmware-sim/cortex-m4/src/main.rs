@@ -2,12 +2,12 @@
 //!
 //! Boots the bundle from the two flash slots (`shield_firmware::board::SLOTS_ADDR`) with the same
 //! `shield-firmware` boot code as the simulator, then runs the job image at `shield_firmware::board::JOB_ADDR`
-//! (a bench job, `shield_firmware::bench`, or golden vectors, `shield_core::golden`) and prints one record per line over semihosting; the
+//! (a bench job, `shield_firmware::bench`, a layer bench, `shield_firmware::layer_bench`, or golden vectors, `shield_core::golden`) and prints one record per line over semihosting; the
 //! cross test in `tests/tests/` compares them bit for bit with the host. Release builds link
 //! `panic-never`: a reachable panic is a link error.
 //!
 //! Records: `CAL` (instruction-counter check), `BOOT` / `SAFESTOP`, `REC` (one per input:
-//! decision bits and instruction counts), `GOLD` / `GOLDEN` (golden replay), `STACK` (high-water mark), `DONE`.
+//! decision bits and instruction counts), `GOLD` / `GOLDEN` (golden replay), `LAYER` (layer bench), `STACK` (high-water mark), `DONE`.
 #![no_std]
 #![no_main]
 #![deny(unsafe_code)]
@@ -97,6 +97,15 @@ fn main() -> ! {
         Ok((h, payload)) if h.kind == PayloadKind::Golden => {
             replay_golden(&bundle, payload, &clock)
         }
+        Ok((h, payload)) if h.kind == PayloadKind::LayerBench => {
+            match shield_firmware::layer_bench::decode(payload) {
+                Some(seed) => {
+                    run_layers(&bundle, seed, &clock);
+                    true
+                }
+                None => false,
+            }
+        }
         _ => false,
     };
     if !ok {
@@ -137,6 +146,24 @@ fn run_job(bundle: &Bundle<'_>, job: &Job, inputs: &[u8], clock: &clock::Clock) 
             .send();
     };
     bench::run(bundle, job, inputs, &mut counter, &mut sink);
+}
+
+/// The layer bench (`shield_firmware::layer_bench`): one `LAYER` record per layer and block size.
+fn run_layers(bundle: &Bundle<'_>, seed: u64, clock: &clock::Clock) {
+    let start = clock.now();
+    let mut counter = || clock.insns_since(start);
+    let mut sink = |r: &shield_firmware::layer_bench::LayerRecord| {
+        Line::new("LAYER")
+            .dec("net", u64::from(r.net))
+            .dec("l", u64::from(r.layer))
+            .dec("b", u64::from(r.lanes))
+            .dec("in", u64::from(r.n_in))
+            .dec("out", u64::from(r.n_out))
+            .dec("ins", r.insns)
+            .hex("chk", r.check)
+            .send();
+    };
+    shield_firmware::layer_bench::run(bundle, seed, &mut counter, &mut sink);
 }
 
 /// Replay golden vectors record by record (`z_beta`, the filter's decision and, in version-2

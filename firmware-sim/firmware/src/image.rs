@@ -37,6 +37,8 @@ pub enum PayloadKind {
     Golden,
     /// A benchmark job for the Cortex-M4 build (`crate::bench::Job`).
     BenchJob,
+    /// A layer-kernel benchmark job for the Cortex-M4 build (`crate::layer_bench`).
+    LayerBench,
 }
 
 impl PayloadKind {
@@ -46,6 +48,7 @@ impl PayloadKind {
             PayloadKind::Bundle => 1,
             PayloadKind::Golden => 2,
             PayloadKind::BenchJob => 3,
+            PayloadKind::LayerBench => 4,
         }
     }
 
@@ -55,6 +58,7 @@ impl PayloadKind {
             1 => Some(PayloadKind::Bundle),
             2 => Some(PayloadKind::Golden),
             3 => Some(PayloadKind::BenchJob),
+            4 => Some(PayloadKind::LayerBench),
             _ => None,
         }
     }
@@ -66,6 +70,7 @@ impl fmt::Display for PayloadKind {
             PayloadKind::Bundle => "bundle",
             PayloadKind::Golden => "golden vectors",
             PayloadKind::BenchJob => "bench job",
+            PayloadKind::LayerBench => "layer bench job",
         })
     }
 }

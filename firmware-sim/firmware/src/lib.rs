@@ -6,7 +6,8 @@
 //! - [`control`]: the lock-step control step (sensor frame → main action → shield filter → command)
 //!   with fault detection and fail-safe actions;
 //! - [`board`]: the Cortex-M4 memory map (where the slots and the job image live);
-//! - [`bench`]: deterministic bench jobs (inputs → `z_beta` / `filter`) shared with the Cortex-M4 build.
+//! - [`bench`]: deterministic bench jobs (inputs → `z_beta` / `filter`) shared with the Cortex-M4 build;
+//!   [`layer_bench`]: the dense-layer kernels alone, layer by layer.
 //!
 //! `no_std`, no alloc, no `unsafe`; every failure is a typed `Copy` error, never a panic.
 #![cfg_attr(not(test), no_std)]
@@ -27,3 +28,4 @@ pub mod board;
 pub mod boot;
 pub mod control;
 pub mod image;
+pub mod layer_bench;
