@@ -341,37 +341,12 @@ unsafe fn tile_f32<const R: usize, const C: usize>(
     x: &[[f32; C]],
     init: [f32; R],
 ) -> [[f32; C]; R] {
+    if R == 4 && (C == 1 || C == 2) {
+        // SAFETY: the same contract.
+        return unsafe { tile_f32_4(rows, x, init) };
+    }
     let mut acc: [[f32; C]; R] = core::array::from_fn(|r| [init[r]; C]);
-    // Four rows: the inputs a multiple of the unrolling in a hand-scheduled loop, the rest here,
-    // continuing each sum where the loop left it (j ascending throughout).
-    let done = if R == 4 && (C == 1 || C == 2) {
-        let per = 4 / C; // inputs per iteration (4 floats of x each time)
-        let iters = x.len() / per;
-        if iters > 0 {
-            let mut flat = [0.0f32; 8];
-            for (d, v) in flat.iter_mut().zip(acc.iter().flatten()) {
-                *d = *v;
-            }
-            let row = |k: usize| rows.get(k).copied().unwrap_or(core::ptr::null());
-            let rs = [row(0), row(1), row(2), row(3)];
-            // SAFETY: function contract (rows readable for 4·x.len() ≥ 4·per·iters bytes);
-            // x holds iters·4 floats.
-            unsafe {
-                if C == 1 {
-                    vmla_4x1(&rs, x.as_ptr().cast(), iters, &mut flat);
-                } else {
-                    vmla_4x2(&rs, x.as_ptr().cast(), iters, &mut flat);
-                }
-            }
-            for (v, d) in acc.iter_mut().flatten().zip(flat) {
-                *v = d;
-            }
-        }
-        iters * per
-    } else {
-        0
-    };
-    for (j, xj) in x.iter().enumerate().skip(done) {
+    for (j, xj) in x.iter().enumerate() {
         for (a, r) in acc.iter_mut().zip(rows) {
             // SAFETY: bytes 4j..4j+4 < 4·x.len() of the row (2).
             let wv = f32::from_bits(unsafe { r.add(4 * j).cast::<u32>().read_unaligned() });
@@ -381,6 +356,58 @@ unsafe fn tile_f32<const R: usize, const C: usize>(
         }
     }
     acc
+}
+
+/// [`tile_f32`] for four rows and one or two candidates: the inputs a multiple of the unrolling
+/// in a hand-scheduled loop, the rest in Rust, continuing each sum where the loop left it (`j`
+/// ascending throughout). The accumulators stay in one flat `[row][candidate]` array that the
+/// loop loads and stores once, indexed by constants (the generic iterator glue this replaces
+/// cost about 600 instructions per four rows).
+///
+/// # Safety
+/// As [`tile_f32`]; `R == 4` and `C ≤ 2`.
+#[cfg(m4_fpu)]
+#[inline(always)]
+unsafe fn tile_f32_4<const R: usize, const C: usize>(
+    rows: &[*const u8; R],
+    x: &[[f32; C]],
+    init: [f32; R],
+) -> [[f32; C]; R] {
+    let mut flat = [0.0f32; 8];
+    for (r, i) in init.iter().enumerate() {
+        for b in 0..C {
+            if let Some(v) = flat.get_mut(r * C + b) {
+                *v = *i;
+            }
+        }
+    }
+    let row = |k: usize| rows.get(k).copied().unwrap_or(core::ptr::null());
+    let rs = [row(0), row(1), row(2), row(3)];
+    let per = 4 / C; // inputs per iteration (4 floats of x each time)
+    let iters = x.len() / per;
+    if iters > 0 {
+        // SAFETY: function contract (rows readable for 4·x.len() ≥ 4·per·iters bytes); x holds
+        // iters·4 floats.
+        unsafe {
+            if C == 1 {
+                vmla_4x1(&rs, x.as_ptr().cast(), iters, &mut flat);
+            } else {
+                vmla_4x2(&rs, x.as_ptr().cast(), iters, &mut flat);
+            }
+        }
+    }
+    for (j, xj) in x.iter().enumerate().skip(iters * per) {
+        for (r, p) in rs.iter().enumerate() {
+            // SAFETY: bytes 4j..4j+4 < 4·x.len() of the row (2).
+            let wv = f32::from_bits(unsafe { p.add(4 * j).cast::<u32>().read_unaligned() });
+            for (b, xb) in xj.iter().enumerate() {
+                if let Some(v) = flat.get_mut(r * C + b) {
+                    *v += wv * *xb;
+                }
+            }
+        }
+    }
+    core::array::from_fn(|r| core::array::from_fn(|b| flat.get(r * C + b).copied().unwrap_or(0.0)))
 }
 
 /// Two weights of row `$p` (two `LDR`s, one `VMOV` into `s12`, `s13`), then candidate 0's and
