@@ -3,7 +3,7 @@
 
 use std::fmt;
 
-use shield_core::{Answer, Bundle, BundleError, FaultPolicy, WriteError, MAX_ACT};
+use shield_core::{Answer, Bundle, BundleError, FaultPolicy, Predictor, WriteError, MAX_ACT};
 
 use crate::owned::write_parts;
 
@@ -26,6 +26,18 @@ pub struct OwnedFaultPolicy {
     pub answer: Answer,
     /// The task's safe default action.
     pub safe_action: Vec<f32>,
+    /// With the answer `Predict`: the state predictor.
+    pub predictor: Option<OwnedPredictor>,
+}
+
+/// A state predictor the host owns (`shield_core::Predictor`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OwnedPredictor {
+    /// Knots of the input map per action component (0: linear).
+    pub knots: u8,
+    /// The coefficients of `ŝ' = A·ŝ + B·φ(a) + c` in storage order (`A` and `B` row-major,
+    /// then `c`).
+    pub coefficients: Vec<f32>,
 }
 
 impl OwnedFaultPolicy {
@@ -38,6 +50,23 @@ impl OwnedFaultPolicy {
             .flat_map(|((l, h), s)| [l.to_le_bytes(), h.to_le_bytes(), s.to_le_bytes()])
             .flatten()
             .collect()
+    }
+
+    /// The predictor's coefficients in bundle encoding (f32 LE), if there is one.
+    pub fn predictor_bytes(&self) -> Option<Vec<u8>> {
+        let p = self.predictor.as_ref()?;
+        Some(
+            p.coefficients
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect(),
+        )
+    }
+
+    /// The predictor borrowing `model` (from [`OwnedFaultPolicy::predictor_bytes`]).
+    pub fn predictor_view<'m>(&self, model: Option<&'m [u8]>) -> Option<Predictor<'m>> {
+        let knots = self.predictor.as_ref()?.knots;
+        model.map(|model| Predictor { knots, model })
     }
 }
 
@@ -81,6 +110,7 @@ pub fn with_fault_policy(
 ) -> Result<Vec<u8>, PolicyError> {
     // Declared before the parts, which borrow it.
     let table = policy.map(OwnedFaultPolicy::table_bytes);
+    let model = policy.and_then(OwnedFaultPolicy::predictor_bytes);
     let parsed = Bundle::parse(bundle).map_err(PolicyError::Parse)?;
     let mut parts = parsed.parts().clone();
     parts.faults = match (policy, &table) {
@@ -94,6 +124,7 @@ pub fn with_fault_policy(
                 repair_frames: p.repair_frames,
                 answer: p.answer,
                 safe_action,
+                predictor: p.predictor_view(model.as_deref()),
             })
         }
         _ => None,

@@ -18,7 +18,7 @@ pub mod faults;
 pub mod owned;
 pub mod quant;
 
-pub use faults::{with_fault_policy, OwnedFaultPolicy, PolicyError};
+pub use faults::{with_fault_policy, OwnedFaultPolicy, OwnedPredictor, PolicyError};
 
 pub use owned::{
     le_bytes, with_margin, write_parts, BuildError, MarginError, OwnedBundle, OwnedLayer, OwnedNet,

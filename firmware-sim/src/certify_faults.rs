@@ -165,6 +165,9 @@ pub fn describe_policy(p: &shield_core::FaultPolicy<'_>) -> String {
         shield_core::Answer::FilterSafeDefault { frames } => format!(
             "the filter on the last trusted frame with the safe default [{safe}] as the proposal for up to {frames} frames, then the safe default"
         ),
+        shield_core::Answer::Predict { frames } => format!(
+            "the main controller and the filter on the state predicted from the last trusted frame and the executed actions for up to {frames} frames, then the safe default [{safe}]"
+        ),
     };
     format!(
         "answer {} ({answer}); stuck after {} repeated frame(s); frames with up to {} non-finite components repaired from the last trusted frame for up to {} frames",

@@ -22,7 +22,9 @@ pub struct PlausibilityArgs {
     #[arg(long, value_name = "OUT.bin")]
     pub out: PathBuf,
     /// The answer to an untrusted frame: `safe-default`, `hold:N` (π_h on the last trusted frame
-    /// for up to N frames) or `extrapolate:N` (on it carried forward), then the safe default.
+    /// for up to N frames), `extrapolate:N` (on it carried forward), `mean-command:N`,
+    /// `filter-default:N` or `predict:N` (the shield on the frame predicted by a linear model
+    /// fitted on the same episodes), then the safe default.
     #[arg(long, default_value = "hold:4", value_parser = parse_answer)]
     pub answer: Answer,
     /// Bit-identical fresh frames in a row that make a stuck sensor (0: off).
@@ -53,6 +55,11 @@ pub struct PlausibilityArgs {
     /// The largest change seen is multiplied by this.
     #[arg(long, default_value_t = 1.5)]
     pub step_factor: f32,
+    /// With `predict:N`: knots per action component of the predictor's input map, evenly spaced
+    /// over the action bounds (0: linear in the action; 2..=16: piecewise linear, for an
+    /// actuator that saturates or has a dead zone inside its command range).
+    #[arg(long, default_value_t = 0)]
+    pub predict_knots: u8,
 }
 
 /// Run `plausibility`: print the table, write the copy.
@@ -79,6 +86,7 @@ pub fn plausibility(a: &PlausibilityArgs) -> anyhow::Result<ExitCode> {
         max_steps: a.max_steps,
         pad: a.pad,
         step_factor: a.step_factor,
+        knots: a.predict_knots,
     };
     if !(cfg.pad.is_finite()
         && cfg.pad >= 0.0
@@ -90,7 +98,7 @@ pub fn plausibility(a: &PlausibilityArgs) -> anyhow::Result<ExitCode> {
     let task = crate::sil::bundle_task(&parsed).map_err(|e| anyhow::anyhow!("{e}"))?;
     let d = derive(&bytes, &cfg)
         .with_context(|| format!("deriving the table of {}", path.display()))?;
-    let policy = d.policy(a.answer, a.stuck_frames, (a.repair, a.repair_frames), safe);
+    let policy = d.policy(a.answer, a.stuck_frames, (a.repair, a.repair_frames), safe)?;
     let out = bundle_build::with_fault_policy(&bytes, Some(&policy))?;
     let crc = Bundle::parse(&out)
         .map_err(|e| anyhow::anyhow!("{e}"))?
@@ -100,7 +108,14 @@ pub fn plausibility(a: &PlausibilityArgs) -> anyhow::Result<ExitCode> {
         "{task}: plausibility table from {} episodes ({} frames), seed {}, pad {}, step factor {}:\n",
         d.episodes, d.frames, cfg.seed, cfg.pad, cfg.step_factor
     );
-    print!("{}", d.markdown(&tasks::spec(task).obs_names));
+    let names = tasks::spec(task).obs_names;
+    print!("{}", d.markdown(&names));
+    if matches!(a.answer, Answer::Predict { .. }) {
+        print!(
+            "\n{}",
+            crate::predictor_fit::markdown(&d.predictor()?, &names)
+        );
+    }
     eprintln!(
         "wrote {}: {} with the fault policy (format v2, answer {} {} frames, stuck after {}, repair {}), {} bytes, CRC {crc:#010x}",
         a.out.display(),

@@ -49,6 +49,7 @@ pub mod margin;
 pub mod panels;
 pub mod picture;
 pub mod plausibility;
+pub mod predictor_fit;
 pub mod report;
 pub mod sil;
 pub mod synthetic;

@@ -6,15 +6,19 @@
 //!
 //! The episodes use the campaign's seeds of a *derivation seed* (default 1, certification's is
 //! 0), so the episodes that certify a bundle are not those its table was read from.
+//!
+//! The same transitions (frame, action the plant received, next frame) fit the `predict`
+//! answer's one-step predictor ([`crate::predictor_fit`]).
 
 use anyhow::{bail, Result};
 use bundle_build::{with_fault_policy, OwnedFaultPolicy};
-use shield_core::{Answer, Bundle};
+use shield_core::{Answer, Bundle, MAX_PREDICT_OBS};
 
 use crate::certify::{
     episode_seed, factory, families, flash_for, run_episode, CertifyConfig, Key, START_SETS,
 };
 use crate::faults::FaultSpec;
+use crate::predictor_fit::{FitResult, LinearFit};
 
 /// How the table is derived.
 #[derive(Clone, Debug, PartialEq)]
@@ -29,6 +33,8 @@ pub struct DeriveConfig {
     pub pad: f32,
     /// The largest change seen is multiplied by this.
     pub step_factor: f32,
+    /// Knots of the predictor's input map per action component (0: linear in the action).
+    pub knots: u8,
 }
 
 impl Default for DeriveConfig {
@@ -39,6 +45,7 @@ impl Default for DeriveConfig {
             max_steps: None,
             pad: 0.1,
             step_factor: 1.5,
+            knots: 0,
         }
     }
 }
@@ -62,6 +69,8 @@ pub struct Derived {
     pub episodes: usize,
     /// Frames seen.
     pub frames: u64,
+    /// The sums of the one-step predictor's fit over the same episodes' transitions.
+    pub fit: LinearFit,
 }
 
 /// The absolute floor of every widening: a component that never moved still gets this much room
@@ -89,6 +98,8 @@ pub fn derive(bundle: &[u8], cfg: &DeriveConfig) -> Result<Derived> {
     let parsed = Bundle::parse(&plain).map_err(|e| anyhow::anyhow!("not a bundle: {e}"))?;
     let task = crate::sil::bundle_task(&parsed).map_err(|e| anyhow::anyhow!("{e}"))?;
     let n = usize::from(parsed.header().obs_dim);
+    let h = parsed.header();
+    let mut fit = LinearFit::new(n, (&h.act_low, &h.act_high), cfg.knots);
     let (fams, _) = families(&parsed, &CertifyConfig::default());
     let flash = flash_for(&plain)?;
     let none = FaultSpec::default();
@@ -109,6 +120,13 @@ pub fn derive(bundle: &[u8], cfg: &DeriveConfig) -> Result<Derived> {
                 for shield in [true, false] {
                     let (r, _, _) = run_episode(&flash, key, fac.as_mut(), shield, true, &none)?;
                     episodes += 1;
+                    for (t, a) in r.executed.iter().enumerate() {
+                        if let (Some((s, _)), Some((next, _))) =
+                            (r.frames.get(t), r.frames.get(t + 1))
+                        {
+                            fit.add(s, a, next);
+                        }
+                    }
                     let mut prev: Option<&[f32]> = None;
                     for (obs, _) in &r.frames {
                         frames += 1;
@@ -137,6 +155,7 @@ pub fn derive(bundle: &[u8], cfg: &DeriveConfig) -> Result<Derived> {
         max_step: Vec::with_capacity(n),
         episodes,
         frames,
+        fit,
     };
     for j in 0..n {
         let (lo, hi, st) = widen(low[j], high[j], step[j], cfg);
@@ -148,15 +167,36 @@ pub fn derive(bundle: &[u8], cfg: &DeriveConfig) -> Result<Derived> {
 }
 
 impl Derived {
-    /// The fault policy with this table.
+    /// The predictor fitted on the transitions (for the answer `predict`).
+    ///
+    /// # Errors
+    /// More than [`MAX_PREDICT_OBS`] observation components, or a fit that fails.
+    pub fn predictor(&self) -> Result<FitResult> {
+        let n = self.low.len();
+        if n > MAX_PREDICT_OBS {
+            bail!(
+                "the answer predict is for at most {MAX_PREDICT_OBS} observation components; this bundle has {n}"
+            );
+        }
+        self.fit.solve()
+    }
+
+    /// The fault policy with this table (and, for the answer `predict`, the fitted predictor).
+    ///
+    /// # Errors
+    /// The predictor's ([`Derived::predictor`]).
     pub fn policy(
         &self,
         answer: Answer,
         stuck_frames: u8,
         repair: (u8, u16),
         safe_action: Vec<f32>,
-    ) -> OwnedFaultPolicy {
-        OwnedFaultPolicy {
+    ) -> Result<OwnedFaultPolicy> {
+        let predictor = match answer {
+            Answer::Predict { .. } => Some(self.predictor()?.predictor),
+            _ => None,
+        };
+        Ok(OwnedFaultPolicy {
             low: self.low.clone(),
             high: self.high.clone(),
             max_step: self.max_step.clone(),
@@ -165,7 +205,8 @@ impl Derived {
             repair_frames: repair.1,
             answer,
             safe_action,
-        }
+            predictor,
+        })
     }
 
     /// The table as Markdown, one row per component named by the task.
@@ -189,7 +230,8 @@ impl Derived {
     }
 }
 
-/// Parse an answer: `safe-default`, `hold:N` or `extrapolate:N` (N frames, ≥ 1).
+/// Parse an answer: `safe-default`, `hold:N`, `extrapolate:N`, `mean-command:N`,
+/// `filter-default:N` or `predict:N` (N frames, ≥ 1).
 ///
 /// # Errors
 /// What is wrong with it.
@@ -206,8 +248,9 @@ pub fn parse_answer(s: &str) -> std::result::Result<Answer, String> {
         Some(("extrapolate", n)) => Ok(Answer::ExtrapolateShield { frames: frames(n)? }),
         Some(("filter-default", n)) => Ok(Answer::FilterSafeDefault { frames: frames(n)? }),
         Some(("mean-command", n)) => Ok(Answer::HoldMeanCommand { frames: frames(n)? }),
+        Some(("predict", n)) => Ok(Answer::Predict { frames: frames(n)? }),
         _ => Err(format!(
-            "unknown answer '{s}'; known: safe-default, hold:N, extrapolate:N, mean-command:N, filter-default:N"
+            "unknown answer '{s}'; known: safe-default, hold:N, extrapolate:N, mean-command:N, filter-default:N, predict:N"
         )),
     }
 }
@@ -224,6 +267,7 @@ mod tests {
             parse_answer("extrapolate:16"),
             Ok(Answer::ExtrapolateShield { frames: 16 })
         );
+        assert_eq!(parse_answer("predict:8"), Ok(Answer::Predict { frames: 8 }));
         assert_eq!(
             parse_answer("hold:0").unwrap_err(),
             "answer 'hold:0': frames must be a whole number in 1..=65535"

@@ -132,6 +132,9 @@ pub struct EpisodeResult {
     pub trajectory: Option<Trajectory>,
     /// With `record`: each step's sensor frame and proposed action (for a Cortex-M4 replay).
     pub frames: Vec<(Vec<f32>, Vec<f32>)>,
+    /// With `record`: each step's action as the plant received it (after the actuator's clamp
+    /// and any actuator fault), the input of the `predict` answer's fit.
+    pub executed: Vec<Vec<f32>>,
 }
 
 /// Per-step cost statistics in MACs.
@@ -553,6 +556,7 @@ pub fn run_with<W: Write>(
             fail_safe: 0,
             trajectory: None,
             frames: Vec::new(),
+            executed: Vec::new(),
         };
         for t in 0..max_steps {
             if let Some(c) = external.as_mut() {
@@ -595,6 +599,9 @@ pub fn run_with<W: Write>(
                 r.frames.push((sensor.frame.clone(), proposed));
             }
             let out = actuate(cmd.action(), &spec.act_low, &spec.act_high, &active);
+            if cfg.record {
+                r.executed.push(out.clone());
+            }
             let step = task.step(&out);
             let macs = costs.step(&cmd, with_main);
             cmin = cmin.min(macs);

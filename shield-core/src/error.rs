@@ -410,6 +410,35 @@ pub enum BundleError {
         /// Action component.
         index: u32,
     },
+    /// The answer is `Predict` but the policy has no predictor (only the writer can see this:
+    /// the parser reads a predictor after every `Predict` policy).
+    PredictorMissing,
+    /// A predictor with an answer other than `Predict` (writer only: the parser would not read it).
+    PredictorUnused,
+    /// A predictor for more observation components than [`crate::MAX_PREDICT_OBS`].
+    PredictorTooLarge {
+        /// `obs_dim`.
+        obs_dim: u32,
+        /// The largest accepted.
+        max: u32,
+    },
+    /// The predictor's knot count is 1 or above [`crate::MAX_PREDICT_KNOTS`].
+    PredictorKnots {
+        /// Knots found.
+        knots: u8,
+    },
+    /// The predictor's byte string does not hold `obs_dim·(obs_dim + inputs + 1)` f32.
+    PredictorLength {
+        /// Bytes the dimensions need.
+        expected: u32,
+        /// Bytes found.
+        found: u32,
+    },
+    /// A predictor coefficient is NaN or infinite.
+    PredictorNonFinite {
+        /// Coefficient index in storage order (`A`, `B`, `c`).
+        index: u32,
+    },
 }
 
 impl fmt::Display for BundleError {
@@ -454,6 +483,12 @@ impl fmt::Display for BundleError {
             E::FaultTableStep { component } => write!(f, "fault policy: plausibility table entry {component} has a negative max_step"),
             E::SafeActionLength { expected, found } => write!(f, "fault policy: safe action has {found} entries, expected {expected}"),
             E::SafeActionOutOfBounds { index } => write!(f, "fault policy: safe action component {index} is NaN or outside the action bounds"),
+            E::PredictorMissing => write!(f, "fault policy: the answer predict needs a predictor"),
+            E::PredictorUnused => write!(f, "fault policy: a predictor is stored only with the answer predict"),
+            E::PredictorTooLarge { obs_dim, max } => write!(f, "fault policy: a predictor for {obs_dim} observation components; at most {max} are accepted"),
+            E::PredictorKnots { knots } => write!(f, "fault policy: predictor with {knots} knots per action component; 0 (linear) or 2 to 16 are accepted"),
+            E::PredictorLength { expected, found } => write!(f, "fault policy: predictor has {found} bytes, the dimensions need {expected} (4 per coefficient)"),
+            E::PredictorNonFinite { index } => write!(f, "fault policy: predictor coefficient {index} is NaN or infinite"),
         }
     }
 }

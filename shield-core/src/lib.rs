@@ -57,6 +57,9 @@ pub use bundle::{
     Tensors, CRC_LEN, FORMAT_V1, FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS, MAX_LINE_SEARCH_N,
     MAX_OBS, MAX_REVISION, MAX_ROWS, MAX_TASK_NAME, MAX_WIDTH, PREAMBLE_LEN, TABLE_ENTRY_LEN,
 };
+pub use bundle::{
+    hat, predictor_inputs, predictor_len, Predictor, MAX_PREDICT_KNOTS, MAX_PREDICT_OBS,
+};
 pub use crc::crc32;
 pub use error::{BundleError, DecodeKind, Field, FilterError, NetId, Tensor, WriteError};
 pub use filter::{Decision, LineSearch, Mode, BLOCK};

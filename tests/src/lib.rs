@@ -38,3 +38,26 @@ pub fn fw_step(
         main,
     )
 }
+
+/// The synthetic Cartpole-Move bundle (obs 4, act 1) with the answer `predict:frames`, the
+/// predictor `(knots, coefficients)`, a table of ±1 per component with steps of 0.1, stuck
+/// after 1 frame and the safe action −0.5.
+pub fn cartpole_predict_bundle(frames: u16, knots: u8, coefficients: Vec<f32>) -> Vec<u8> {
+    use firmware_sim::synthetic::{self, Synthetic};
+    let base = synthetic::bundle(&Synthetic::new(tasks::TaskId::CartpoleMove));
+    let p = bundle_build::OwnedFaultPolicy {
+        low: vec![-1.0; 4],
+        high: vec![1.0; 4],
+        max_step: vec![0.1; 4],
+        stuck_frames: 1,
+        repair: 0,
+        repair_frames: 4,
+        answer: shield_core::Answer::Predict { frames },
+        safe_action: vec![-0.5],
+        predictor: Some(bundle_build::OwnedPredictor {
+            knots,
+            coefficients,
+        }),
+    };
+    bundle_build::with_fault_policy(&base, Some(&p)).unwrap_or_default()
+}

@@ -29,6 +29,7 @@ fn bundle_repair(answer: Answer, repair: u8) -> Vec<u8> {
         repair_frames: 4,
         answer,
         safe_action: vec![-0.5],
+        predictor: None,
     };
     with_fault_policy(&base, Some(&p)).unwrap()
 }
@@ -362,4 +363,130 @@ fn a_configuration_without_the_fault_policy_treats_a_v2_bundle_as_v1() {
     assert_eq!(cmd.source, ActionSource::FailSafeDefault);
     assert_eq!(cmd.action(), &[0.25]);
     assert!(cmd.faults.contains(FaultKind::Stuck));
+}
+
+/// [`bundle`] with the answer `predict:frames` and the linear predictor `ŝ' = ŝ + B·a + c`,
+/// `B = (0.5, 0, −0.25, 0)`, `c = (0, 0.01, 0, −0.02)`.
+fn predict_bundle(frames: u16) -> Vec<u8> {
+    let mut coefficients = vec![0.0f32; shield_core::predictor_len(4, 1, 0)];
+    for i in 0..4 {
+        coefficients[i * 4 + i] = 1.0;
+    }
+    coefficients[16..20].copy_from_slice(&[0.5, 0.0, -0.25, 0.0]);
+    coefficients[20..].copy_from_slice(&[0.0, 0.01, 0.0, -0.02]);
+    cross_tests::cartpole_predict_bundle(frames, 0, coefficients)
+}
+
+/// A controller that proposes 0.3 and records every observation it is asked about.
+#[derive(Default)]
+struct Recording(Vec<Vec<f32>>);
+
+impl Controller for Recording {
+    fn act(&mut self, obs: &[f32], out: &mut [f32]) {
+        self.0.push(obs.to_vec());
+        out.fill(0.3);
+    }
+}
+
+/// One step with the recording controller and the actuator's report `applied`.
+fn step_rec(
+    fw: &mut Firmware<'_, '_>,
+    rec: &mut Recording,
+    t: u64,
+    frame_t: u64,
+    obs: &[f32],
+    applied: Option<&[f32]>,
+) -> Command {
+    let main = MainSource::External(rec);
+    cross_tests::fw_step(fw, t * PERIOD, frame_t * PERIOD, obs, applied, main)
+}
+
+/// The filter's action on `obs` for the proposal 0.3, as bits.
+fn filtered_bits(b: &Bundle<'_>, obs: &[f32]) -> u32 {
+    let d = b.filter(obs, &[0.3], shield_core::Mode::Eval).unwrap();
+    d.action[0].to_bits()
+}
+
+#[test]
+fn predict_runs_the_controller_and_the_filter_on_the_predicted_state_then_hands_over() {
+    let bytes = predict_bundle(3);
+    let b = Bundle::parse(&bytes).unwrap();
+    let f = b.fault_policy().unwrap();
+    let h = b.header();
+    let act = (&h.act_low[..], &h.act_high[..]);
+    let predict = |s: &[f32], a: f32| {
+        let mut out = [0.0f32; 4];
+        f.predict(s, &[a], act, &mut out);
+        out
+    };
+    let mut fw = Firmware::new(&b, config());
+    let mut rec = Recording::default();
+    let c0 = step_rec(&mut fw, &mut rec, 0, 0, &A, None);
+    trusted(&c0);
+    assert_eq!(rec.0, vec![A.to_vec()]);
+    // Blind step 1 (a dropout: the same frame again): the last trusted frame moved on with the
+    // command executed on step 0; the controller and the filter run on that estimate.
+    let s1 = predict(&A, c0.action()[0]);
+    assert_ne!(s1, A);
+    let c1 = step_rec(&mut fw, &mut rec, 1, 0, &A, None);
+    assert_eq!(rec.0.last().unwrap(), &s1.to_vec());
+    assert_eq!(c1.source, ActionSource::FailSafeShield);
+    assert!(c1.faults.contains(FaultKind::Stale), "{:?}", c1.faults);
+    assert_eq!(c1.action()[0].to_bits(), filtered_bits(&b, &s1));
+    assert!(c1.decision.is_some());
+    // Blind step 2: the actuator reports what it applied (a saturated actuator); the estimate
+    // moves on with that, not with the command, and the mismatch gets `π_h` on the estimate.
+    let s2 = predict(&s1, 0.05);
+    let c2 = step_rec(&mut fw, &mut rec, 2, 0, &A, Some(&[0.05]));
+    assert_eq!(rec.0.last().unwrap(), &s2.to_vec());
+    shield_on(&b, &c2, &s2, FaultKind::ActuatorMismatch);
+    // Blind step 3, a frame out of range: not re-anchored, the estimate moves on.
+    let s3 = predict(&s2, c2.action()[0]);
+    let c3 = step_rec(&mut fw, &mut rec, 3, 3, &[0.0, 0.0, 5.0, 0.0], None);
+    assert!(c3.faults.contains(FaultKind::OutOfRange));
+    assert_eq!(rec.0.last().unwrap(), &s3.to_vec());
+    // Blind step 4 > 3 frames: the safe default, the controller not asked.
+    let asked = rec.0.len();
+    safe_default(
+        &step_rec(&mut fw, &mut rec, 4, 3, &A, None),
+        FaultKind::Stale,
+    );
+    assert_eq!(rec.0.len(), asked);
+    // A trusted frame again (within 5 · max_step of A), and the next blind period starts from it.
+    let fresh = [0.12, -0.02, 0.3, 0.05];
+    let c5 = step_rec(&mut fw, &mut rec, 5, 5, &fresh, None);
+    trusted(&c5);
+    let c6 = step_rec(&mut fw, &mut rec, 6, 5, &fresh, None);
+    assert_eq!(
+        rec.0.last().unwrap(),
+        &predict(&fresh, c5.action()[0]).to_vec()
+    );
+    assert_eq!(c6.source, ActionSource::FailSafeShield);
+}
+
+#[test]
+fn predict_re_anchors_the_finite_plausible_components_of_a_fresh_non_finite_frame() {
+    let bytes = predict_bundle(4);
+    let b = Bundle::parse(&bytes).unwrap();
+    let f = b.fault_policy().unwrap();
+    let h = b.header();
+    let act = (&h.act_low[..], &h.act_high[..]);
+    let mut fw = Firmware::new(&b, config());
+    let mut rec = Recording::default();
+    let c0 = step_rec(&mut fw, &mut rec, 0, 0, &A, None);
+    // A fresh frame with NaN in component 1; component 0 is plausible (within 0.1 of A),
+    // component 3 is out of range and component 2 jumped (0.5 from A in one step): those two
+    // come from the prediction, component 0 from the frame.
+    let frame = [0.15, f32::NAN, 0.8, 1.5];
+    let mut want = [0.0f32; 4];
+    f.predict(&A, &[c0.action()[0]], act, &mut want);
+    want[0] = 0.15;
+    let c1 = step_rec(&mut fw, &mut rec, 1, 1, &frame, None);
+    assert!(c1.faults.contains(FaultKind::NonFinite));
+    assert_eq!(rec.0.last().unwrap(), &want.to_vec());
+    // The same NaN frame again (its timestamp seen): nothing re-anchored, the estimate moves on.
+    let mut next = [0.0f32; 4];
+    f.predict(&want, &[c1.action()[0]], act, &mut next);
+    step_rec(&mut fw, &mut rec, 2, 1, &frame, None);
+    assert_eq!(rec.0.last().unwrap(), &next.to_vec());
 }

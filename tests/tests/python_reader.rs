@@ -104,6 +104,40 @@ fn hex(xs: impl IntoIterator<Item = f32>) -> Vec<String> {
         .collect()
 }
 
+/// What `fault_policy.py` must print for `b`, from shield-core.
+fn rust_policy(b: &shield_core::Bundle<'_>) -> serde_json::Value {
+    let policy = b.fault_policy().map(|f| {
+        let n = usize::from(b.header().obs_dim);
+        let col = |k: usize| hex((0..n).map(|i| [f.entry(i).0, f.entry(i).1, f.entry(i).2][k]));
+        let answer = match f.answer {
+            shield_core::Answer::SafeDefault => "SafeDefault",
+            shield_core::Answer::HoldShield { .. } => "HoldShield",
+            shield_core::Answer::ExtrapolateShield { .. } => "ExtrapolateShield",
+            shield_core::Answer::HoldMeanCommand { .. } => "HoldMeanCommand",
+            shield_core::Answer::FilterSafeDefault { .. } => "FilterSafeDefault",
+            shield_core::Answer::Predict { .. } => "Predict",
+        };
+        let predictor = f.predictor.map(|p| {
+            let len = shield_core::predictor_len(n, usize::from(b.header().act_dim), p.knots);
+            serde_json::json!({
+                "knots": p.knots,
+                "coefficients": hex((0..len).map(|k| p.coefficient(k))),
+            })
+        });
+        serde_json::json!({
+            "low": col(0), "high": col(1), "max_step": col(2),
+            "stuck_frames": f.stuck_frames, "repair": f.repair, "repair_frames": f.repair_frames, "answer": answer, "frames": f.answer.frames(),
+            "safe_action": hex(f.safe_action.iter().copied()),
+            "predictor": predictor,
+        })
+    });
+    serde_json::json!({
+        "version": b.format_version(),
+        "crc": format!("{:#010x}", b.crc()),
+        "policy": policy,
+    })
+}
+
 /// Format v2 (docs/bundle-v2.md): the Python reader reads every bundle under `weights/` as
 /// shield-core does (version, CRC, and each fault-policy value bit for bit), and refuses a
 /// corrupted policy with shield-core's error text.
@@ -121,27 +155,7 @@ fn python_reader_reads_every_bundles_fault_policy_as_shield_core() {
         }
         let bytes = std::fs::read(&path).unwrap();
         let b = shield_core::Bundle::parse(&bytes).unwrap();
-        let policy = b.fault_policy().map(|f| {
-            let n = usize::from(b.header().obs_dim);
-            let col = |k: usize| hex((0..n).map(|i| [f.entry(i).0, f.entry(i).1, f.entry(i).2][k]));
-            let answer = match f.answer {
-                shield_core::Answer::SafeDefault => "SafeDefault",
-                shield_core::Answer::HoldShield { .. } => "HoldShield",
-                shield_core::Answer::ExtrapolateShield { .. } => "ExtrapolateShield",
-                shield_core::Answer::HoldMeanCommand { .. } => "HoldMeanCommand",
-                shield_core::Answer::FilterSafeDefault { .. } => "FilterSafeDefault",
-            };
-            serde_json::json!({
-                "low": col(0), "high": col(1), "max_step": col(2),
-                "stuck_frames": f.stuck_frames, "repair": f.repair, "repair_frames": f.repair_frames, "answer": answer, "frames": f.answer.frames(),
-                "safe_action": hex(f.safe_action.iter().copied()),
-            })
-        });
-        let want = serde_json::json!({
-            "version": b.format_version(),
-            "crc": format!("{:#010x}", b.crc()),
-            "policy": policy,
-        });
+        let want = rust_policy(&b);
         let (ok, got) = python_policy(&py, &path);
         assert!(ok, "{}: {got}", path.display());
         let got: serde_json::Value = serde_json::from_str(&got).unwrap();
@@ -241,4 +255,60 @@ fn precision_study_reproduces_the_f32_bundle_it_studies() {
         .collect();
     // Its |dz| columns compare the CSV's f32 values with the float64 model (≈ 1e-4 here).
     assert_eq!(shipped[6..], ["100.00", "100.00"], "{stdout}");
+}
+
+/// Write `bytes` to a temporary file, run `fault_policy.py` on it, remove it.
+fn python_policy_of(py: &str, bytes: &[u8], tag: &str) -> (bool, String) {
+    let path = std::env::temp_dir().join(format!("{tag}-{}.bin", std::process::id()));
+    std::fs::write(&path, bytes).unwrap();
+    let out = python_policy(py, &path);
+    let _ = std::fs::remove_file(&path);
+    out
+}
+
+/// The answer `Predict` (docs/bundle-v2.md, section 2): the Python reader reads a policy with a
+/// predictor (linear and with knots) bit for bit as shield-core does, and refuses a NaN
+/// coefficient and a knot count of 1 with shield-core's error text.
+#[test]
+fn python_reader_reads_a_predictor_as_shield_core() {
+    let Some(py) = python_or_skip("python predictor test") else {
+        return;
+    };
+    for knots in [0u8, 5] {
+        let len = shield_core::predictor_len(4, 1, knots);
+        let coefficients = (0..len).map(|k| k as f32 * 0.37 - 1.5).collect();
+        let mut bytes = cross_tests::cartpole_predict_bundle(6, knots, coefficients);
+        let b = shield_core::Bundle::parse(&bytes).unwrap();
+        let want = rust_policy(&b);
+        let (ok, got) = python_policy_of(&py, &bytes, "predictor");
+        assert!(ok, "{got}");
+        let got: serde_json::Value = serde_json::from_str(&got).unwrap();
+        assert_eq!(got, want, "knots {knots}");
+        // Corruptions, the CRC recomputed each time: a NaN coefficient 3, then 1 knot.
+        let model = b.fault_policy().unwrap().predictor.unwrap().model;
+        let at = model.as_ptr() as usize - bytes.as_ptr() as usize;
+        drop(b);
+        let recrc = |bytes: &mut Vec<u8>| {
+            let n = bytes.len() - 4;
+            let crc = shield_core::crc32(&bytes[..n]);
+            bytes[n..].copy_from_slice(&crc.to_le_bytes());
+        };
+        let mut nan = bytes.clone();
+        nan[at + 12..at + 16].copy_from_slice(&f32::NAN.to_le_bytes());
+        recrc(&mut nan);
+        // The knots byte sits just before the model's length varint (1 byte below 128, else 2).
+        let varint = if model.len() < 128 { 1 } else { 2 };
+        bytes[at - varint - 1] = 1;
+        recrc(&mut bytes);
+        for (bad, variant) in [(nan, "PredictorNonFinite"), (bytes, "PredictorKnots")] {
+            let err = shield_core::Bundle::parse(&bad).unwrap_err();
+            let (ok, got) = python_policy_of(&py, &bad, "bad-predictor");
+            assert!(!ok);
+            assert!(
+                got.ends_with(&format!("{variant}: {err}")),
+                "{got} vs {err}"
+            );
+        }
+    }
+    say("python reader: predictors (linear, 5 knots) read as shield-core reads them");
 }

@@ -15,7 +15,9 @@ MAGIC = b"DRPB"
 FORMAT_VERSION = 2  # the newest: a v1 body followed by a fault policy (docs/bundle-v2.md)
 FORMAT_V1 = 1
 TABLE_ENTRY_LEN = 12
-ANSWERS = ("SafeDefault", "HoldShield", "ExtrapolateShield", "HoldMeanCommand", "FilterSafeDefault")
+ANSWERS = ("SafeDefault", "HoldShield", "ExtrapolateShield", "HoldMeanCommand", "FilterSafeDefault", "Predict")
+MAX_PREDICT_OBS = 16  # a predictor for more observation components is refused (predictor.rs)
+MAX_PREDICT_KNOTS = 16
 PREAMBLE_LEN = 10
 CRC_LEN = 4
 
@@ -104,6 +106,12 @@ _MESSAGES = {
     "FaultTableStep": "fault policy: plausibility table entry {component} has a negative max_step",
     "SafeActionLength": "fault policy: safe action has {found} entries, expected {expected}",
     "SafeActionOutOfBounds": "fault policy: safe action component {index} is NaN or outside the action bounds",
+    "PredictorMissing": "fault policy: the answer predict needs a predictor",
+    "PredictorUnused": "fault policy: a predictor is stored only with the answer predict",
+    "PredictorTooLarge": "fault policy: a predictor for {obs_dim} observation components; at most {max} are accepted",
+    "PredictorKnots": "fault policy: predictor with {knots} knots per action component; 0 (linear) or 2 to 16 are accepted",
+    "PredictorLength": "fault policy: predictor has {found} bytes, the dimensions need {expected} (4 per coefficient)",
+    "PredictorNonFinite": "fault policy: predictor coefficient {index} is NaN or infinite",
 }
 
 
@@ -347,6 +355,13 @@ class FaultPolicy:
     low: np.ndarray = None
     high: np.ndarray = None
     max_step: np.ndarray = None
+    # Answer "Predict" only: the predictor that follows the policy (knots, coefficient bytes),
+    # and after validation its coefficients A (n x n), B (n x inputs), c (n), f32.
+    knots: int = None
+    model: bytes = None
+    a: np.ndarray = None
+    b: np.ndarray = None
+    c: np.ndarray = None
 
 
 def _decode_faults(c: _Cursor) -> FaultPolicy:
@@ -355,7 +370,11 @@ def _decode_faults(c: _Cursor) -> FaultPolicy:
     answer = ANSWERS[c.variant(len(ANSWERS))]
     frames = 0 if answer == "SafeDefault" else c.u16()
     safe = c.vec_f32(MAX_ACT)
-    return FaultPolicy(table, stuck, repair, repair_frames, answer, frames, safe)
+    f = FaultPolicy(table, stuck, repair, repair_frames, answer, frames, safe)
+    if answer == "Predict":  # the predictor follows the policy (docs/bundle-v2.md, section 2)
+        f.knots = c.u8()
+        f.model = c.byte_string()
+    return f
 
 
 def _decode_network(c: _Cursor) -> Network:
@@ -570,6 +589,33 @@ def _validate_faults(f: FaultPolicy, h: Header):
         if not (a >= h.act_low[i] and a <= h.act_high[i]):
             raise BundleError("SafeActionOutOfBounds", index=i)
     f.low, f.high, f.max_step = t[:, 0].copy(), t[:, 1].copy(), t[:, 2].copy()
+    if f.answer == "Predict":
+        _validate_predictor(f, h)
+
+
+def predictor_inputs(act_dim: int, knots: int) -> int:
+    """Inputs of the predictor's input map phi(a) (`predictor_inputs` in predictor.rs)."""
+    return act_dim if knots == 0 else act_dim * knots
+
+
+def _validate_predictor(f: FaultPolicy, h: Header):
+    """`validate_predictor` in parse.rs (the parser only reads a predictor after `Predict`)."""
+    n = h.obs_dim
+    if n > MAX_PREDICT_OBS:
+        raise BundleError("PredictorTooLarge", obs_dim=n, max=MAX_PREDICT_OBS)
+    if f.knots == 1 or f.knots > MAX_PREDICT_KNOTS:
+        raise BundleError("PredictorKnots", knots=f.knots)
+    inputs = predictor_inputs(h.act_dim, f.knots)
+    need = 4 * n * (n + inputs + 1)
+    if len(f.model) != need:
+        raise BundleError("PredictorLength", expected=need, found=len(f.model))
+    w = np.frombuffer(f.model, dtype="<f4").astype(np.float32)
+    bad = np.flatnonzero(~np.isfinite(w))
+    if len(bad):
+        raise BundleError("PredictorNonFinite", index=int(bad[0]))
+    f.a = w[: n * n].reshape(n, n).copy()
+    f.b = w[n * n : n * (n + inputs)].reshape(n, inputs).copy()
+    f.c = w[n * (n + inputs) :].copy()
 
 
 def _decode_tensors(b: Bundle):

@@ -40,7 +40,11 @@ def main(argv):
             "answer": f.answer,
             "frames": f.frames,
             "safe_action": bits(f.safe_action),
+            "predictor": None,
         }
+        if f.answer == "Predict":
+            coefficients = np.concatenate([f.a.ravel(), f.b.ravel(), f.c])
+            out["policy"]["predictor"] = {"knots": f.knots, "coefficients": bits(coefficients)}
     print(json.dumps(out))
     return 0
 

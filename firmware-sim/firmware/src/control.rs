@@ -269,6 +269,18 @@ impl Command {
     }
 }
 
+/// The frame an answer keeps between steps.
+#[derive(Clone, Copy, Debug)]
+enum Memory {
+    /// Nothing kept.
+    Empty,
+    /// `ExtrapolateShield`: the trusted frame before `last_good` and the steps between the two.
+    Before([f32; MAX_OBS], u32),
+    /// `Predict`: the estimate of the current state during a blind period, and the timestamp of
+    /// the last frame it was re-anchored on (so the same frame is not taken twice).
+    Estimate([f32; MAX_OBS], Option<u64>),
+}
+
 /// The running firmware: the booted bundle (borrowed: the parsed view stays where boot put it)
 /// plus the state the fault detectors need.
 pub struct Firmware<'b, 'a> {
@@ -282,8 +294,9 @@ pub struct Firmware<'b, 'a> {
     prev_in_range: bool,
     same_count: u16,
     last_good: Option<[f32; MAX_OBS]>,
-    /// The trusted frame before `last_good` and the steps between the two (extrapolation).
-    trusted_before: Option<([f32; MAX_OBS], u32)>,
+    /// What the bundle's answer keeps between steps (one frame buffer for either answer that
+    /// needs one: the firmware's RAM has no room for two).
+    memory: Memory,
     /// Steps since the last trusted frame (0 on a step whose frame is trusted).
     blind: u32,
     /// The commands of the last two steps whose frame was trusted, newest first.
@@ -309,7 +322,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
             prev_in_range: false,
             same_count: 0,
             last_good: None,
-            trusted_before: None,
+            memory: Memory::Empty,
             blind: 0,
             trusted_commands: [None; 2],
             last_command: None,
@@ -356,7 +369,11 @@ impl<'b, 'a> Firmware<'b, 'a> {
             }
             Err(kind) => {
                 faults.insert(kind);
-                self.unusable_response(faults)
+                if self.advance_estimate(input, kind) {
+                    self.predicted_step(main, faults)
+                } else {
+                    self.unusable_response(faults)
+                }
             }
             // The checked observation is read in place from `last_good` (no 256-byte copy on
             // the stack under the filter's buffers).
@@ -490,9 +507,9 @@ impl<'b, 'a> Firmware<'b, 'a> {
         if stuck_frames > 0 && self.same_count >= stuck_frames {
             return Err(FaultKind::Stuck);
         }
-        if policy.is_some() {
+        if policy.is_some_and(|p| matches!(p.answer, Answer::ExtrapolateShield { .. })) {
             if let Some(prev) = self.last_good {
-                self.trusted_before = Some((prev, self.blind.saturating_add(1)));
+                self.memory = Memory::Before(prev, self.blind.saturating_add(1));
             }
         }
         self.last_good = Some(obs);
@@ -569,9 +586,9 @@ impl<'b, 'a> Firmware<'b, 'a> {
         if self.blind > u32::from(p.answer.frames()) {
             return self.safe_default(faults);
         }
-        match (p.answer, &self.trusted_before) {
-            (Answer::SafeDefault, _) => self.safe_default(faults),
-            (Answer::ExtrapolateShield { .. }, Some((before, gap))) => {
+        match (p.answer, &self.memory) {
+            (Answer::SafeDefault | Answer::Predict { .. }, _) => self.safe_default(faults),
+            (Answer::ExtrapolateShield { .. }, Memory::Before(before, gap)) => {
                 // Per component: last + blind · (last − before) / gap, clamped into the range.
                 let mut x = *last;
                 let ahead = self.blind as f32 / (*gap).max(1) as f32;
@@ -589,6 +606,82 @@ impl<'b, 'a> Firmware<'b, 'a> {
             (Answer::HoldMeanCommand { .. }, _) => self.mean_command(faults),
             _ => self.shield_response(last, faults, None),
         }
+    }
+
+    /// With the answer `Predict`, a last trusted frame and a blind period within the answer's
+    /// bound: move the estimate one step on (from the last trusted frame on the first blind
+    /// step) with the action executed last period, and say so; else leave it and say no.
+    /// The executed action is the actuator's report when it gives a usable one (a saturated
+    /// actuator applies less than commanded), else the last command.
+    ///
+    /// Re-anchoring: a trusted frame ends the blind period, so the next one starts from it. An
+    /// untrusted frame re-anchors only when its fault is `non-finite` and it is fresh (not stale,
+    /// a timestamp not seen before): its finite components inside the range and within
+    /// `blind · max_step` of the last trusted frame replace the prediction's. Every other
+    /// untrusted frame carries nothing to trust: a repeat (stale, stuck) is old news, and a
+    /// frame with one implausible component (noise, a jump) may have noise on the others.
+    #[inline(never)]
+    fn advance_estimate(&mut self, input: &StepInput<'_>, kind: FaultKind) -> bool {
+        let applied = input.applied;
+        let Some(p) = self.policy() else {
+            return false;
+        };
+        let (Answer::Predict { frames }, Some(last)) = (p.answer, self.last_good.as_ref()) else {
+            return false;
+        };
+        if self.blind == 0 || self.blind > u32::from(frames) {
+            return false;
+        }
+        let (from, anchored) = match (&self.memory, self.blind) {
+            (Memory::Estimate(e, at), b) if b > 1 => (e, *at),
+            _ => (last, None),
+        };
+        let commanded = self.last_command.unwrap_or_else(|| self.safe_action());
+        let commanded = first_act(&commanded, self.act_dim);
+        let action = applied
+            .filter(|a| a.len() == self.act_dim && a.iter().all(|v| v.is_finite()))
+            .unwrap_or(commanded);
+        let mut next = [0.0f32; MAX_OBS];
+        let n = self.obs_dim;
+        let h = self.bundle.header();
+        let bounds = (&h.act_low[..], &h.act_high[..]);
+        p.predict(
+            first(from, n),
+            action,
+            bounds,
+            next.get_mut(..n).unwrap_or(&mut []),
+        );
+        let frame = input.frame;
+        let stamp = Some(frame.timestamp_us);
+        let fresh = input.now_us.saturating_sub(frame.timestamp_us) <= self.cfg.stale_timeout_us
+            && self.prev_timestamp != stamp
+            && anchored != stamp;
+        let mut anchored = anchored;
+        if kind == FaultKind::NonFinite && fresh && frame.obs.len() == n {
+            anchored = stamp;
+            let reach = self.blind as f32;
+            for (i, ((e, x), l)) in next.iter_mut().zip(frame.obs).zip(last).enumerate() {
+                let (low, high, step) = p.entry(i);
+                if x.is_finite() && *x >= low && *x <= high && (*x - *l).abs() <= reach * step {
+                    *e = *x;
+                }
+            }
+        }
+        self.memory = Memory::Estimate(next, anchored);
+        true
+    }
+
+    /// The usual step (main controller, then the filter) on the estimate of [`Memory::Estimate`],
+    /// the step's faults kept; the safe default without an estimate. A fail-safe answer either
+    /// way: the proposal and the filter's action are both commanded as
+    /// [`ActionSource::FailSafeShield`].
+    #[inline(never)]
+    fn predicted_step(&self, main: MainSource<'_>, faults: FaultSet) -> Command {
+        let Memory::Estimate(est, _) = &self.memory else {
+            return self.safe_default(faults);
+        };
+        let sources = (ActionSource::FailSafeShield, ActionSource::FailSafeShield);
+        self.propose_and_filter(est, main, faults, sources)
     }
 
     /// The mean of the last two trusted steps' commands (the one there is, or the safe default
@@ -687,7 +780,21 @@ impl<'b, 'a> Firmware<'b, 'a> {
         &self,
         obs_buf: &[f32; MAX_OBS],
         main: MainSource<'_>,
+        faults: FaultSet,
+    ) -> Command {
+        let sources = (ActionSource::Main, ActionSource::Filtered);
+        self.propose_and_filter(obs_buf, main, faults, sources)
+    }
+
+    /// The main controller's proposal on `obs_buf`, then the filter (or the proposal itself with
+    /// the shield off). `π_h` instead when the proposal is bad, or when `faults` holds an
+    /// actuator mismatch (a saturated actuator: the proposal would not be what acts).
+    fn propose_and_filter(
+        &self,
+        obs_buf: &[f32; MAX_OBS],
+        main: MainSource<'_>,
         mut faults: FaultSet,
+        sources: (ActionSource, ActionSource),
     ) -> Command {
         let obs = obs_buf.get(..self.obs_dim).unwrap_or(&[]);
         let mut proposed = [0.0f32; MAX_ACT];
@@ -702,7 +809,8 @@ impl<'b, 'a> Firmware<'b, 'a> {
         if !main_ok || !out.iter().all(|v| v.is_finite()) {
             faults.insert(FaultKind::BadMainAction);
         }
-        if !faults.is_empty() {
+        if faults.contains(FaultKind::BadMainAction) || faults.contains(FaultKind::ActuatorMismatch)
+        {
             return self.shield_response(obs_buf, faults, Some(proposed));
         }
         if !self.cfg.shield {
@@ -716,7 +824,6 @@ impl<'b, 'a> Firmware<'b, 'a> {
             };
         }
         let prop = proposed.get(..self.act_dim).unwrap_or(&[]);
-        let sources = (ActionSource::Main, ActionSource::Filtered);
         self.filtered(obs, prop, faults, sources, Some(proposed))
     }
 }
@@ -724,4 +831,9 @@ impl<'b, 'a> Firmware<'b, 'a> {
 /// The first `n` values of a fixed-size observation buffer.
 fn first(o: &[f32; MAX_OBS], n: usize) -> &[f32] {
     o.get(..n).unwrap_or(&[])
+}
+
+/// The first `n` values of a fixed-size action buffer.
+fn first_act(a: &[f32; MAX_ACT], n: usize) -> &[f32] {
+    a.get(..n).unwrap_or(&[])
 }

@@ -10,6 +10,7 @@ use heapless::Vec;
 use serde::{Deserialize, Serialize};
 
 use super::parse::le_f32;
+use super::predictor::Predictor;
 use super::MAX_ACT;
 
 /// Bytes per observation component in [`FaultPolicy::table`]: `low`, `high`, `max_step` (f32 LE).
@@ -47,6 +48,14 @@ pub enum Answer {
         /// The longest blind period answered by the filter (steps).
         frames: u16,
     },
+    /// The usual shield on an estimate of the state: for up to `frames` untrusted steps in a
+    /// row, the last trusted frame propagated by the policy's [`Predictor`] with the actions
+    /// executed since (clamped into the table's range), the main controller's proposal on that
+    /// estimate and the filter (Eval) of it there; then the safe default.
+    Predict {
+        /// The longest blind period answered on the estimate (steps).
+        frames: u16,
+    },
 }
 
 impl Answer {
@@ -58,6 +67,7 @@ impl Answer {
             Answer::ExtrapolateShield { .. } => "extrapolate",
             Answer::FilterSafeDefault { .. } => "filter-default",
             Answer::HoldMeanCommand { .. } => "mean-command",
+            Answer::Predict { .. } => "predict",
         }
     }
 
@@ -68,7 +78,8 @@ impl Answer {
             Answer::HoldShield { frames }
             | Answer::ExtrapolateShield { frames }
             | Answer::FilterSafeDefault { frames }
-            | Answer::HoldMeanCommand { frames } => frames,
+            | Answer::HoldMeanCommand { frames }
+            | Answer::Predict { frames } => frames,
         }
     }
 }
@@ -110,6 +121,11 @@ pub struct FaultPolicy<'a> {
     pub answer: Answer,
     /// The task's safe default action (`act_dim` entries, inside the action bounds).
     pub safe_action: Vec<f32, MAX_ACT>,
+    /// The state predictor, present exactly when the answer is [`Answer::Predict`]. Not part of
+    /// the derived encoding: it follows the policy's last field in the bundle, and only for that
+    /// answer, so every policy without it keeps its bytes.
+    #[serde(skip)]
+    pub predictor: Option<Predictor<'a>>,
 }
 
 impl FaultPolicy<'_> {
@@ -148,6 +164,21 @@ impl FaultPolicy<'_> {
             }
         }
         Ok(())
+    }
+
+    /// One predicted step: `out[i] = clamp_i((A·s + B·φ(a) + c)[i])` for `i < s.len()`, with
+    /// the action bounds `act` (`(act_low, act_high)` of the header: the input map's range),
+    /// where a component that comes out non-finite (only from a non-finite `a`, which the
+    /// firmware never commands) keeps `clamp_i(s[i])`. Without a predictor, `out` is `s` clamped
+    /// (a hold).
+    pub fn predict(&self, s: &[f32], a: &[f32], act: (&[f32], &[f32]), out: &mut [f32]) {
+        for (i, o) in out.iter_mut().enumerate().take(s.len()) {
+            let held = s.get(i).copied().unwrap_or(0.0);
+            let x = self
+                .predictor
+                .map_or(held, |p| p.component(i, s, a, act.0, act.1));
+            *o = self.clamp(i, if x.is_finite() { x } else { held });
+        }
     }
 
     /// Clamp `x` into component `i`'s range.

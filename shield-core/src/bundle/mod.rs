@@ -18,9 +18,13 @@
 
 pub mod faults;
 pub(crate) mod parse;
+pub mod predictor;
 mod write;
 
 pub use faults::{Answer, FaultPolicy, Implausible, TABLE_ENTRY_LEN};
+pub use predictor::{
+    hat, predictor_inputs, predictor_len, Predictor, MAX_PREDICT_KNOTS, MAX_PREDICT_OBS,
+};
 
 pub use parse::bundle_len;
 pub use write::{encoded_len, write_bundle, write_bundle_unchecked};

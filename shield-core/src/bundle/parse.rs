@@ -4,7 +4,8 @@
 //! shapes, ranges and the accumulator bound were proven here.
 
 use super::{
-    faults::{FaultPolicy, TABLE_ENTRY_LEN},
+    faults::{Answer, FaultPolicy, TABLE_ENTRY_LEN},
+    predictor::{predictor_len, Predictor, MAX_PREDICT_KNOTS, MAX_PREDICT_OBS},
     Bundle, BundleParts, Header, I8Output, Network, Precision, Tensors, CRC_LEN, FORMAT_V1,
     FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS, MAX_OBS, MAX_ROWS, MAX_WIDTH, PREAMBLE_LEN,
 };
@@ -97,7 +98,7 @@ impl<'a> Bundle<'a> {
         // value would add a copy of them to this frame).
         if v2 {
             let tail = match &mut decoded {
-                Ok((parts, rest)) => match postcard::take_from_bytes::<FaultPolicy<'a>>(rest) {
+                Ok((parts, rest)) => match take_policy(rest) {
                     Ok((policy, left)) => {
                         parts.faults = Some(policy);
                         *rest = left;
@@ -124,6 +125,18 @@ impl<'a> Bundle<'a> {
             (Ok((parts, _)), Ok(())) => Ok(Bundle { parts, crc: stored }),
         }
     }
+}
+
+/// The fault policy at the start of `rest`, with the predictor that follows it when its answer
+/// is `Predict` (`docs/bundle-v2.md`, section 2).
+fn take_policy(rest: &[u8]) -> Result<(FaultPolicy<'_>, &[u8]), postcard::Error> {
+    let (mut policy, left) = postcard::take_from_bytes::<FaultPolicy<'_>>(rest)?;
+    if !matches!(policy.answer, Answer::Predict { .. }) {
+        return Ok((policy, left));
+    }
+    let (predictor, left) = postcard::take_from_bytes::<Predictor<'_>>(left)?;
+    policy.predictor = Some(predictor);
+    Ok((policy, left))
 }
 
 /// Every semantic check on decoded parts (also used by the writer).
@@ -192,7 +205,39 @@ fn validate_faults(f: &FaultPolicy<'_>, h: &Header) -> Result<(), E> {
             index: sat_u32(index),
         });
     }
-    Ok(())
+    validate_predictor(f, h)
+}
+
+/// The predictor: there exactly with the answer `Predict`, for at most [`MAX_PREDICT_OBS`]
+/// components, 0 or 2..=[`MAX_PREDICT_KNOTS`] knots, `obs_dim·(obs_dim + inputs + 1)` finite f32.
+fn validate_predictor(f: &FaultPolicy<'_>, h: &Header) -> Result<(), E> {
+    let p = match (f.answer, f.predictor) {
+        (Answer::Predict { .. }, Some(p)) => p,
+        (Answer::Predict { .. }, None) => return Err(E::PredictorMissing),
+        (_, Some(_)) => return Err(E::PredictorUnused),
+        (_, None) => return Ok(()),
+    };
+    let (obs, act) = (usize::from(h.obs_dim), usize::from(h.act_dim));
+    if obs > MAX_PREDICT_OBS {
+        return Err(E::PredictorTooLarge {
+            obs_dim: sat_u32(obs),
+            max: sat_u32(MAX_PREDICT_OBS),
+        });
+    }
+    if p.knots == 1 || p.knots > MAX_PREDICT_KNOTS {
+        return Err(E::PredictorKnots { knots: p.knots });
+    }
+    let len = predictor_len(obs, act, p.knots);
+    if p.model.len() != 4 * len {
+        return Err(E::PredictorLength {
+            expected: sat_u32(4 * len),
+            found: sat_u32(p.model.len()),
+        });
+    }
+    match (0..len).find(|&k| !p.coefficient(k).is_finite()) {
+        Some(k) => Err(E::PredictorNonFinite { index: sat_u32(k) }),
+        None => Ok(()),
+    }
 }
 
 fn validate_header(h: &Header) -> Result<(), E> {

@@ -39,7 +39,15 @@ pub fn write_bundle_unchecked(
             // v2: the fault policy right after the v1 body.
             Some(f) => {
                 let tail = body.get_mut(v1..).ok_or(small)?;
-                v1 + postcard::to_slice(f, tail).map_err(|_| small)?.len()
+                let policy = v1 + postcard::to_slice(f, tail).map_err(|_| small)?.len();
+                // The predictor after the policy, when there is one (answer `Predict`).
+                match &f.predictor {
+                    Some(p) => {
+                        let tail = body.get_mut(policy..).ok_or(small)?;
+                        policy + postcard::to_slice(p, tail).map_err(|_| small)?.len()
+                    }
+                    None => policy,
+                }
             }
             None => v1,
         }
@@ -72,10 +80,13 @@ pub fn write_bundle_unchecked(
 
 /// Exact number of bytes [`write_bundle`] will write for `parts` (size the buffer with it).
 pub fn encoded_len(parts: &BundleParts<'_>) -> usize {
-    let tail = parts
-        .faults
-        .as_ref()
-        .map_or(Ok(0), postcard::experimental::serialized_size);
+    let tail = parts.faults.as_ref().map_or(Ok(0), |f| {
+        let predictor = f
+            .predictor
+            .as_ref()
+            .map_or(Ok(0), postcard::experimental::serialized_size);
+        postcard::experimental::serialized_size(f).and_then(|p| predictor.map(|q| p + q))
+    });
     let body = postcard::experimental::serialized_size(parts)
         .and_then(|v1| tail.map(|t| v1 + t))
         .unwrap_or(usize::MAX - PREAMBLE_LEN - CRC_LEN);
