@@ -69,8 +69,11 @@ pub struct Derived {
     pub episodes: usize,
     /// Frames seen.
     pub frames: u64,
-    /// The sums of the one-step predictor's fit over the same episodes' transitions.
-    pub fit: LinearFit,
+    /// The step factor the table was widened with (the predictor's tolerance gets it too).
+    pub step_factor: f32,
+    /// The one-step predictor's fit over the same episodes' transitions (`None` above
+    /// [`MAX_PREDICT_OBS`] components: not kept).
+    pub fit: Option<LinearFit>,
 }
 
 /// The absolute floor of every widening: a component that never moved still gets this much room
@@ -99,7 +102,8 @@ pub fn derive(bundle: &[u8], cfg: &DeriveConfig) -> Result<Derived> {
     let task = crate::sil::bundle_task(&parsed).map_err(|e| anyhow::anyhow!("{e}"))?;
     let n = usize::from(parsed.header().obs_dim);
     let h = parsed.header();
-    let mut fit = LinearFit::new(n, (&h.act_low, &h.act_high), cfg.knots);
+    let mut fit =
+        (n <= MAX_PREDICT_OBS).then(|| LinearFit::new(n, (&h.act_low, &h.act_high), cfg.knots));
     let (fams, _) = families(&parsed, &CertifyConfig::default());
     let flash = flash_for(&plain)?;
     let none = FaultSpec::default();
@@ -121,8 +125,8 @@ pub fn derive(bundle: &[u8], cfg: &DeriveConfig) -> Result<Derived> {
                     let (r, _, _) = run_episode(&flash, key, fac.as_mut(), shield, true, &none)?;
                     episodes += 1;
                     for (t, a) in r.executed.iter().enumerate() {
-                        if let (Some((s, _)), Some((next, _))) =
-                            (r.frames.get(t), r.frames.get(t + 1))
+                        if let (Some(fit), Some((s, _)), Some((next, _))) =
+                            (fit.as_mut(), r.frames.get(t), r.frames.get(t + 1))
                         {
                             fit.add(s, a, next);
                         }
@@ -155,6 +159,7 @@ pub fn derive(bundle: &[u8], cfg: &DeriveConfig) -> Result<Derived> {
         max_step: Vec::with_capacity(n),
         episodes,
         frames,
+        step_factor: cfg.step_factor,
         fit,
     };
     for j in 0..n {
@@ -173,12 +178,12 @@ impl Derived {
     /// More than [`MAX_PREDICT_OBS`] observation components, or a fit that fails.
     pub fn predictor(&self) -> Result<FitResult> {
         let n = self.low.len();
-        if n > MAX_PREDICT_OBS {
-            bail!(
+        match &self.fit {
+            Some(fit) => fit.solve(),
+            None => bail!(
                 "the answer predict is for at most {MAX_PREDICT_OBS} observation components; this bundle has {n}"
-            );
+            ),
         }
-        self.fit.solve()
     }
 
     /// The fault policy with this table (and, for the answer `predict`, the fitted predictor).
@@ -193,7 +198,13 @@ impl Derived {
         safe_action: Vec<f32>,
     ) -> Result<OwnedFaultPolicy> {
         let predictor = match answer {
-            Answer::Predict { .. } => Some(self.predictor()?.predictor),
+            // The tolerance widened like `max_step` (× the step factor, plus the floor).
+            Answer::Predict { .. } => {
+                let floors: Vec<f32> = (0..self.low.len())
+                    .map(|i| floor(self.low[i].abs().max(self.high[i].abs())))
+                    .collect();
+                Some(self.predictor()?.with_tolerance(self.step_factor, &floors))
+            }
             _ => None,
         };
         Ok(OwnedFaultPolicy {

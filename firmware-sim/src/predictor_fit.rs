@@ -3,13 +3,14 @@
 //! knots), in observation coordinates, from the transitions of plant episodes: f64 normal
 //! equations, solved by Cholesky, stored as f32.
 //!
-//! Only sums are kept (the Gram matrix of `z = [s, a, 1]` and its products with `s'`), so the fit
-//! costs no memory per transition and its result does not depend on how the episodes are
-//! batched, only on their order (floating-point sums): deterministic for a given derivation.
+//! The normal equations are sums (the Gram matrix of `z = [s, φ(a), 1]` and its products with
+//! `s'`), so the result depends only on the transitions and their order: deterministic for a
+//! given derivation. The transitions are kept too: the prediction's errors on them (computed
+//! with shield-core's f32 arithmetic, as on the device) give its tolerance and its quality.
 
 use anyhow::{bail, Result};
 use bundle_build::OwnedPredictor;
-use shield_core::{hat, predictor_inputs};
+use shield_core::{hat, predictor_inputs, Predictor};
 
 /// The sums of a linear least-squares fit of `s'` on `[s, φ(a), 1]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -26,17 +27,20 @@ pub struct LinearFit {
     gram: Vec<f64>,
     /// `Σ z·s'ᵀ`, `(n+m+1) × n`, row-major.
     cross: Vec<f64>,
-    /// `Σ s'_i²` per component (for the residual).
-    next_sq: Vec<f64>,
+    /// The transitions, `n + m + n` values each (`s`, `a`, `s'`).
+    transitions: Vec<f32>,
     pairs: u64,
 }
 
 /// A solved fit: the coefficients and how well they predict the transitions they came from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitResult {
-    /// The predictor: `A` (`n × n`), `B` (`n × inputs`), both row-major, then `c` (`n`):
-    /// `shield_core`'s order.
+    /// The predictor: `A` (`n × n`), `B` (`n × inputs`), both row-major, `c` (`n`), then the
+    /// tolerance (`n`): `shield_core`'s order. The tolerance is 0 here (nothing checked); the
+    /// caller sets it from [`FitResult::max_error`] ([`FitResult::with_tolerance`]).
     pub predictor: OwnedPredictor,
+    /// Per component, the largest one-step error of the prediction over its transitions.
+    pub max_error: Vec<f32>,
     /// Per component, the RMS one-step error of the fit over its transitions.
     pub rms: Vec<f64>,
     /// Per component, the RMS one-step error of holding the frame (`ŝ' = s`), for comparison.
@@ -65,7 +69,7 @@ impl LinearFit {
             inputs,
             gram: vec![0.0; p * p],
             cross: vec![0.0; p * n],
-            next_sq: vec![0.0; n],
+            transitions: Vec::new(),
             pairs: 0,
         }
     }
@@ -95,9 +99,7 @@ impl LinearFit {
                 self.cross[i * self.n + k] += zi * f64::from(*y);
             }
         }
-        for (q, y) in self.next_sq.iter_mut().zip(next) {
-            *q += f64::from(*y) * f64::from(*y);
-        }
+        self.transitions.extend(s.iter().chain(a).chain(next));
         self.pairs += 1;
     }
 
@@ -155,34 +157,62 @@ impl LinearFit {
         if coefficients.iter().any(|c| !c.is_finite()) {
             bail!("the predictor's fit is not finite (the transitions do not determine it)");
         }
-        let count = self.pairs as f64;
-        let rms = (0..n)
-            .map(|k| {
-                // SSE = Σ y² − 2 wᵀ r + wᵀ G w, with the unridged G.
-                let wk: Vec<f64> = (0..p).map(|i| w[i * n + k]).collect();
-                let wr: f64 = (0..p).map(|i| wk[i] * self.cross[i * n + k]).sum();
-                let wgw: f64 = (0..p)
-                    .map(|i| wk[i] * (0..p).map(|j| self.gram[i * p + j] * wk[j]).sum::<f64>())
-                    .sum();
-                ((self.next_sq[k] - 2.0 * wr + wgw).max(0.0) / count).sqrt()
-            })
-            .collect();
-        let rms_hold = (0..n)
-            .map(|k| {
-                // Σ (y − s_k)² = Σ y² − 2 Σ s_k y + Σ s_k².
-                let sse = self.next_sq[k] - 2.0 * self.cross[k * n + k] + self.gram[k * p + k];
-                (sse.max(0.0) / count).sqrt()
-            })
-            .collect();
+        coefficients.extend(std::iter::repeat_n(0.0, n));
+        let (max_error, rms, rms_hold) = self.errors(&coefficients);
         Ok(FitResult {
             predictor: OwnedPredictor {
                 knots: self.knots,
                 coefficients,
             },
+            max_error,
             rms,
             rms_hold,
             pairs: self.pairs,
         })
+    }
+
+    /// Per component over the transitions: the largest error of the prediction, its RMS, and
+    /// the RMS error of holding the frame; the prediction is shield-core's (f32, as on the device).
+    fn errors(&self, coefficients: &[f32]) -> (Vec<f32>, Vec<f64>, Vec<f64>) {
+        let (n, m) = (self.n, self.m);
+        let model: Vec<u8> = coefficients.iter().flat_map(|c| c.to_le_bytes()).collect();
+        let p = Predictor {
+            knots: self.knots,
+            model: &model,
+        };
+        let mut max = vec![0.0f32; n];
+        let (mut sq, mut sq_hold) = (vec![0.0f64; n], vec![0.0f64; n]);
+        for t in self.transitions.chunks_exact(2 * n + m) {
+            let (s, rest) = t.split_at(n);
+            let (a, next) = rest.split_at(m);
+            for i in 0..n {
+                let e = (p.component(i, s, a, &self.act_low, &self.act_high) - next[i]).abs();
+                max[i] = max[i].max(e);
+                sq[i] += f64::from(e) * f64::from(e);
+                sq_hold[i] += f64::from(next[i] - s[i]).powi(2);
+            }
+        }
+        let count = self.pairs.max(1) as f64;
+        let rms = |v: Vec<f64>| v.into_iter().map(|x| (x / count).sqrt()).collect();
+        (max, rms(sq), rms(sq_hold))
+    }
+}
+
+impl FitResult {
+    /// The predictor with its tolerance per component: `factor ·` [`FitResult::max_error`]
+    /// `+ floor[i]` (the tolerance is how far a trusted frame may be from the prediction).
+    pub fn with_tolerance(&self, factor: f32, floor: &[f32]) -> OwnedPredictor {
+        let mut p = self.predictor.clone();
+        let n = self.max_error.len();
+        let at = p.coefficients.len() - n;
+        for (i, (t, e)) in p.coefficients[at..]
+            .iter_mut()
+            .zip(&self.max_error)
+            .enumerate()
+        {
+            *t = factor * e + floor.get(i).copied().unwrap_or(0.0);
+        }
+        p
     }
 }
 
@@ -190,12 +220,12 @@ impl LinearFit {
 /// error of the prediction and of holding the frame, over the transitions fitted.
 pub fn markdown(f: &FitResult, names: &[String]) -> String {
     let mut s = format!(
-        "one-step predictor, least squares over {} transitions:\n\n| component | RMS error, predicted | RMS error, frame held |\n|---|---:|---:|\n",
-        f.pairs
+        "one-step predictor ({} knots), least squares over {} transitions:\n\n| component | RMS error, predicted | largest error, predicted | RMS error, frame held |\n|---|---:|---:|---:|\n",
+        f.predictor.knots, f.pairs
     );
-    for (j, (e, h)) in f.rms.iter().zip(&f.rms_hold).enumerate() {
+    for (j, ((e, m), h)) in f.rms.iter().zip(&f.max_error).zip(&f.rms_hold).enumerate() {
         let name = names.get(j).map_or("?", |n| n.as_str());
-        s.push_str(&format!("| {j} {name} | {e:.3e} | {h:.3e} |\n"));
+        s.push_str(&format!("| {j} {name} | {e:.3e} | {m:.3e} | {h:.3e} |\n"));
     }
     s
 }
@@ -278,7 +308,7 @@ mod tests {
             fit.add(&s, &a, &next);
         }
         let got = fit.solve().unwrap();
-        let coefficients = &got.predictor.coefficients;
+        let coefficients = &got.predictor.coefficients[..18];
         let want: Vec<f32> = a_m
             .iter()
             .flatten()
@@ -291,6 +321,16 @@ mod tests {
             assert!((g - w).abs() < 1e-5, "coefficient {k}: {g} vs {w}");
         }
         assert!(got.rms.iter().all(|e| *e < 1e-6), "{:?}", got.rms);
+        assert!(
+            got.max_error.iter().all(|e| *e < 1e-5),
+            "{:?}",
+            got.max_error
+        );
+        // The tolerance slots: 0 until set, then factor · max error + floor.
+        assert_eq!(&got.predictor.coefficients[18..], &[0.0; 3]);
+        let t = got.with_tolerance(2.0, &[1.0, 2.0, 3.0]);
+        assert_eq!(t.coefficients[18], 2.0 * got.max_error[0] + 1.0);
+        assert_eq!(t.coefficients[20], 2.0 * got.max_error[2] + 3.0);
         assert!(got.rms_hold.iter().all(|e| *e > 0.1), "{:?}", got.rms_hold);
         assert_eq!(got.pairs, 500);
     }
@@ -307,7 +347,7 @@ mod tests {
         }
         let f = fit.solve().unwrap();
         let co = &f.predictor.coefficients;
-        let (a, b, c) = (&co[..4], &co[4..6], &co[6..]);
+        let (a, b, c) = (&co[..4], &co[4..6], &co[6..8]);
         let predicted = |s0: f32, u: f32| {
             let s = [s0, 2.0];
             (0..2)

@@ -427,7 +427,7 @@ pub enum BundleError {
         /// Knots found.
         knots: u8,
     },
-    /// The predictor's byte string does not hold `obs_dim·(obs_dim + inputs + 1)` f32.
+    /// The predictor's byte string does not hold `obs_dim·(obs_dim + inputs + 2)` f32.
     PredictorLength {
         /// Bytes the dimensions need.
         expected: u32,
@@ -436,8 +436,13 @@ pub enum BundleError {
     },
     /// A predictor coefficient is NaN or infinite.
     PredictorNonFinite {
-        /// Coefficient index in storage order (`A`, `B`, `c`).
+        /// Coefficient index in storage order (`A`, `B`, `c`, tolerance).
         index: u32,
+    },
+    /// A predictor tolerance is negative.
+    PredictorTolerance {
+        /// Observation component.
+        component: u8,
     },
 }
 
@@ -489,6 +494,7 @@ impl fmt::Display for BundleError {
             E::PredictorKnots { knots } => write!(f, "fault policy: predictor with {knots} knots per action component; 0 (linear) or 2 to 16 are accepted"),
             E::PredictorLength { expected, found } => write!(f, "fault policy: predictor has {found} bytes, the dimensions need {expected} (4 per coefficient)"),
             E::PredictorNonFinite { index } => write!(f, "fault policy: predictor coefficient {index} is NaN or infinite"),
+            E::PredictorTolerance { component } => write!(f, "fault policy: predictor tolerance of component {component} is negative"),
         }
     }
 }

@@ -242,8 +242,8 @@ fn the_checks_raise_their_fault_on_hand_built_frames() {
     assert_eq!(f.clamp(2, 3.0), 3.0);
 }
 
-/// [`policy`] with the answer `Predict` and a predictor of `knots` knots whose coefficient `k`
-/// is `k / 8` (obs 3, act 2).
+/// [`policy`] with the answer `Predict` and a predictor of `knots` knots whose value `k`
+/// (coefficients, then the tolerance) is `k / 8` (obs 3, act 2).
 fn predict_policy(knots: u8) -> OwnedFaultPolicy {
     let len = shield_core::predictor_len(3, 2, knots);
     OwnedFaultPolicy {
@@ -268,9 +268,10 @@ fn a_predictor_follows_the_policy_only_with_the_answer_predict() {
     assert_eq!(pr.knots, 0);
     assert_eq!(pr.model, &p.predictor_bytes().unwrap()[..]);
     assert_eq!(pr.coefficient(17), 17.0 / 8.0);
-    assert_eq!(pr.coefficient(18), 0.0, "past the end");
-    // The tail after the policy's safe action: knots 0, the model's length (3·(3+2+1) = 18
-    // coefficients, 72 bytes: one varint byte), the model.
+    assert_eq!(pr.tolerance(2, 3, 2), 20.0 / 8.0);
+    assert_eq!(pr.coefficient(21), 0.0, "past the end");
+    // The tail after the policy's safe action: knots 0, the model's length (3·(3+2+2) = 21
+    // values, 84 bytes: one varint byte), the model.
     let l1 = base.len() - PREAMBLE_LEN - 4;
     let tail = &v2[PREAMBLE_LEN + l1..v2.len() - 4];
     let policy_len = 1 + 36 + 5 + 1 + 8; // table, stuck..frames (answer 5, frames 6), safe action
@@ -278,9 +279,9 @@ fn a_predictor_follows_the_policy_only_with_the_answer_predict() {
         &tail[37..policy_len],
         &[1, 0, 4, 5, 6, 2, 0, 0, 0, 0, 0, 0, 0, 0]
     );
-    assert_eq!(&tail[policy_len..policy_len + 2], &[0, 72]);
+    assert_eq!(&tail[policy_len..policy_len + 2], &[0, 84]);
     assert_eq!(&tail[policy_len + 2..], pr.model);
-    assert_eq!(tail.len(), policy_len + 2 + 72);
+    assert_eq!(tail.len(), policy_len + 2 + 84);
     // Every other answer: no predictor, so the bytes of a policy without one are unchanged.
     let hold = with_fault_policy(&base, Some(&policy())).unwrap();
     assert!(Bundle::parse(&hold)
@@ -293,7 +294,7 @@ fn a_predictor_follows_the_policy_only_with_the_answer_predict() {
     assert_eq!(with_fault_policy(&v2, None).unwrap(), base);
     // A `Predict` policy cut before its predictor ends early.
     let mut cut = v2.clone();
-    let keep = v2.len() - 4 - 74;
+    let keep = v2.len() - 4 - 86;
     cut.truncate(keep);
     cut.extend_from_slice(&[0; 4]);
     let body = u32::try_from(keep - PREAMBLE_LEN).unwrap();
@@ -322,7 +323,7 @@ fn each_predictor_check_has_its_error() {
     );
     let mut p = predict_policy(0);
     p.answer = Answer::HoldShield { frames: 4 };
-    expect_written(&p, E::PredictorUnused, E::UnusedBody { extra: 74 });
+    expect_written(&p, E::PredictorUnused, E::UnusedBody { extra: 86 });
     for knots in [1u8, 17] {
         let mut p = predict_policy(2);
         p.predictor.as_mut().unwrap().knots = knots;
@@ -333,23 +334,26 @@ fn each_predictor_check_has_its_error() {
     expect(
         &p,
         E::PredictorLength {
-            expected: 72,
-            found: 68,
+            expected: 84,
+            found: 80,
         },
     );
-    // With 4 knots per action component: 3·(3 + 8 + 1) coefficients.
+    // With 4 knots per action component: 3·(3 + 8 + 2) values.
     let mut p = predict_policy(4);
     p.predictor.as_mut().unwrap().coefficients.push(0.0);
     expect(
         &p,
         E::PredictorLength {
-            expected: 144,
-            found: 148,
+            expected: 156,
+            found: 160,
         },
     );
     let mut p = predict_policy(0);
     p.predictor.as_mut().unwrap().coefficients[9] = f32::NEG_INFINITY;
     expect(&p, E::PredictorNonFinite { index: 9 });
+    let mut p = predict_policy(0);
+    p.predictor.as_mut().unwrap().coefficients[19] = -0.5; // the tolerance of component 1
+    expect(&p, E::PredictorTolerance { component: 1 });
     assert!(with_fault_policy(&v1(), Some(&predict_policy(16))).is_ok());
 }
 
@@ -388,13 +392,14 @@ fn a_predictor_for_more_than_16_components_is_refused() {
 fn the_prediction_is_the_model_clamped_into_the_range() {
     // A = 0.5·I, B = [[1, 0], [0, 1], [0, 0]], c = (0, 0.25, 3): component 2 is pushed past its
     // high (5) from 4.9 and is clamped; component 0 follows 0.5·s + a_0.
-    let mut coefficients = vec![0.0f32; 18];
+    let mut coefficients = vec![0.0f32; 21];
     for i in 0..3 {
         coefficients[i * 3 + i] = 0.5;
     }
     coefficients[9] = 1.0; // B[0][0]
     coefficients[12] = 1.0; // B[1][1]
-    coefficients[15..].copy_from_slice(&[0.0, 0.25, 3.0]);
+    coefficients[15..18].copy_from_slice(&[0.0, 0.25, 3.0]);
+    coefficients[18..].copy_from_slice(&[0.1, 0.0, 0.5]); // tolerance; component 1 unchecked
     let p = OwnedFaultPolicy {
         predictor: Some(OwnedPredictor {
             knots: 0,
@@ -416,6 +421,30 @@ fn the_prediction_is_the_model_clamped_into_the_range() {
     // A non-finite action leaves the component where it was (clamped).
     f.predict(&[0.4, 1.0, 4.9], &[f32::NAN, 0.5], act, &mut out);
     assert_eq!(out[0], 0.4);
+    // The prediction check: within blind · tolerance of the prediction, first component off
+    // named; a tolerance of 0 checks nothing.
+    let predicted = [0.3, 1.25, 5.0];
+    assert_eq!(
+        f.check_prediction(&[0.39, 9.0, 4.6], &predicted, 2, 1),
+        Ok(())
+    );
+    assert_eq!(
+        f.check_prediction(&[0.41, 1.25, 5.0], &predicted, 2, 1),
+        Err(Implausible::Jump { index: 0 })
+    );
+    assert_eq!(
+        f.check_prediction(&[0.41, 1.25, 5.0], &predicted, 2, 2),
+        Ok(())
+    );
+    assert_eq!(
+        f.check_prediction(&[0.3, 1.25, 3.9], &predicted, 2, 2),
+        Err(Implausible::Jump { index: 2 })
+    );
+    // A policy without a predictor passes every frame.
+    let hold = with_fault_policy(&v1(), Some(&policy())).unwrap();
+    let hb = Bundle::parse(&hold).unwrap();
+    let hf = hb.fault_policy().unwrap();
+    assert_eq!(hf.check_prediction(&[9.0; 3], &predicted, 2, 1), Ok(()));
 }
 
 #[test]

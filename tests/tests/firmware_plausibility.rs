@@ -366,15 +366,22 @@ fn a_configuration_without_the_fault_policy_treats_a_v2_bundle_as_v1() {
 }
 
 /// [`bundle`] with the answer `predict:frames` and the linear predictor `ŝ' = ŝ + B·a + c`,
-/// `B = (0.5, 0, −0.25, 0)`, `c = (0, 0.01, 0, −0.02)`.
-fn predict_bundle(frames: u16) -> Vec<u8> {
+/// `B = (0.5, 0, −0.25, 0)`, `c = (0, 0.01, 0, −0.02)`, with `tolerance` per component (0:
+/// frames not checked against the prediction).
+fn predict_bundle_checking(frames: u16, tolerance: [f32; 4]) -> Vec<u8> {
     let mut coefficients = vec![0.0f32; shield_core::predictor_len(4, 1, 0)];
     for i in 0..4 {
         coefficients[i * 4 + i] = 1.0;
     }
     coefficients[16..20].copy_from_slice(&[0.5, 0.0, -0.25, 0.0]);
-    coefficients[20..].copy_from_slice(&[0.0, 0.01, 0.0, -0.02]);
+    coefficients[20..24].copy_from_slice(&[0.0, 0.01, 0.0, -0.02]);
+    coefficients[24..].copy_from_slice(&tolerance);
     cross_tests::cartpole_predict_bundle(frames, 0, coefficients)
+}
+
+/// [`predict_bundle_checking`] with no frame checked against the prediction.
+fn predict_bundle(frames: u16) -> Vec<u8> {
+    predict_bundle_checking(frames, [0.0; 4])
 }
 
 /// A controller that proposes 0.3 and records every observation it is asked about.
@@ -489,4 +496,32 @@ fn predict_re_anchors_the_finite_plausible_components_of_a_fresh_non_finite_fram
     f.predict(&want, &[c1.action()[0]], act, &mut next);
     step_rec(&mut fw, &mut rec, 2, 1, &frame, None);
     assert_eq!(rec.0.last().unwrap(), &next.to_vec());
+}
+
+#[test]
+fn predict_does_not_trust_a_frame_off_the_prediction_unless_the_frame_before_vouches() {
+    // Component 3 (predicted to fall by 0.02 per step, whatever the action) is checked within
+    // 0.02 per step of the prediction; the others are not.
+    let bytes = predict_bundle_checking(4, [0.0, 0.0, 0.0, 0.02]);
+    let b = Bundle::parse(&bytes).unwrap();
+    let mut fw = Firmware::new(&b, config());
+    let mut rec = Recording::default();
+    trusted(&step_rec(&mut fw, &mut rec, 0, 0, &A, None));
+    // Predicted: A[3] − 0.02 = 0.03. Within max_step (0.1) of A but 0.03 off the prediction:
+    // a jump, answered on the prediction.
+    let off = [A[0], A[1], A[2], 0.06];
+    let c1 = step_rec(&mut fw, &mut rec, 1, 1, &off, None);
+    assert!(c1.faults.contains(FaultKind::Jump), "{:?}", c1.faults);
+    assert_eq!(c1.source, ActionSource::FailSafeShield);
+    assert_eq!(rec.0.last().unwrap()[3], A[3] - 0.02);
+    // The next frame is off the prediction too (0.0601 against 0.01 ± 2 · 0.02), but the frame
+    // just before (fresh, in range, within max_step) vouches for it.
+    let off2 = [A[0], A[1], A[2], 0.0601];
+    trusted(&step_rec(&mut fw, &mut rec, 2, 2, &off2, None));
+    // From it: predicted 0.0401; a frame 0.015 above that is trusted, 0.025 above is not.
+    let near = [A[0], A[1], A[2], 0.0551];
+    trusted(&step_rec(&mut fw, &mut rec, 3, 3, &near, None));
+    let far = [A[0], A[1], A[2], 0.0601];
+    let c4 = step_rec(&mut fw, &mut rec, 4, 4, &far, None);
+    assert!(c4.faults.contains(FaultKind::Jump), "{:?}", c4.faults);
 }

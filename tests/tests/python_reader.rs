@@ -268,7 +268,7 @@ fn python_policy_of(py: &str, bytes: &[u8], tag: &str) -> (bool, String) {
 
 /// The answer `Predict` (docs/bundle-v2.md, section 2): the Python reader reads a policy with a
 /// predictor (linear and with knots) bit for bit as shield-core does, and refuses a NaN
-/// coefficient and a knot count of 1 with shield-core's error text.
+/// coefficient, a negative tolerance and a knot count of 1 with shield-core's error text.
 #[test]
 fn python_reader_reads_a_predictor_as_shield_core() {
     let Some(py) = python_or_skip("python predictor test") else {
@@ -276,6 +276,7 @@ fn python_reader_reads_a_predictor_as_shield_core() {
     };
     for knots in [0u8, 5] {
         let len = shield_core::predictor_len(4, 1, knots);
+        // The last 4 values are the tolerance (≥ 0).
         let coefficients = (0..len).map(|k| k as f32 * 0.37 - 1.5).collect();
         let mut bytes = cross_tests::cartpole_predict_bundle(6, knots, coefficients);
         let b = shield_core::Bundle::parse(&bytes).unwrap();
@@ -296,11 +297,20 @@ fn python_reader_reads_a_predictor_as_shield_core() {
         let mut nan = bytes.clone();
         nan[at + 12..at + 16].copy_from_slice(&f32::NAN.to_le_bytes());
         recrc(&mut nan);
+        let mut negative = bytes.clone();
+        let tol = model.len() - 8; // the tolerance of component 2
+        negative[at + tol..at + tol + 4].copy_from_slice(&(-1.0f32).to_le_bytes());
+        recrc(&mut negative);
         // The knots byte sits just before the model's length varint (1 byte below 128, else 2).
         let varint = if model.len() < 128 { 1 } else { 2 };
         bytes[at - varint - 1] = 1;
         recrc(&mut bytes);
-        for (bad, variant) in [(nan, "PredictorNonFinite"), (bytes, "PredictorKnots")] {
+        let bad = [
+            (nan, "PredictorNonFinite"),
+            (negative, "PredictorTolerance"),
+            (bytes, "PredictorKnots"),
+        ];
+        for (bad, variant) in bad {
             let err = shield_core::Bundle::parse(&bad).unwrap_err();
             let (ok, got) = python_policy_of(&py, &bad, "bad-predictor");
             assert!(!ok);

@@ -112,6 +112,7 @@ _MESSAGES = {
     "PredictorKnots": "fault policy: predictor with {knots} knots per action component; 0 (linear) or 2 to 16 are accepted",
     "PredictorLength": "fault policy: predictor has {found} bytes, the dimensions need {expected} (4 per coefficient)",
     "PredictorNonFinite": "fault policy: predictor coefficient {index} is NaN or infinite",
+    "PredictorTolerance": "fault policy: predictor tolerance of component {component} is negative",
 }
 
 
@@ -356,12 +357,14 @@ class FaultPolicy:
     high: np.ndarray = None
     max_step: np.ndarray = None
     # Answer "Predict" only: the predictor that follows the policy (knots, coefficient bytes),
-    # and after validation its coefficients A (n x n), B (n x inputs), c (n), f32.
+    # and after validation its coefficients A (n x n), B (n x inputs), c (n) and its tolerance
+    # (n; 0: the component is not checked against the prediction), f32.
     knots: int = None
     model: bytes = None
     a: np.ndarray = None
     b: np.ndarray = None
     c: np.ndarray = None
+    tolerance: np.ndarray = None
 
 
 def _decode_faults(c: _Cursor) -> FaultPolicy:
@@ -606,16 +609,21 @@ def _validate_predictor(f: FaultPolicy, h: Header):
     if f.knots == 1 or f.knots > MAX_PREDICT_KNOTS:
         raise BundleError("PredictorKnots", knots=f.knots)
     inputs = predictor_inputs(h.act_dim, f.knots)
-    need = 4 * n * (n + inputs + 1)
+    need = 4 * n * (n + inputs + 2)
     if len(f.model) != need:
         raise BundleError("PredictorLength", expected=need, found=len(f.model))
     w = np.frombuffer(f.model, dtype="<f4").astype(np.float32)
     bad = np.flatnonzero(~np.isfinite(w))
     if len(bad):
         raise BundleError("PredictorNonFinite", index=int(bad[0]))
+    tol = w[n * (n + inputs + 1) :]
+    neg = np.flatnonzero(tol < 0)
+    if len(neg):
+        raise BundleError("PredictorTolerance", component=int(neg[0]))
     f.a = w[: n * n].reshape(n, n).copy()
     f.b = w[n * n : n * (n + inputs)].reshape(n, inputs).copy()
-    f.c = w[n * (n + inputs) :].copy()
+    f.c = w[n * (n + inputs) : n * (n + inputs + 1)].copy()
+    f.tolerance = tol.copy()
 
 
 def _decode_tensors(b: Bundle):

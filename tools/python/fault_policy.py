@@ -43,7 +43,7 @@ def main(argv):
             "predictor": None,
         }
         if f.answer == "Predict":
-            coefficients = np.concatenate([f.a.ravel(), f.b.ravel(), f.c])
+            coefficients = np.concatenate([f.a.ravel(), f.b.ravel(), f.c, f.tolerance])
             out["policy"]["predictor"] = {"knots": f.knots, "coefficients": bits(coefficients)}
     print(json.dumps(out))
     return 0

@@ -358,6 +358,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
         if self.actuator_mismatch(input.applied) {
             faults.insert(FaultKind::ActuatorMismatch);
         }
+        self.predict_ahead(input.applied);
         let checked = self.check_observation(input);
         self.blind = match checked {
             Ok(()) => 0,
@@ -369,7 +370,7 @@ impl<'b, 'a> Firmware<'b, 'a> {
             }
             Err(kind) => {
                 faults.insert(kind);
-                if self.advance_estimate(input, kind) {
+                if self.anchor_estimate(input, kind) {
                     self.predicted_step(main, faults)
                 } else {
                     self.unusable_response(faults)
@@ -475,8 +476,11 @@ impl<'b, 'a> Firmware<'b, 'a> {
         // A stuck sensor keeps sending new frames with bit-identical values.
         let new_frame = self.prev_timestamp != Some(frame.timestamp_us);
         // Whether the frame just before (fresh and in range) vouches for this one, checked before
-        // it is overwritten (no copy of it on the stack).
+        // it is overwritten (no copy of it on the stack). Only while blind: after a trusted step
+        // the frame before is the last trusted one, whose change check is the same test, and
+        // its vouching would wave through a frame off the prediction (answer `Predict`).
         let anchored = new_frame
+            && self.blind > 0
             && self.prev_in_range
             && policy.is_some_and(|p| {
                 p.check(first(&obs, n), Some((first(&self.prev_obs, n), 1)))
@@ -517,8 +521,9 @@ impl<'b, 'a> Firmware<'b, 'a> {
     }
 
     /// The policy's range check, then its change check against the last trusted frame
-    /// (`blind + 1` steps back) or, failing that, against the frame just before (one step back)
-    /// when that one was in range.
+    /// (`blind + 1` steps back) and, with the answer `Predict`, against this step's prediction;
+    /// a change that fails either is accepted when the frame just before (one step back, in
+    /// range) vouches for it.
     fn plausible(
         &self,
         p: &FaultPolicy<'_>,
@@ -531,11 +536,18 @@ impl<'b, 'a> Firmware<'b, 'a> {
             Implausible::OutOfRange { .. } => FaultKind::OutOfRange,
             Implausible::Jump { .. } => FaultKind::Jump,
         };
-        let last = self
-            .last_good
-            .as_ref()
-            .map(|l| (cut(l), self.blind.saturating_add(1)));
-        match p.check(cut(obs), last) {
+        let blind = self.blind.saturating_add(1);
+        let last = self.last_good.as_ref().map(|l| (cut(l), blind));
+        // With the answer `Predict`: also within `blind · r` of this step's prediction.
+        let predicted = match &self.memory {
+            Memory::Estimate(e, _) if matches!(p.answer, Answer::Predict { .. }) => Some(e),
+            _ => None,
+        };
+        let checked = p.check(cut(obs), last).and_then(|()| match predicted {
+            Some(e) => p.check_prediction(cut(obs), cut(e), self.act_dim, blind),
+            None => Ok(()),
+        });
+        match checked {
             Err(Implausible::Jump { .. }) if anchored => Ok(()),
             r => r.map_err(kind),
         }
@@ -608,33 +620,28 @@ impl<'b, 'a> Firmware<'b, 'a> {
         }
     }
 
-    /// With the answer `Predict`, a last trusted frame and a blind period within the answer's
-    /// bound: move the estimate one step on (from the last trusted frame on the first blind
-    /// step) with the action executed last period, and say so; else leave it and say no.
-    /// The executed action is the actuator's report when it gives a usable one (a saturated
-    /// actuator applies less than commanded), else the last command.
-    ///
-    /// Re-anchoring: a trusted frame ends the blind period, so the next one starts from it. An
-    /// untrusted frame re-anchors only when its fault is `non-finite` and it is fresh (not stale,
-    /// a timestamp not seen before): its finite components inside the range and within
-    /// `blind · max_step` of the last trusted frame replace the prediction's. Every other
-    /// untrusted frame carries nothing to trust: a repeat (stale, stuck) is old news, and a
-    /// frame with one implausible component (noise, a jump) may have noise on the others.
+    /// With the answer `Predict` and a last trusted frame: the prediction of this step's state,
+    /// [`Memory::Estimate`], made before the frame is checked (the frame is checked against it):
+    /// the last trusted frame (after a trusted step) or the previous estimate (while blind)
+    /// moved one step on with the action executed last period. No estimate (`Memory::Empty`)
+    /// when this step, if untrusted, would be past the answer's bound: the safe default needs
+    /// none. The executed action is the actuator's report when it gives a usable one (a
+    /// saturated actuator applies less than commanded), else the last command.
     #[inline(never)]
-    fn advance_estimate(&mut self, input: &StepInput<'_>, kind: FaultKind) -> bool {
-        let applied = input.applied;
+    fn predict_ahead(&mut self, applied: Option<&[f32]>) {
         let Some(p) = self.policy() else {
-            return false;
+            return;
         };
         let (Answer::Predict { frames }, Some(last)) = (p.answer, self.last_good.as_ref()) else {
-            return false;
+            return;
         };
-        if self.blind == 0 || self.blind > u32::from(frames) {
-            return false;
-        }
         let (from, anchored) = match (&self.memory, self.blind) {
-            (Memory::Estimate(e, at), b) if b > 1 => (e, *at),
-            _ => (last, None),
+            (_, 0) => (last, None),
+            (Memory::Estimate(e, at), b) if b < u32::from(frames) => (e, *at),
+            _ => {
+                self.memory = Memory::Empty;
+                return;
+            }
         };
         let commanded = self.last_command.unwrap_or_else(|| self.safe_action());
         let commanded = first_act(&commanded, self.act_dim);
@@ -651,14 +658,39 @@ impl<'b, 'a> Firmware<'b, 'a> {
             bounds,
             next.get_mut(..n).unwrap_or(&mut []),
         );
+        self.memory = Memory::Estimate(next, anchored);
+    }
+
+    /// On an untrusted step with the answer `Predict`: whether there is an estimate to answer
+    /// on (within the answer's bound), after re-anchoring it.
+    ///
+    /// Re-anchoring: a trusted frame ends the blind period, so the next one starts from it. An
+    /// untrusted frame re-anchors only when its fault is `non-finite` and it is fresh (not stale,
+    /// a timestamp not seen before): its finite components inside the range and within
+    /// `blind · max_step` of the last trusted frame replace the prediction's. Every other
+    /// untrusted frame carries nothing to trust: a repeat (stale, stuck) is old news, and a
+    /// frame with one implausible component (noise, a jump) may have noise on the others.
+    #[inline(never)]
+    fn anchor_estimate(&mut self, input: &StepInput<'_>, kind: FaultKind) -> bool {
+        let Some(p) = self.policy() else {
+            return false;
+        };
+        let (Answer::Predict { frames }, Some(last)) = (p.answer, self.last_good.as_ref()) else {
+            return false;
+        };
+        let Memory::Estimate(next, anchored) = &mut self.memory else {
+            return false;
+        };
+        if self.blind == 0 || self.blind > u32::from(frames) {
+            return false;
+        }
         let frame = input.frame;
         let stamp = Some(frame.timestamp_us);
         let fresh = input.now_us.saturating_sub(frame.timestamp_us) <= self.cfg.stale_timeout_us
             && self.prev_timestamp != stamp
-            && anchored != stamp;
-        let mut anchored = anchored;
-        if kind == FaultKind::NonFinite && fresh && frame.obs.len() == n {
-            anchored = stamp;
+            && *anchored != stamp;
+        if kind == FaultKind::NonFinite && fresh && frame.obs.len() == self.obs_dim {
+            *anchored = stamp;
             let reach = self.blind as f32;
             for (i, ((e, x), l)) in next.iter_mut().zip(frame.obs).zip(last).enumerate() {
                 let (low, high, step) = p.entry(i);
@@ -667,7 +699,6 @@ impl<'b, 'a> Firmware<'b, 'a> {
                 }
             }
         }
-        self.memory = Memory::Estimate(next, anchored);
         true
     }
 

@@ -181,6 +181,34 @@ impl FaultPolicy<'_> {
         }
     }
 
+    /// The prediction check: with a predictor, every component `i` of `obs` within
+    /// `blind · r[i]` of the prediction `predicted` (`r` its tolerance, `blind ≥ 1` the steps
+    /// since the last trusted frame, from which `predicted` was propagated; a component whose
+    /// tolerance is 0 is not checked). Without a predictor every frame passes.
+    ///
+    /// # Errors
+    /// [`Implausible::Jump`] naming the first component further off.
+    pub fn check_prediction(
+        &self,
+        obs: &[f32],
+        predicted: &[f32],
+        act_dim: usize,
+        blind: u32,
+    ) -> Result<(), Implausible> {
+        let Some(p) = self.predictor else {
+            return Ok(());
+        };
+        let n = obs.len();
+        for (i, (x, e)) in obs.iter().zip(predicted).enumerate() {
+            let r = p.tolerance(i, n, act_dim);
+            if r > 0.0 && (x - e).abs() > r * (blind.max(1) as f32) {
+                let index = u8::try_from(i).unwrap_or(u8::MAX);
+                return Err(Implausible::Jump { index });
+            }
+        }
+        Ok(())
+    }
+
     /// Clamp `x` into component `i`'s range.
     pub fn clamp(&self, i: usize, x: f32) -> f32 {
         let (low, high, _) = self.entry(i);

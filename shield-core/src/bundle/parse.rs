@@ -209,7 +209,8 @@ fn validate_faults(f: &FaultPolicy<'_>, h: &Header) -> Result<(), E> {
 }
 
 /// The predictor: there exactly with the answer `Predict`, for at most [`MAX_PREDICT_OBS`]
-/// components, 0 or 2..=[`MAX_PREDICT_KNOTS`] knots, `obs_dim·(obs_dim + inputs + 1)` finite f32.
+/// components, 0 or 2..=[`MAX_PREDICT_KNOTS`] knots, `obs_dim·(obs_dim + inputs + 2)` finite f32
+/// with a tolerance ≥ 0.
 fn validate_predictor(f: &FaultPolicy<'_>, h: &Header) -> Result<(), E> {
     let p = match (f.answer, f.predictor) {
         (Answer::Predict { .. }, Some(p)) => p,
@@ -234,8 +235,13 @@ fn validate_predictor(f: &FaultPolicy<'_>, h: &Header) -> Result<(), E> {
             found: sat_u32(p.model.len()),
         });
     }
-    match (0..len).find(|&k| !p.coefficient(k).is_finite()) {
-        Some(k) => Err(E::PredictorNonFinite { index: sat_u32(k) }),
+    if let Some(k) = (0..len).find(|&k| !p.coefficient(k).is_finite()) {
+        return Err(E::PredictorNonFinite { index: sat_u32(k) });
+    }
+    match (0..obs).find(|&i| p.tolerance(i, obs, act) < 0.0) {
+        Some(i) => Err(E::PredictorTolerance {
+            component: i as u8, // i < obs_dim <= MAX_PREDICT_OBS
+        }),
         None => Ok(()),
     }
 }

@@ -20,7 +20,9 @@ pub const MAX_PREDICT_OBS: usize = 16;
 pub const MAX_PREDICT_KNOTS: u8 = 16;
 
 /// The coefficients of `ŝ' = A·ŝ + B·φ(a) + c`: `A` (`obs_dim × obs_dim`), then `B`
-/// (`obs_dim × inputs`), both row-major, then `c` (`obs_dim`); f32 LE.
+/// (`obs_dim × inputs`), both row-major, then `c` (`obs_dim`), then the tolerance `r`
+/// (`obs_dim`, each ≥ 0): the largest one-step error of the prediction the plant is expected to
+/// produce per component (0: that component is not checked against the prediction); f32 LE.
 ///
 /// `φ(a)` is the input map: with `knots = 0` the action itself (`inputs = act_dim`, the linear
 /// predictor); with `knots = K ≥ 2`, per action component `j` the `K` hat functions on knots
@@ -31,7 +33,7 @@ pub const MAX_PREDICT_KNOTS: u8 = 16;
 pub struct Predictor<'a> {
     /// Knots of the input map per action component (0: linear; else 2..=[`MAX_PREDICT_KNOTS`]).
     pub knots: u8,
-    /// `4·obs_dim·(obs_dim + inputs + 1)` bytes.
+    /// `4·obs_dim·(obs_dim + inputs + 2)` bytes.
     #[serde(serialize_with = "super::as_bytes")]
     pub model: &'a [u8],
 }
@@ -45,9 +47,9 @@ pub const fn predictor_inputs(act_dim: usize, knots: u8) -> usize {
     }
 }
 
-/// The number of f32 coefficients of a predictor for these dimensions.
+/// The number of f32 values of a predictor for these dimensions (coefficients and tolerance).
 pub const fn predictor_len(obs_dim: usize, act_dim: usize, knots: u8) -> usize {
-    obs_dim * (obs_dim + predictor_inputs(act_dim, knots) + 1)
+    obs_dim * (obs_dim + predictor_inputs(act_dim, knots) + 2)
 }
 
 /// The hat functions of `a` on `knots ≥ 2` knots evenly spaced over `[low, high]`: the knot
@@ -72,6 +74,11 @@ impl Predictor<'_> {
     /// fixes the length to the bundle's dimensions).
     pub fn coefficient(&self, k: usize) -> f32 {
         self.model.get(4 * k..).map_or(0.0, le_f32)
+    }
+
+    /// The tolerance `r[i]` of a predictor for `n` components and `m` actions.
+    pub fn tolerance(&self, i: usize, n: usize, m: usize) -> f32 {
+        self.coefficient(n * (n + predictor_inputs(m, self.knots) + 1) + i)
     }
 
     /// Component `i` of `A·s + B·φ(a) + c` for `n = s.len()`, `m = a.len()` and the action
