@@ -23,7 +23,7 @@ pub mod owned;
 pub mod quant;
 pub mod rule;
 
-pub use faults::{with_fault_policy, OwnedFaultPolicy, PolicyError};
+pub use faults::{with_fault_policy, OwnedFaultPolicy, OwnedPredictor, PolicyError};
 pub use golden::golden_file;
 
 pub use owned::{

@@ -60,6 +60,9 @@ pub use bundle::{
     MAX_LINE_SEARCH_N, MAX_OBS, MAX_REVISION, MAX_ROWS, MAX_TASK_NAME, MAX_WIDTH, PREAMBLE_LEN,
     RULE_BISECTION, TABLE_ENTRY_LEN,
 };
+pub use bundle::{
+    hat, predictor_inputs, predictor_len, Predictor, MAX_PREDICT_KNOTS, MAX_PREDICT_OBS,
+};
 pub use crc::crc32;
 pub use error::{BundleError, DecodeKind, Field, FilterError, NetId, Tensor, WriteError};
 pub use filter::{Decision, LineSearch, Mode, BLOCK};

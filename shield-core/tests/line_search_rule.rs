@@ -22,6 +22,7 @@ fn policy(obs: usize) -> OwnedFaultPolicy {
         repair_frames: 3,
         answer: Answer::HoldShield { frames: 4 },
         safe_action: vec![0.0, 0.0],
+        predictor: None,
     }
 }
 

@@ -18,7 +18,9 @@ FORMAT_V2 = 2  # a v1 body followed by a fault policy (docs/bundle-v2.md)
 # v3's rule byte: only values other than the scan (which v1 and v2 carry) are valid there.
 LINE_SEARCH_RULES = {1: "Bisection"}
 TABLE_ENTRY_LEN = 12
-ANSWERS = ("SafeDefault", "HoldShield", "ExtrapolateShield", "HoldMeanCommand", "FilterSafeDefault")
+ANSWERS = ("SafeDefault", "HoldShield", "ExtrapolateShield", "HoldMeanCommand", "FilterSafeDefault", "Predict")
+MAX_PREDICT_OBS = 16  # a predictor for more observation components is refused (predictor.rs)
+MAX_PREDICT_KNOTS = 16
 PREAMBLE_LEN = 10
 CRC_LEN = 4
 
@@ -108,6 +110,13 @@ _MESSAGES = {
     "SafeActionLength": "fault policy: safe action has {found} entries, expected {expected}",
     "SafeActionOutOfBounds": "fault policy: safe action component {index} is NaN or outside the action bounds",
     "LineSearchRule": "line-search rule {found} is not known (format v3 carries 1 = bisection; the scan is written as v1 or v2)",
+    "PredictorMissing": "fault policy: the answer predict needs a predictor",
+    "PredictorUnused": "fault policy: a predictor is stored only with the answer predict",
+    "PredictorTooLarge": "fault policy: a predictor for {obs_dim} observation components; at most {max} are accepted",
+    "PredictorKnots": "fault policy: predictor with {knots} knots per action component; 0 (linear) or 2 to 16 are accepted",
+    "PredictorLength": "fault policy: predictor has {found} bytes, the dimensions need {expected} (4 per coefficient)",
+    "PredictorNonFinite": "fault policy: predictor coefficient {index} is NaN or infinite",
+    "PredictorTolerance": "fault policy: predictor tolerance of component {component} is negative",
 }
 
 
@@ -353,6 +362,15 @@ class FaultPolicy:
     low: np.ndarray = None
     high: np.ndarray = None
     max_step: np.ndarray = None
+    # Answer "Predict" only: the predictor that follows the policy (knots, coefficient bytes),
+    # and after validation its coefficients A (n x n), B (n x inputs), c (n) and its tolerance
+    # (n; 0: the component is not checked against the prediction), f32.
+    knots: int = None
+    model: bytes = None
+    a: np.ndarray = None
+    b: np.ndarray = None
+    c: np.ndarray = None
+    tolerance: np.ndarray = None
 
 
 def _decode_faults(c: _Cursor) -> FaultPolicy:
@@ -361,7 +379,11 @@ def _decode_faults(c: _Cursor) -> FaultPolicy:
     answer = ANSWERS[c.variant(len(ANSWERS))]
     frames = 0 if answer == "SafeDefault" else c.u16()
     safe = c.vec_f32(MAX_ACT)
-    return FaultPolicy(table, stuck, repair, repair_frames, answer, frames, safe)
+    f = FaultPolicy(table, stuck, repair, repair_frames, answer, frames, safe)
+    if answer == "Predict":  # the predictor follows the policy (docs/bundle-v2.md, section 2)
+        f.knots = c.u8()
+        f.model = c.byte_string()
+    return f
 
 
 def _decode_network(c: _Cursor) -> Network:
@@ -586,6 +608,38 @@ def _validate_faults(f: FaultPolicy, h: Header):
         if not (a >= h.act_low[i] and a <= h.act_high[i]):
             raise BundleError("SafeActionOutOfBounds", index=i)
     f.low, f.high, f.max_step = t[:, 0].copy(), t[:, 1].copy(), t[:, 2].copy()
+    if f.answer == "Predict":
+        _validate_predictor(f, h)
+
+
+def predictor_inputs(act_dim: int, knots: int) -> int:
+    """Inputs of the predictor's input map phi(a) (`predictor_inputs` in predictor.rs)."""
+    return act_dim if knots == 0 else act_dim * knots
+
+
+def _validate_predictor(f: FaultPolicy, h: Header):
+    """`validate_predictor` in parse.rs (the parser only reads a predictor after `Predict`)."""
+    n = h.obs_dim
+    if n > MAX_PREDICT_OBS:
+        raise BundleError("PredictorTooLarge", obs_dim=n, max=MAX_PREDICT_OBS)
+    if f.knots == 1 or f.knots > MAX_PREDICT_KNOTS:
+        raise BundleError("PredictorKnots", knots=f.knots)
+    inputs = predictor_inputs(h.act_dim, f.knots)
+    need = 4 * n * (n + inputs + 2)
+    if len(f.model) != need:
+        raise BundleError("PredictorLength", expected=need, found=len(f.model))
+    w = np.frombuffer(f.model, dtype="<f4").astype(np.float32)
+    bad = np.flatnonzero(~np.isfinite(w))
+    if len(bad):
+        raise BundleError("PredictorNonFinite", index=int(bad[0]))
+    tol = w[n * (n + inputs + 1) :]
+    neg = np.flatnonzero(tol < 0)
+    if len(neg):
+        raise BundleError("PredictorTolerance", component=int(neg[0]))
+    f.a = w[: n * n].reshape(n, n).copy()
+    f.b = w[n * n : n * (n + inputs)].reshape(n, inputs).copy()
+    f.c = w[n * (n + inputs) : n * (n + inputs + 1)].copy()
+    f.tolerance = tol.copy()
 
 
 def _decode_tensors(b: Bundle):

@@ -18,10 +18,14 @@
 
 pub mod faults;
 pub(crate) mod parse;
+pub mod predictor;
 pub mod rule;
 mod write;
 
 pub use faults::{Answer, FaultPolicy, Implausible, TABLE_ENTRY_LEN};
+pub use predictor::{
+    hat, predictor_inputs, predictor_len, Predictor, MAX_PREDICT_KNOTS, MAX_PREDICT_OBS,
+};
 pub use rule::{LineSearchRule, RULE_BISECTION};
 
 pub use parse::bundle_len;

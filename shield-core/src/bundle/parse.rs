@@ -4,7 +4,8 @@
 //! shapes, ranges and the accumulator bound were proven here.
 
 use super::{
-    faults::{FaultPolicy, TABLE_ENTRY_LEN},
+    faults::{Answer, FaultPolicy, TABLE_ENTRY_LEN},
+    predictor::{predictor_len, Predictor, MAX_PREDICT_KNOTS, MAX_PREDICT_OBS},
     rule::LineSearchRule,
     Bundle, BundleParts, Header, I8Output, Network, Precision, Tensors, CRC_LEN, FORMAT_V1,
     FORMAT_V2, FORMAT_VERSION, MAGIC, MAX_ACT, MAX_LAYERS, MAX_OBS, MAX_ROWS, MAX_WIDTH,
@@ -127,7 +128,9 @@ impl<'a> Bundle<'a> {
 }
 
 /// Decode what follows the v1 body: v2 a [`FaultPolicy`]; v3 an `Option<FaultPolicy>` and the
-/// rule byte (into `rule_byte`, validated later by [`check_rule`]). Advances the decoded rest.
+/// rule byte (into `rule_byte`, validated later by [`check_rule`]). A policy whose answer is
+/// `Predict` is followed by its predictor (`docs/bundle-v2.md`, section 2), in v2 and v3 alike.
+/// Advances the decoded rest.
 fn decode_tail<'a>(
     decoded: &mut Result<(BundleParts<'a>, &'a [u8]), postcard::Error>,
     v2: bool,
@@ -137,17 +140,35 @@ fn decode_tail<'a>(
         return Ok(());
     };
     if v2 {
-        let (policy, left) = postcard::take_from_bytes::<FaultPolicy<'a>>(rest)?;
+        let (mut policy, left) = postcard::take_from_bytes::<FaultPolicy<'a>>(rest)?;
+        *rest = attach_predictor(&mut policy, left)?;
         parts.faults = Some(policy);
-        *rest = left;
     } else {
-        let (policy, left) = postcard::take_from_bytes::<Option<FaultPolicy<'a>>>(rest)?;
+        let (mut policy, left) = postcard::take_from_bytes::<Option<FaultPolicy<'a>>>(rest)?;
+        let left = match policy.as_mut() {
+            Some(p) => attach_predictor(p, left)?,
+            None => left,
+        };
         let (rule, left) = postcard::take_from_bytes::<u8>(left)?;
         parts.faults = policy;
         *rule_byte = Some(rule);
         *rest = left;
     }
     Ok(())
+}
+
+/// The predictor at the start of `rest` into `policy` when its answer is `Predict`; the rest
+/// after it (all of `rest` for other answers, which carry none).
+fn attach_predictor<'a>(
+    policy: &mut FaultPolicy<'a>,
+    rest: &'a [u8],
+) -> Result<&'a [u8], postcard::Error> {
+    if !matches!(policy.answer, Answer::Predict { .. }) {
+        return Ok(rest);
+    }
+    let (predictor, left) = postcard::take_from_bytes::<Predictor<'a>>(rest)?;
+    policy.predictor = Some(predictor);
+    Ok(left)
 }
 
 /// v3's rule byte names a rule this build knows other than the scan (which v1 and v2 carry), so
@@ -227,7 +248,45 @@ fn validate_faults(f: &FaultPolicy<'_>, h: &Header) -> Result<(), E> {
             index: sat_u32(index),
         });
     }
-    Ok(())
+    validate_predictor(f, h)
+}
+
+/// The predictor: there exactly with the answer `Predict`, for at most [`MAX_PREDICT_OBS`]
+/// components, 0 or 2..=[`MAX_PREDICT_KNOTS`] knots, `obs_dim·(obs_dim + inputs + 2)` finite f32
+/// with a tolerance ≥ 0.
+fn validate_predictor(f: &FaultPolicy<'_>, h: &Header) -> Result<(), E> {
+    let p = match (f.answer, f.predictor) {
+        (Answer::Predict { .. }, Some(p)) => p,
+        (Answer::Predict { .. }, None) => return Err(E::PredictorMissing),
+        (_, Some(_)) => return Err(E::PredictorUnused),
+        (_, None) => return Ok(()),
+    };
+    let (obs, act) = (usize::from(h.obs_dim), usize::from(h.act_dim));
+    if obs > MAX_PREDICT_OBS {
+        return Err(E::PredictorTooLarge {
+            obs_dim: sat_u32(obs),
+            max: sat_u32(MAX_PREDICT_OBS),
+        });
+    }
+    if p.knots == 1 || p.knots > MAX_PREDICT_KNOTS {
+        return Err(E::PredictorKnots { knots: p.knots });
+    }
+    let len = predictor_len(obs, act, p.knots);
+    if p.model.len() != 4 * len {
+        return Err(E::PredictorLength {
+            expected: sat_u32(4 * len),
+            found: sat_u32(p.model.len()),
+        });
+    }
+    if let Some(k) = (0..len).find(|&k| !p.coefficient(k).is_finite()) {
+        return Err(E::PredictorNonFinite { index: sat_u32(k) });
+    }
+    match (0..obs).find(|&i| p.tolerance(i, obs, act) < 0.0) {
+        Some(i) => Err(E::PredictorTolerance {
+            component: i as u8, // i < obs_dim <= MAX_PREDICT_OBS
+        }),
+        None => Ok(()),
+    }
 }
 
 fn validate_header(h: &Header) -> Result<(), E> {

@@ -64,10 +64,21 @@ pub fn write_bundle_unchecked(
 /// What follows the v1 body, into `out`; its length, `None` when `out` is too small.
 /// v1: nothing; v2: the fault policy; v3: the optional fault policy and the rule byte.
 fn write_tail(parts: &BundleParts<'_>, version: u16, out: &mut [u8]) -> Option<usize> {
+    // The predictor (answer `Predict` only) follows its policy in v2 and v3 alike.
+    let predictor = |n: usize, out: &mut [u8]| -> Option<usize> {
+        match parts.faults.as_ref().and_then(|f| f.predictor.as_ref()) {
+            Some(p) => Some(n + postcard::to_slice(p, out.get_mut(n..)?).ok()?.len()),
+            None => Some(n),
+        }
+    };
     match version {
-        FORMAT_V2 => Some(postcard::to_slice(&parts.faults.as_ref()?, out).ok()?.len()),
+        FORMAT_V2 => {
+            let n = postcard::to_slice(&parts.faults.as_ref()?, &mut *out).ok()?.len();
+            predictor(n, out)
+        }
         super::FORMAT_VERSION => {
             let n = postcard::to_slice(&parts.faults, &mut *out).ok()?.len();
+            let n = predictor(n, out)?;
             *out.get_mut(n)? = rule_byte(parts.line_search);
             Some(n + 1)
         }
@@ -85,14 +96,17 @@ fn rule_byte(rule: LineSearchRule) -> u8 {
 
 /// Exact number of bytes [`write_bundle`] will write for `parts` (size the buffer with it).
 pub fn encoded_len(parts: &BundleParts<'_>) -> usize {
+    let policy = |f: Option<&super::FaultPolicy<'_>>| {
+        f.and_then(|f| f.predictor.as_ref())
+            .map_or(Ok(0), postcard::experimental::serialized_size)
+    };
     let tail = match parts.format_version() {
-        FORMAT_V2 => parts
-            .faults
-            .as_ref()
-            .map_or(Ok(0), postcard::experimental::serialized_size),
-        super::FORMAT_VERSION => {
-            postcard::experimental::serialized_size(&parts.faults).map(|n| n + 1)
-        }
+        FORMAT_V2 => parts.faults.as_ref().map_or(Ok(0), |f| {
+            postcard::experimental::serialized_size(f)
+                .and_then(|n| policy(Some(f)).map(|p| n + p))
+        }),
+        super::FORMAT_VERSION => postcard::experimental::serialized_size(&parts.faults)
+            .and_then(|n| policy(parts.faults.as_ref()).map(|p| n + p + 1)),
         _ => Ok(0),
     };
     let body = postcard::experimental::serialized_size(parts)
