@@ -10,6 +10,8 @@
 //!   `shield_core::write_bundle` (so the parser's rules hold), and [`with_margin`];
 //! - [`faults`]: [`with_fault_policy`], a bundle's copy with a plausibility table and an answer
 //!   to untrusted frames (format v2);
+//! - [`align`]: [`with_aligned_f32_weights`], a bundle's copy whose f32 weights are word-aligned
+//!   (redundant varint bytes, the same values) for the Cortex-M4's `VLDMIA` kernels;
 //! - [`golden`]: [`golden_file`], golden-vector files computed by shield-core;
 //! - [`rule`]: [`with_line_search`], a bundle's copy with the Eval filter's line-search rule
 //!   (bisection: format v3);
@@ -17,12 +19,14 @@
 //!   weights, bias and multipliers of a network's layers ([`quantize_network`]); where the
 //!   activation ranges come from is the caller's choice.
 
+pub mod align;
 pub mod faults;
 pub mod golden;
 pub mod owned;
 pub mod quant;
 pub mod rule;
 
+pub use align::{with_aligned_f32_weights, AlignError};
 pub use faults::{with_fault_policy, OwnedFaultPolicy, PolicyError};
 pub use golden::golden_file;
 

@@ -191,6 +191,10 @@ pub struct M4Args {
     /// two candidates (instructions per multiply-accumulate, outputs checked against the host).
     #[arg(long)]
     pub layers: bool,
+    /// Run a copy with word-aligned f32 weights (`bundle_build::with_aligned_f32_weights`: the
+    /// same values, padded varints), which the Cortex-M4 kernels load with `VLDMIA`.
+    #[arg(long)]
+    pub aligned: bool,
 }
 
 /// `synth` arguments.
@@ -683,6 +687,11 @@ fn m4_cmd(a: &M4Args) -> anyhow::Result<ExitCode> {
     let bytes = match &a.line_search {
         Some(name) => bundle_build::with_line_search(&bytes, bundle_build::parse_rule(name)?)?,
         None => bytes,
+    };
+    let bytes = if a.aligned {
+        bundle_build::with_aligned_f32_weights(&bytes)?
+    } else {
+        bytes
     };
     if let Some(why) = m4::missing_tools() {
         bail!("cannot run the Cortex-M4 build here: {why}");

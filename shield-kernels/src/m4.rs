@@ -11,7 +11,9 @@
 //! overflow, so it does not claim `preserves_flags`; (2)
 //! `lib.rs::shapes_ok` has checked `w.len() ≥ n_in·n_out·elem`, `j0 + n ≤ n_in` and `n ≤ CAP`,
 //! so every weight read (row `c < n_out`, input `j0 + j`, `j < n`; unaligned 4-byte `LDR`, which
-//! the Cortex-M4 performs in hardware) is inside `w`, and every input word read (`j < n ≤ CAP`)
+//! the Cortex-M4 performs in hardware, or `VLDMIA`, which needs word alignment and is used only
+//! after every row pointer was checked to be word-aligned) is inside `w`, and every input word
+//! read (`j < n ≤ CAP`)
 //! inside `Packed`'s `CAP / 2` words per candidate.
 //!
 //! Exactness: `SMLAD acc, w, x` is `acc + w.lo·x.lo + w.hi·x.hi` on sign-extended halves, exact
@@ -383,16 +385,20 @@ unsafe fn tile_f32_4<const R: usize, const C: usize>(
     }
     let row = |k: usize| rows.get(k).copied().unwrap_or(core::ptr::null());
     let rs = [row(0), row(1), row(2), row(3)];
-    let per = 4 / C; // inputs per iteration (4 floats of x each time)
+    // Word-aligned weights (every row is, when the first is: rows are 4·n_in bytes apart) are
+    // loaded straight into FP registers, four at a time; otherwise by unaligned LDR + VMOV.
+    let aligned = rs.iter().all(|p| (*p as usize) % 4 == 0);
+    let per = if aligned { 8 / C } else { 4 / C }; // inputs per iteration
     let iters = x.len() / per;
     if iters > 0 {
-        // SAFETY: function contract (rows readable for 4·x.len() ≥ 4·per·iters bytes); x holds
-        // iters·4 floats.
+        // SAFETY: function contract (rows readable for 4·x.len() ≥ 4·per·iters bytes, and
+        // word-aligned on the aligned paths); x holds per·iters·C floats, word-aligned.
         unsafe {
-            if C == 1 {
-                vmla_4x1(&rs, x.as_ptr().cast(), iters, &mut flat);
-            } else {
-                vmla_4x2(&rs, x.as_ptr().cast(), iters, &mut flat);
+            match (aligned, C) {
+                (true, 1) => vmla_4x1_aligned(&rs, x.as_ptr().cast(), iters, &mut flat),
+                (true, _) => vmla_4x2_aligned(&rs, x.as_ptr().cast(), iters, &mut flat),
+                (false, 1) => vmla_4x1(&rs, x.as_ptr().cast(), iters, &mut flat),
+                (false, _) => vmla_4x2(&rs, x.as_ptr().cast(), iters, &mut flat),
             }
         }
     }
@@ -475,6 +481,44 @@ macro_rules! quad_row {
     };
 }
 
+/// The four-row `VMLA.F32` loop shared by the f32 kernels: save the FP registers `$saved`,
+/// load the accumulators `$accs` from `acc`, then per iteration load the inputs `$xs` from `x`
+/// (post-incremented) and run `$row` for rows 0–3 (`p0`–`p3`) with the accumulators given,
+/// until `iters` iterations are done; store the accumulators back, restore the registers.
+/// `$tmp` names core scratch registers the row macro uses.
+///
+/// Safety (of the expansion site): the asm reads and writes only its operands, the FP registers
+/// it saves and restores, the rows and `x` (the caller's contract) and `acc`.
+#[cfg(m4_fpu)]
+macro_rules! four_row_loop {
+    ($saved:literal, $accs:literal, $xs:literal, $row:ident,
+     [$($a0:literal),+], [$($a1:literal),+], [$($a2:literal),+], [$($a3:literal),+],
+     $rows:ident, $x:ident, $iters:ident, $acc:ident $(, $tmp:ident)*) => {
+        asm!(
+            concat!("vpush {{", $saved, "}}"),
+            concat!("vldmia {pa}, {{", $accs, "}}"),
+            "2:",
+            concat!("vldmia {px}!, {{", $xs, "}}"),
+            $row!("p0", $($a0),+),
+            $row!("p1", $($a1),+),
+            $row!("p2", $($a2),+),
+            $row!("p3", $($a3),+),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            concat!("vstmia {pa}, {{", $accs, "}}"),
+            concat!("vpop {{", $saved, "}}"),
+            pa = in(reg) $acc.as_mut_ptr(),
+            p0 = inout(reg) $rows[0] => _,
+            p1 = inout(reg) $rows[1] => _,
+            p2 = inout(reg) $rows[2] => _,
+            p3 = inout(reg) $rows[3] => _,
+            px = inout(reg) $x => _,
+            n = inout(reg) $iters => _,
+            $($tmp = out(reg) _,)*
+        )
+    };
+}
+
 /// [`tile_f32`]'s loop for four rows × two candidates, two inputs per iteration: `VLDMIA` of
 /// the four inputs, per row two unaligned `LDR`s and one `VMOV` of the pair into `s12, s13`,
 /// four `VMLA.F32`; `SUBS`/`BNE`: 31 instructions for 16 MACs. Each accumulator takes input
@@ -493,28 +537,21 @@ unsafe fn vmla_4x2(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut
     // SAFETY: (1) for the core registers, the FP registers restored; loads inside the rows and
     // x (2); the store is `acc`.
     unsafe {
-        asm!(
-            "vpush {{s0-s15}}",
-            "vldmia {pa}, {{s0-s7}}",
-            "2:",
-            "vldmia {px}!, {{s8-s11}}",
-            pair_row!("p0", "s0", "s1"),
-            pair_row!("p1", "s2", "s3"),
-            pair_row!("p2", "s4", "s5"),
-            pair_row!("p3", "s6", "s7"),
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            "vstmia {pa}, {{s0-s7}}",
-            "vpop {{s0-s15}}",
-            pa = in(reg) acc.as_mut_ptr(),
-            p0 = inout(reg) rows[0] => _,
-            p1 = inout(reg) rows[1] => _,
-            p2 = inout(reg) rows[2] => _,
-            p3 = inout(reg) rows[3] => _,
-            px = inout(reg) x => _,
-            n = inout(reg) iters => _,
-            w0 = out(reg) _,
-            w1 = out(reg) _,
+        four_row_loop!(
+            "s0-s15",
+            "s0-s7",
+            "s8-s11",
+            pair_row,
+            ["s0", "s1"],
+            ["s2", "s3"],
+            ["s4", "s5"],
+            ["s6", "s7"],
+            rows,
+            x,
+            iters,
+            acc,
+            w0,
+            w1
         );
     }
 }
@@ -532,28 +569,156 @@ unsafe fn vmla_4x2(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut
 unsafe fn vmla_4x1(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
     // SAFETY: as in `vmla_4x2`.
     unsafe {
-        asm!(
-            "vpush {{s0-s15}}",
-            "vldmia {pa}, {{s0-s3}}",
-            "2:",
-            "vldmia {px}!, {{s8-s11}}",
-            quad_row!("p0", "s0"),
-            quad_row!("p1", "s1"),
-            quad_row!("p2", "s2"),
-            quad_row!("p3", "s3"),
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            "vstmia {pa}, {{s0-s3}}",
-            "vpop {{s0-s15}}",
-            pa = in(reg) acc.as_mut_ptr(),
-            p0 = inout(reg) rows[0] => _,
-            p1 = inout(reg) rows[1] => _,
-            p2 = inout(reg) rows[2] => _,
-            p3 = inout(reg) rows[3] => _,
-            px = inout(reg) x => _,
-            n = inout(reg) iters => _,
-            w0 = out(reg) _,
-            w1 = out(reg) _,
+        four_row_loop!(
+            "s0-s15",
+            "s0-s3",
+            "s8-s11",
+            quad_row,
+            ["s0"],
+            ["s1"],
+            ["s2"],
+            ["s3"],
+            rows,
+            x,
+            iters,
+            acc,
+            w0,
+            w1
+        );
+    }
+}
+
+/// Four weights of the aligned row `$p` (one `VLDMIA` into `s16`–`s19`), then candidate 0's
+/// and candidate 1's accumulators `$a`, `$b` take inputs `j .. j + 4` (`s8`–`s15`, candidates
+/// interleaved) in order.
+#[cfg(m4_fpu)]
+macro_rules! aligned_pair_row {
+    ($p:literal, $a:literal, $b:literal) => {
+        concat!(
+            "vldmia {",
+            $p,
+            "}!, {{s16-s19}}\n",
+            "vmla.f32 ",
+            $a,
+            ", s16, s8\n",
+            "vmla.f32 ",
+            $b,
+            ", s16, s9\n",
+            "vmla.f32 ",
+            $a,
+            ", s17, s10\n",
+            "vmla.f32 ",
+            $b,
+            ", s17, s11\n",
+            "vmla.f32 ",
+            $a,
+            ", s18, s12\n",
+            "vmla.f32 ",
+            $b,
+            ", s18, s13\n",
+            "vmla.f32 ",
+            $a,
+            ", s19, s14\n",
+            "vmla.f32 ",
+            $b,
+            ", s19, s15"
+        )
+    };
+}
+
+/// Eight weights of the aligned row `$p` (one `VLDMIA` into `s16`–`s23`), then accumulator
+/// `$a` takes inputs `j .. j + 8` (`s8`–`s15`) in order.
+#[cfg(m4_fpu)]
+macro_rules! aligned_octo_row {
+    ($p:literal, $a:literal) => {
+        concat!(
+            "vldmia {",
+            $p,
+            "}!, {{s16-s23}}\n",
+            "vmla.f32 ",
+            $a,
+            ", s16, s8\n",
+            "vmla.f32 ",
+            $a,
+            ", s17, s9\n",
+            "vmla.f32 ",
+            $a,
+            ", s18, s10\n",
+            "vmla.f32 ",
+            $a,
+            ", s19, s11\n",
+            "vmla.f32 ",
+            $a,
+            ", s20, s12\n",
+            "vmla.f32 ",
+            $a,
+            ", s21, s13\n",
+            "vmla.f32 ",
+            $a,
+            ", s22, s14\n",
+            "vmla.f32 ",
+            $a,
+            ", s23, s15"
+        )
+    };
+}
+
+/// [`vmla_4x2`] for word-aligned weights, four inputs per iteration: `VLDMIA` of the eight
+/// inputs (four per candidate, interleaved) into `s8`–`s15`, per row one `VLDMIA` of four
+/// weights and eight `VMLA.F32`; `SUBS`/`BNE`: 39 instructions for 32 MACs. Each accumulator
+/// takes `j, j + 1, j + 2, j + 3` in order. FP registers `s0`–`s23` saved and restored.
+///
+/// # Safety
+/// `iters > 0`; the four rows word-aligned and readable for `16·iters` bytes; `x` word-aligned
+/// and readable for `8·iters` floats.
+#[cfg(m4_fpu)]
+#[inline(always)]
+unsafe fn vmla_4x2_aligned(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
+    // SAFETY: (1) for the core registers, the FP registers restored; aligned loads inside the
+    // rows and x (2) by the contract; the store is `acc`.
+    unsafe {
+        four_row_loop!(
+            "s0-s23",
+            "s0-s7",
+            "s8-s15",
+            aligned_pair_row,
+            ["s0", "s1"],
+            ["s2", "s3"],
+            ["s4", "s5"],
+            ["s6", "s7"],
+            rows,
+            x,
+            iters,
+            acc
+        );
+    }
+}
+
+/// [`vmla_4x1`] for word-aligned weights, eight inputs per iteration: `VLDMIA` of the inputs
+/// into `s8`–`s15`, per row one `VLDMIA` of eight weights and eight `VMLA.F32` in input order;
+/// `SUBS`/`BNE`: 39 instructions for 32 MACs. FP registers `s0`–`s23` saved and restored.
+///
+/// # Safety
+/// `iters > 0`; the four rows word-aligned and readable for `32·iters` bytes; `x` word-aligned
+/// and readable for `8·iters` floats.
+#[cfg(m4_fpu)]
+#[inline(always)]
+unsafe fn vmla_4x1_aligned(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
+    // SAFETY: as in `vmla_4x2_aligned`.
+    unsafe {
+        four_row_loop!(
+            "s0-s23",
+            "s0-s3",
+            "s8-s15",
+            aligned_octo_row,
+            ["s0"],
+            ["s1"],
+            ["s2"],
+            ["s3"],
+            rows,
+            x,
+            iters,
+            acc
         );
     }
 }

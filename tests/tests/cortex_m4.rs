@@ -204,6 +204,26 @@ fn cortex_m4_bench_decisions_are_bit_identical_and_counted() {
         10,
         Some(worst),
     ));
+    // Word-aligned f32 weights (VLDMIA loops): the worst case at hidden 256 and a shipped bundle.
+    let unsafe256 = Synthetic {
+        hidden: 256,
+        certify: Certify::AllUnsafe,
+        ..Synthetic::new(TaskId::CartpoleMove)
+    };
+    let aligned = |b: &[u8]| bundle_build::with_aligned_f32_weights(b).unwrap();
+    cases.push((
+        "h256-AllUnsafe-aligned".into(),
+        aligned(&synthetic::bundle(&unsafe256)),
+        4,
+        Some(unsafe256.line_search_n + 1),
+    ));
+    let cartpole = std::fs::read(workspace().join("weights/cartpole-move.bin")).unwrap();
+    cases.push((
+        "weights/cartpole-move.bin (aligned)".into(),
+        aligned(&cartpole),
+        20,
+        None,
+    ));
     for name in [
         "weights/golden-v1.bin",
         "weights/cartpole-move.bin",
@@ -338,8 +358,17 @@ fn cortex_m4_layer_kernels_are_bit_identical_and_counted() {
             hidden,
             ..Synthetic::new(TaskId::CartpoleMove)
         };
-        cases.push((format!("h{hidden} f32"), synthetic::bundle(&s)));
+        let bytes = synthetic::bundle(&s);
+        let aligned = bundle_build::with_aligned_f32_weights(&bytes).unwrap();
+        cases.push((format!("h{hidden} f32"), bytes));
+        // Word-aligned weights take the VLDMIA loops.
+        cases.push((format!("h{hidden} f32 aligned"), aligned));
     }
+    let f32_golden = std::fs::read(workspace().join("weights/golden-v1-f32.bin")).unwrap();
+    cases.push((
+        "golden-v1-f32.bin aligned".into(),
+        bundle_build::with_aligned_f32_weights(&f32_golden).unwrap(),
+    ));
     for (name, bytes) in cases {
         let recs = firmware_sim::m4_layers::layer_bench(&elf, &name, &bytes, 7)
             .unwrap_or_else(|e| panic!("{e:#}"));

@@ -255,14 +255,102 @@ fn precision_study_reproduces_the_f32_bundle_it_studies() {
     assert_eq!(shipped[6..], ["100.00", "100.00"], "{stdout}");
 }
 
+/// `n` seeded inputs for `h`'s bundle: observations `mean + std·u`, `u` in `[-2.5, 2.5)`, actions
+/// uniform in the bounds, every tenth in Train mode.
+fn random_inputs(
+    h: &shield_core::Header,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    n: usize,
+) -> Vec<(Vec<f32>, Vec<f32>, shield_core::Mode)> {
+    use rand::Rng as _;
+    (0..n)
+        .map(|i| {
+            let obs: Vec<f32> = (0..usize::from(h.obs_dim))
+                .map(|j| h.obs_mean[j] + h.obs_std[j] * rng.random_range(-2.5f32..2.5))
+                .collect();
+            let act: Vec<f32> = (0..usize::from(h.act_dim))
+                .map(|j| rng.random_range(h.act_low[j]..h.act_high[j]))
+                .collect();
+            let mode = if i % 10 == 0 {
+                shield_core::Mode::Train
+            } else {
+                shield_core::Mode::Eval
+            };
+            (obs, act, mode)
+        })
+        .collect()
+}
+
+/// `check_golden.py` reproduces, bit for bit, a golden file that shield-core computes for
+/// `bytes` on `inputs` (written to temporary files tagged with `what` and `path`'s name);
+/// returns its OK line.
+#[track_caller]
+fn python_replays_as_shield_core(
+    py: &str,
+    path: &std::path::Path,
+    what: &str,
+    bytes: &[u8],
+    inputs: &[(Vec<f32>, Vec<f32>, shield_core::Mode)],
+) -> String {
+    let b = shield_core::Bundle::parse(bytes).unwrap();
+    let dir = std::env::temp_dir();
+    let tag = format!(
+        "{what}-{}-{}",
+        std::process::id(),
+        path.file_stem().unwrap().to_string_lossy()
+    );
+    let (bp, gp) = (
+        dir.join(format!("{tag}.bin")),
+        dir.join(format!("{tag}.golden")),
+    );
+    std::fs::write(&bp, bytes).unwrap();
+    std::fs::write(&gp, bundle_build::golden_file(1, &b, inputs).unwrap()).unwrap();
+    let out = Command::new(py)
+        .arg("tools/python/check_golden.py")
+        .args([&bp, &gp])
+        .current_dir(workspace())
+        .output()
+        .expect("run check_golden.py");
+    let _ = (std::fs::remove_file(&bp), std::fs::remove_file(&gp));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success()
+            && stdout.starts_with(&format!("check_golden: OK: {} records", inputs.len())),
+        "{} ({what}): {stdout}{}",
+        path.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout.trim().to_string()
+}
+
+/// Word-aligned f32 weights (`bundle_build::with_aligned_f32_weights`: redundant varint bytes,
+/// docs/bundle-v1.md section 2): the Python reader parses the padded bundles and evaluates them
+/// bit for bit as shield-core does.
+#[test]
+fn python_reader_reads_bundles_with_aligned_f32_weights() {
+    use rand::SeedableRng as _;
+    let Some(py) = python_or_skip("python aligned-weights test") else {
+        return;
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(37);
+    for name in ["golden-v1-f32.bin", "cartpole-move.bin", "car-goal.bin"] {
+        let path = workspace().join("weights").join(name);
+        let bytes = bundle_build::with_aligned_f32_weights(&std::fs::read(&path).unwrap()).unwrap();
+        let h = shield_core::Bundle::parse(&bytes).unwrap().header().clone();
+        let inputs = random_inputs(&h, &mut rng, 100);
+        let line = python_replays_as_shield_core(&py, &path, "aligned", &bytes, &inputs);
+        say(&format!("python reader, aligned copy of {name}: {line}"));
+    }
+}
+
 /// Format v3 (docs/bundle-v3.md): the Python reader evaluates bisection bundles bit for bit as
 /// shield-core does (every decision, its `k`, certificate and count of candidates), on
 /// bisection copies of golden and shipped bundles (int8 and f32, one with a fault policy), with
 /// inputs on which bisection and the scan disagree among them.
 #[test]
 fn python_reader_evaluates_bisection_bundles_as_shield_core() {
-    use rand::{Rng as _, SeedableRng as _};
-    use shield_core::{Bundle, LineSearchRule, Mode};
+    use rand::SeedableRng as _;
+    use shield_core::{Bundle, LineSearchRule};
     let Some(py) = python_or_skip("python bisection test") else {
         return;
     };
@@ -295,18 +383,7 @@ fn python_reader_evaluates_bisection_bundles_as_shield_core() {
             Bundle::parse(&bytes).unwrap(),
             Bundle::parse(&scan_bytes).unwrap(),
         );
-        let h = b.header().clone();
-        let inputs: Vec<_> = (0..150)
-            .map(|i| {
-                let obs: Vec<f32> = (0..usize::from(h.obs_dim))
-                    .map(|j| h.obs_mean[j] + h.obs_std[j] * rng.random_range(-2.5f32..2.5))
-                    .collect();
-                let act: Vec<f32> = (0..usize::from(h.act_dim))
-                    .map(|j| rng.random_range(h.act_low[j]..h.act_high[j]))
-                    .collect();
-                (obs, act, if i % 10 == 0 { Mode::Train } else { Mode::Eval })
-            })
-            .collect();
+        let inputs = random_inputs(b.header(), &mut rng, 150);
         for (obs, act, mode) in &inputs {
             let (x, y) = (
                 b.filter(obs, act, *mode).unwrap(),
@@ -314,36 +391,10 @@ fn python_reader_evaluates_bisection_bundles_as_shield_core() {
             );
             differ += usize::from(x.action != y.action || x.k != y.k);
         }
-        let dir = std::env::temp_dir();
-        let tag = format!(
-            "{}-{}",
-            std::process::id(),
-            path.file_stem().unwrap().to_string_lossy()
-        );
-        let (bp, gp) = (
-            dir.join(format!("bis-{tag}.bin")),
-            dir.join(format!("bis-{tag}.golden")),
-        );
-        std::fs::write(&bp, &bytes).unwrap();
-        std::fs::write(&gp, bundle_build::golden_file(1, &b, &inputs).unwrap()).unwrap();
-        let out = Command::new(&py)
-            .arg("tools/python/check_golden.py")
-            .args([&bp, &gp])
-            .current_dir(workspace())
-            .output()
-            .expect("run check_golden.py");
-        let _ = (std::fs::remove_file(&bp), std::fs::remove_file(&gp));
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            out.status.success() && stdout.starts_with("check_golden: OK: 150 records"),
-            "{}: {stdout}{}",
-            path.display(),
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let line = python_replays_as_shield_core(&py, &path, "bisection", &bytes, &inputs);
         say(&format!(
-            "python reader, bisection copy of {}: {}",
-            path.display(),
-            stdout.trim()
+            "python reader, bisection copy of {}: {line}",
+            path.display()
         ));
     }
     assert!(
