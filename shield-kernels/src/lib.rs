@@ -62,15 +62,17 @@ impl<const B: usize> Packed<B> {
     }
 
     /// Fill inputs `0..n` from the `[j][b]` block layout of f32 values that are integers in
-    /// `[-255, 255]` (shield-core's int8 block: exact in f32 and i16; `as` saturates anything
-    /// else). Inputs from `n` on keep their values (the kernels read only `0..n`).
+    /// `[-255, 255]` (shield-core's int8 block: exact in f32 and i16). The conversion goes
+    /// through i32 (one `VCVT` on the Cortex-M4, where `as i16` from f32 costs three compares
+    /// for its saturation); values outside `i16` would wrap, and never occur. Inputs from `n` on
+    /// keep their values (the kernels read only `0..n`).
     #[inline]
     pub fn fill_from(&mut self, x: &[[f32; B]], n: usize) {
         for (j, xj) in x.iter().take(n.min(CAP)).enumerate() {
             let p = position(j);
             for (row, v) in self.v.iter_mut().zip(xj) {
                 if let Some(d) = row.get_mut(p) {
-                    *d = *v as i16;
+                    *d = *v as i32 as i16;
                 }
             }
         }
