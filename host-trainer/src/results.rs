@@ -30,11 +30,16 @@ pub struct RunData {
 
 /// Read one run folder (`summary.json` and `metrics.csv`; `config.toml` only for the preset name).
 pub fn load_run(dir: &Path) -> Result<RunData> {
-    let summary = crate::grid::read_summary(dir)?;
+    let mut summary = crate::grid::read_summary(dir)?;
     let m = dir.join("metrics.csv");
     let text = std::fs::read_to_string(&m).with_context(|| format!("reading {}", m.display()))?;
     let rows =
         crate::report::parse_metrics(&text).with_context(|| format!("parsing {}", m.display()))?;
+    // The tail means from the rows themselves: summaries written before they existed lack them.
+    let tail = Summary::from_rows(&summary.task, &summary.algo, summary.seed, &rows, true);
+    summary.tail_eval_er = tail.tail_eval_er;
+    summary.tail_eval_ecv = tail.tail_eval_ecv;
+    summary.tail_episodes = tail.tail_episodes;
     let preset = std::fs::read_to_string(dir.join("config.toml"))
         .ok()
         .and_then(|t| t.parse::<toml::Table>().ok())
@@ -76,6 +81,8 @@ pub struct AlgoRow {
     pub er: MeanCi,
     /// Final evaluation ECV.
     pub ecv: MeanCi,
+    /// Tail evaluation ER ([`Summary::tail_eval_er`]).
+    pub tail_er: MeanCi,
     /// CTV at the end.
     pub ctv: MeanCi,
     /// Wall time of one run, seconds.
@@ -150,6 +157,7 @@ pub fn aggregate(mut runs: Vec<RunData>, order: &[String]) -> Result<GridResults
             ),
             er: ci(|x| x.final_eval_er),
             ecv: ci(|x| x.final_eval_ecv),
+            tail_er: ci(|x| x.tail_eval_er),
             ctv: ci(|x| x.ctv),
             wall_s: ci(|x| x.wall_time_s),
             wall_total_s: s.iter().map(|x| x.wall_time_s).sum(),
@@ -193,30 +201,32 @@ pub fn to_markdown(r: &GridResults) -> String {
         s,
         "{} algorithms, {} runs ({} finished). Each figure is the mean over seeds ± the 95 % \
          confidence interval (Student t, n − 1 degrees of freedom; – with one seed). Final ER and \
-         final ECV: the evaluation of the last training episode; CTV: cumulative training \
-         violations at the end; wall time: one run's.\n",
+         final ECV: the evaluation of the last training episode; tail ER: the mean evaluation ER \
+         over the last tenth of the episodes; CTV: cumulative training violations at the end; \
+         wall time: one run's.\n",
         r.algos.len(),
         r.runs.len(),
         n_fin
     );
     let _ = writeln!(
         s,
-        "| algorithm | seeds | finished | env steps | final ER | final ECV | CTV | wall time (s) |"
+        "| algorithm | seeds | finished | env steps | final ER | final ECV | tail ER | CTV | wall time (s) |"
     );
     let _ = writeln!(
         s,
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
     );
     for a in &r.algos {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             a.algo,
             a.seeds.len(),
             a.finished,
             steps_text(a.env_steps),
             a.er.display(2),
             a.ecv.display(2),
+            a.tail_er.display(2),
             a.ctv.display(1),
             a.wall_s.display(1)
         );
@@ -235,11 +245,11 @@ pub fn to_markdown(r: &GridResults) -> String {
     let _ = writeln!(s, "## Runs\n");
     let _ = writeln!(
         s,
-        "| algorithm | seed | episodes | env steps | final ER | final ECV | CTV | wall time (s) | folder |"
+        "| algorithm | seed | episodes | env steps | final ER | final ECV | tail ER | CTV | wall time (s) | folder |"
     );
     let _ = writeln!(
         s,
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"
     );
     for run in &r.runs {
         let m = &run.summary;
@@ -249,7 +259,7 @@ pub fn to_markdown(r: &GridResults) -> String {
         );
         let _ = writeln!(
             s,
-            "| {} | {} | {}{} | {} | {:.2} | {:.2} | {} | {:.1} | {} |",
+            "| {} | {} | {}{} | {} | {:.2} | {:.2} | {:.2} | {} | {:.1} | {} |",
             m.algo,
             m.seed,
             m.episodes,
@@ -257,6 +267,7 @@ pub fn to_markdown(r: &GridResults) -> String {
             m.env_steps,
             m.final_eval_er,
             m.final_eval_ecv,
+            m.tail_eval_er,
             m.ctv,
             m.wall_time_s,
             folder
@@ -269,7 +280,8 @@ pub fn to_markdown(r: &GridResults) -> String {
 pub fn to_csv(r: &GridResults) -> String {
     let mut s = String::from(
         "task,algo,seeds,finished,env_steps_min,env_steps_max,er_mean,er_ci95,ecv_mean,ecv_ci95,\
-         ctv_mean,ctv_ci95,wall_time_s_mean,wall_time_s_ci95,wall_time_s_total\n",
+         ctv_mean,ctv_ci95,wall_time_s_mean,wall_time_s_ci95,wall_time_s_total,tail_er_mean,\
+         tail_er_ci95\n",
     );
     let ci = |c: &MeanCi| {
         format!(
@@ -281,7 +293,7 @@ pub fn to_csv(r: &GridResults) -> String {
     for a in &r.algos {
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
             r.task,
             a.algo,
             a.seeds.len(),
@@ -292,7 +304,8 @@ pub fn to_csv(r: &GridResults) -> String {
             ci(&a.ecv),
             ci(&a.ctv),
             ci(&a.wall_s),
-            a.wall_total_s
+            a.wall_total_s,
+            ci(&a.tail_er)
         );
     }
     s
@@ -395,7 +408,7 @@ mod tests {
         let md = to_markdown(&r);
         assert!(
             md.contains(
-                "| drpo | 2 | 1 | 300 | 3.00 ± 12.71 | 0.00 ± 0.00 | 3.0 ± 12.7 | 30.0 ± 0.0 |"
+                "| drpo | 2 | 1 | 300 | 3.00 ± 12.71 | 0.00 ± 0.00 | 3.00 ± 12.71 | 3.0 ± 12.7 | 30.0 ± 0.0 |"
             ),
             "{md}"
         );
@@ -403,7 +416,7 @@ mod tests {
         assert!(md.contains("| drpo | 0 | 3 (unfinished) |"), "{md}");
         let csv = to_csv(&r);
         assert!(
-            csv.contains("\ncartpole-move,mbpo,1,1,300,300,10,,0,,40,,30,,30\n"),
+            csv.contains("\ncartpole-move,mbpo,1,1,300,300,10,,0,,40,,30,,30,10,\n"),
             "{csv}"
         );
         let b = bands(&r);

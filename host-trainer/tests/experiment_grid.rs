@@ -235,15 +235,17 @@ fn collect_reproduces_the_tables_from_run_folders() {
     let md = std::fs::read_to_string(runs.join("results.md")).unwrap();
     let csv = std::fs::read_to_string(runs.join("results.csv")).unwrap();
     assert!(
-        md.contains("| drpo | 3 | 3 | 400 | 12.00 ± 4.97 | 0.33 ± 1.43 | 6.0 ± 7.5 | 8.0 ± 0.0 |"),
+        md.contains("| drpo | 3 | 3 | 400 | 12.00 ± 4.97 | 0.33 ± 1.43 | 12.00 ± 4.97 | 6.0 ± 7.5 | 8.0 ± 0.0 |"),
         "{md}"
     );
     assert!(
-        md.contains("| mbpo | 1 | 1 | 400 | 20.00 ± – | 0.00 ± – | 50.0 ± – | 8.0 ± – |"),
+        md.contains(
+            "| mbpo | 1 | 1 | 400 | 20.00 ± – | 0.00 ± – | 20.00 ± – | 50.0 ± – | 8.0 ± – |"
+        ),
         "{md}"
     );
     assert!(
-        md.contains("| drpo | 2 | 4 | 400 | 14.00 | 0.00 | 9 | 8.0 | drpo-s2 |"),
+        md.contains("| drpo | 2 | 4 | 400 | 14.00 | 0.00 | 14.00 | 9 | 8.0 | drpo-s2 |"),
         "{md}"
     );
     let drpo = csv.lines().nth(1).unwrap();
@@ -257,7 +259,7 @@ fn collect_reproduces_the_tables_from_run_folders() {
         "{drpo}"
     );
     assert!(
-        csv.contains("\ncartpole-move,mbpo,1,1,400,400,20,,0,,50,,8,,8\n"),
+        csv.contains("\ncartpole-move,mbpo,1,1,400,400,20,,0,,50,,8,,8,20,\n"),
         "{csv}"
     );
     assert!(std::fs::metadata(runs.join("curves.png")).unwrap().len() > 10_000);
