@@ -457,6 +457,25 @@ fn python_reader_reads_a_predictor_as_shield_core() {
         assert!(ok, "{got}");
         let got: serde_json::Value = serde_json::from_str(&got).unwrap();
         assert_eq!(got, want, "knots {knots}");
+        // Format v3 (a bisection copy): the predictor follows the policy there too, before the
+        // rule byte, and both readers still read it.
+        let v3 =
+            bundle_build::with_line_search(&bytes, shield_core::LineSearchRule::Bisection).unwrap();
+        let b3 = shield_core::Bundle::parse(&v3).unwrap();
+        assert_eq!(b3.format_version(), 3);
+        assert_eq!(
+            b3.fault_policy().unwrap().predictor,
+            b.fault_policy().unwrap().predictor
+        );
+        let (ok, got3) = python_policy_of(&py, &v3, "predictor-v3");
+        assert!(ok, "{got3}");
+        let got3: serde_json::Value = serde_json::from_str(&got3).unwrap();
+        assert_eq!(got3, rust_policy(&b3), "v3, knots {knots}");
+        assert_eq!(
+            bundle_build::with_line_search(&v3, shield_core::LineSearchRule::Scan).unwrap(),
+            bytes,
+            "the scan gives the v2 bytes back"
+        );
         // Corruptions, the CRC recomputed each time: a NaN coefficient 3, then 1 knot.
         let model = b.fault_policy().unwrap().predictor.unwrap().model;
         let at = model.as_ptr() as usize - bytes.as_ptr() as usize;
