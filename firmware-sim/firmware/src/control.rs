@@ -16,6 +16,9 @@
 //!   foresee costs one frame, not a lock-out); the bundle's stuck count replaces the
 //!   configuration's, and the bundle's answer and safe action replace [`Unusable`] and the
 //!   configured safe default;
+//! - with the answer `Predict`, the firmware also keeps an estimate of the state, one step ahead
+//!   of the last trusted frame by the bundle's predictor and the executed actions: a fresh frame
+//!   must also lie near it, and while blind the main controller and the filter run on it;
 //! - observation fine but the main action is invalid, or the actuator did not apply the last
 //!   command (saturation): the shield action `a_h = π_h(obs)`;
 //! - the filter itself fails: the safe default.
