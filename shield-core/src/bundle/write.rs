@@ -73,7 +73,9 @@ fn write_tail(parts: &BundleParts<'_>, version: u16, out: &mut [u8]) -> Option<u
     };
     match version {
         FORMAT_V2 => {
-            let n = postcard::to_slice(&parts.faults.as_ref()?, &mut *out).ok()?.len();
+            let n = postcard::to_slice(&parts.faults.as_ref()?, &mut *out)
+                .ok()?
+                .len();
             predictor(n, out)
         }
         super::FORMAT_VERSION => {
@@ -102,8 +104,7 @@ pub fn encoded_len(parts: &BundleParts<'_>) -> usize {
     };
     let tail = match parts.format_version() {
         FORMAT_V2 => parts.faults.as_ref().map_or(Ok(0), |f| {
-            postcard::experimental::serialized_size(f)
-                .and_then(|n| policy(Some(f)).map(|p| n + p))
+            postcard::experimental::serialized_size(f).and_then(|n| policy(Some(f)).map(|p| n + p))
         }),
         super::FORMAT_VERSION => postcard::experimental::serialized_size(&parts.faults)
             .and_then(|n| policy(parts.faults.as_ref()).map(|p| n + p + 1)),
