@@ -451,7 +451,7 @@ pub fn calibrated_int8_rows(
         ..HeldOut::default()
     };
     let (mut same_switch, mut same_k) = (0usize, 0usize);
-    let (mut dz, mut rows, mut dist) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut dz, mut rows) = (Vec::new(), Vec::new());
     let mut errs = [(0.0f64, 0.0f64, 0usize); 3];
     let (mut pf, mut pq, mut hf, mut hq) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let thr = h.eval_threshold;
@@ -483,7 +483,6 @@ pub fn calibrated_int8_rows(
             let dq = i8b.filter(o, &a, Mode::Eval).map_err(|e| anyhow!("{e}"))?;
             same_switch += usize::from(df.intervened == dq.intervened);
             same_k += usize::from(df.k == dq.k);
-            dist.push((f64::from(zf) + f64::from(delta_c) - f64::from(thr)).abs());
             rows.push(HeldOutRow {
                 obs: o.clone(),
                 action: a.clone(),
@@ -505,9 +504,10 @@ pub fn calibrated_int8_rows(
     let share = |k: usize| k as f64 / ho.pairs.max(1) as f64;
     ho.switch_agreement = share(same_switch);
     ho.k_agreement = share(same_k);
+    let dist = |r: &HeldOutRow| (f64::from(r.z_f32) + f64::from(delta_c) - f64::from(thr)).abs();
     ho.near_threshold = NEAR_DISTANCES
         .iter()
-        .map(|&d| (d, share(dist.iter().filter(|&&x| x <= d).count())))
+        .map(|&d| (d, share(rows.iter().filter(|r| dist(r) <= d).count())))
         .collect();
     let mean = dz.iter().sum::<f64>() / dz.len().max(1) as f64;
     dz.sort_by(f64::total_cmp);

@@ -110,6 +110,22 @@ pub fn to_csv(rows: &[EpisodeRow]) -> String {
 /// Share of a run's last episodes whose evaluations [`Summary::tail_eval_er`] averages.
 pub const TAIL_SHARE: f64 = 0.1;
 
+/// Mean evaluation ER and ECV over the last [`TAIL_SHARE`] of `rows` (at least one row), and how
+/// many rows that is; zeros for no rows.
+pub fn tail_means(rows: &[EpisodeRow]) -> (f64, f64, usize) {
+    let n = ((rows.len() as f64 * TAIL_SHARE).ceil() as usize).min(rows.len());
+    let n = n.max(usize::from(!rows.is_empty()));
+    let tail = &rows[rows.len() - n..];
+    let mean = |f: fn(&EpisodeRow) -> f64| {
+        if tail.is_empty() {
+            0.0
+        } else {
+            tail.iter().map(f).sum::<f64>() / tail.len() as f64
+        }
+    };
+    (mean(|r| r.eval_er), mean(|r| r.eval_ecv), n)
+}
+
 /// What `summary.json` holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -162,15 +178,7 @@ impl Summary {
         finished: bool,
     ) -> Summary {
         let last = rows.last().cloned().unwrap_or_default();
-        let tail_n = ((rows.len() as f64 * TAIL_SHARE).ceil() as usize).clamp(1, rows.len().max(1));
-        let tail = &rows[rows.len().saturating_sub(tail_n)..];
-        let tail_mean = |f: fn(&EpisodeRow) -> f64| {
-            if tail.is_empty() {
-                0.0
-            } else {
-                tail.iter().map(f).sum::<f64>() / tail.len() as f64
-            }
-        };
+        let (tail_eval_er, tail_eval_ecv, tail_episodes) = tail_means(rows);
         let best = rows
             .iter()
             .map(|r| r.eval_er)
@@ -183,9 +191,9 @@ impl Summary {
             env_steps: last.env_steps,
             final_eval_er: last.eval_er,
             final_eval_ecv: last.eval_ecv,
-            tail_eval_er: tail_mean(|r| r.eval_er),
-            tail_eval_ecv: tail_mean(|r| r.eval_ecv),
-            tail_episodes: tail.len(),
+            tail_eval_er,
+            tail_eval_ecv,
+            tail_episodes,
             best_eval_er: if rows.is_empty() { 0.0 } else { best },
             ctv: last.ctv,
             interventions: rows.iter().map(|r| r.interventions).sum(),

@@ -36,10 +36,11 @@ pub fn load_run(dir: &Path) -> Result<RunData> {
     let rows =
         crate::report::parse_metrics(&text).with_context(|| format!("parsing {}", m.display()))?;
     // The tail means from the rows themselves: summaries written before they existed lack them.
-    let tail = Summary::from_rows(&summary.task, &summary.algo, summary.seed, &rows, true);
-    summary.tail_eval_er = tail.tail_eval_er;
-    summary.tail_eval_ecv = tail.tail_eval_ecv;
-    summary.tail_episodes = tail.tail_episodes;
+    (
+        summary.tail_eval_er,
+        summary.tail_eval_ecv,
+        summary.tail_episodes,
+    ) = crate::metrics::tail_means(&rows);
     let preset = std::fs::read_to_string(dir.join("config.toml"))
         .ok()
         .and_then(|t| t.parse::<toml::Table>().ok())
