@@ -22,7 +22,12 @@
 //! - **δ**: [`select_margin`], the smallest value of the increasing grid with zero violating
 //!   steps over the calibration half. The grid is scanned in order; at each δ the calibration
 //!   episodes run until the first violation (the episode that violated runs first at the next δ,
-//!   it is the likeliest to violate again), so only the chosen δ runs the whole half.
+//!   it is the likeliest to violate again), so only the chosen δ runs the whole half. With a
+//!   fault campaign (the default), a δ whose half ran clean must also hold every fault of up to
+//!   [`crate::certify_faults::TARGET_FRAMES`] frames on that half without an extra violation
+//!   ([`crate::certify_faults::calibration_check`]); the fault that did not fails δ like a
+//!   violation. The held-out half's faults are then the check of that choice, as its episodes
+//!   are of δ.
 //! - **Held out**: the other half at that δ. Certified when no held-out episode violates. When no
 //!   δ on the grid calibrates, the campaign fails and both halves are reported at the grid's
 //!   largest δ.
@@ -43,7 +48,9 @@ use crate::sil::{self, EpisodeResult, RunOutcome, RunPlan, SilConfig, Start};
 use bundle_build::with_margin;
 
 /// The default margin grid δ (certificate units, those of `z_beta`).
-pub const DEFAULT_GRID: [f32; 10] = [0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0];
+pub const DEFAULT_GRID: [f32; 16] = [
+    0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0,
+];
 
 /// The start sets of a campaign, in report order.
 pub const START_SETS: [Start; 2] = [Start::TrainReset, Start::Stress];
@@ -126,6 +133,7 @@ pub fn episode_seed(campaign: u64, family: &str, start: Start, index: usize) -> 
 /// Index of the smallest margin with zero violations (`grid` is increasing, `violations[i]` the
 /// calibration violations at `grid[i]`); `None` when none has zero.
 pub fn select_margin(grid: &[f32], violations: &[u64]) -> Option<usize> {
+    // `violations[i]` may count any failure at `grid[i]` (a violation or a fault's extra one).
     grid.iter().zip(violations).position(|(_, v)| *v == 0)
 }
 
@@ -332,6 +340,17 @@ pub struct CalibrationStep {
     /// The episode that violated and stopped the scan at this δ (index into
     /// [`Certificate::episodes`]); `None` when the whole half ran clean.
     pub violator: Option<usize>,
+    /// When the half ran clean but a fault of up to
+    /// [`crate::certify_faults::TARGET_FRAMES`] frames on it cost an extra violation: that
+    /// fault, which fails this δ too.
+    pub fault: Option<crate::certify_faults::FaultStop>,
+}
+
+impl CalibrationStep {
+    /// Whether this δ failed calibration (a violation, or an extra one under a short fault).
+    pub fn failed(&self) -> bool {
+        self.violator.is_some() || self.fault.is_some()
+    }
 }
 
 /// What a campaign found.
@@ -547,7 +566,11 @@ pub fn certify(
         max_steps: cfg.max_steps,
     };
     let mut protocol: Option<ProtocolFaults> = None;
-    let mut run = |flash: &Flash, p: &Planned, shield: bool, progress: &mut dyn Progress| {
+    let mut run = |flash: &Flash,
+                   p: &Planned,
+                   shield: bool,
+                   factories: &mut [Box<dyn ControllerFactory + '_>],
+                   progress: &mut dyn Progress| {
         let none = crate::faults::FaultSpec::default();
         let (r, detected, pf) = run_episode(
             flash,
@@ -580,15 +603,19 @@ pub fn certify(
     let plain = flash_for(bundle)?;
     let mut without = Vec::with_capacity(planned.len());
     for p in &planned {
-        without.push(run(&plain, p, false, progress)?);
+        without.push(run(&plain, p, false, &mut factories, progress)?);
     }
 
     let mut with: Vec<Option<EpisodeStats>> = vec![None; planned.len()];
     let mut order: Vec<usize> = (0..planned.len())
         .filter(|&i| planned[i].half == Half::Calibration)
         .collect();
-    let mut calibration = Vec::new();
+    let obs_dim = usize::from(parsed.header().obs_dim);
+
+    let mut calibration: Vec<CalibrationStep> = Vec::new();
     let mut selected = None;
+    // The short-fault runs of the calibration half at the selected δ (reused by the fault table).
+    let mut calibrated_faults = Vec::new();
     for (gi, &m) in cfg.grid.iter().enumerate() {
         progress.phase(&format!("calibration at δ = {m}"), order.len() as u64);
         let flash = flash_for(&with_margin(bundle, m)?)?;
@@ -597,10 +624,11 @@ pub fn certify(
             episodes_run: 0,
             violations: 0.0,
             violator: None,
+            fault: None,
         };
         let mut violator = None;
         for (pos, &i) in order.iter().enumerate() {
-            let s = run(&flash, &planned[i], true, progress)?;
+            let s = run(&flash, &planned[i], true, &mut factories, progress)?;
             step.episodes_run += 1;
             with[i] = Some(s);
             if s.violations > 0.0 {
@@ -610,20 +638,53 @@ pub fn certify(
                 break;
             }
         }
-        calibration.push(step);
-        match violator {
-            Some(pos) => {
-                let i = order.remove(pos);
-                order.insert(0, i);
-            }
-            None => {
-                selected = Some(gi);
-                break;
-            }
+        if let Some(pos) = violator {
+            let i = order.remove(pos);
+            order.insert(0, i);
+            calibration.push(step);
+            continue;
         }
+        // The half ran clean at δ; with a fault campaign, δ must also hold every fault of up to
+        // TARGET_FRAMES frames on it (the campaign's target), or the next δ is tried.
+        if let Some(campaign) = &cfg.faults {
+            let baselines: Vec<(usize, crate::certify_faults::Baseline)> = order
+                .iter()
+                .filter_map(|&i| {
+                    let w = with[i]?;
+                    Some((
+                        i,
+                        crate::certify_faults::Baseline {
+                            family: planned[i].family,
+                            start: planned[i].start,
+                            seed: planned[i].seed,
+                            steps: w.steps,
+                            violations: w.violations,
+                        },
+                    ))
+                })
+                .collect();
+            let last_stop = calibration.iter().rev().find_map(|c| c.fault);
+            let (runs, stop) = crate::certify_faults::calibration_check(
+                &crate::certify_faults::Campaign::new(&flash, task, obs_dim, cfg.max_steps, &fams),
+                campaign,
+                &baselines,
+                last_stop,
+                &mut factories,
+                progress,
+            )?;
+            step.fault = stop;
+            if stop.is_some() {
+                calibration.push(step);
+                continue;
+            }
+            calibrated_faults = runs;
+        }
+        calibration.push(step);
+        selected = Some(gi);
+        break;
     }
-    let violations: Vec<u64> = calibration.iter().map(|c| c.violations as u64).collect();
-    debug_assert_eq!(select_margin(&cfg.grid, &violations), selected);
+    let failed: Vec<u64> = calibration.iter().map(|c| u64::from(c.failed())).collect();
+    debug_assert_eq!(select_margin(&cfg.grid, &failed), selected);
     let margin = selected.map(|gi| cfg.grid[gi]);
     let evaluated = margin.unwrap_or(*cfg.grid.last().unwrap_or(&0.0));
     let flash = flash_for(&with_margin(bundle, evaluated)?)?;
@@ -640,7 +701,7 @@ pub fn certify(
         rest.len() as u64,
     );
     for i in rest {
-        with[i] = Some(run(&flash, &planned[i], true, progress)?);
+        with[i] = Some(run(&flash, &planned[i], true, &mut factories, progress)?);
     }
     let episodes = planned
         .iter()
@@ -660,15 +721,10 @@ pub fn certify(
         .collect::<Result<Vec<_>>>()?;
     let faults = match &cfg.faults {
         Some(campaign) => Some(crate::certify_faults::run_campaign(
-            &crate::certify_faults::Campaign {
-                flash: &flash,
-                task,
-                obs_dim: usize::from(parsed.header().obs_dim),
-                max_steps: cfg.max_steps,
-                families: &fams,
-                episodes: &episodes,
-            },
+            &crate::certify_faults::Campaign::new(&flash, task, obs_dim, cfg.max_steps, &fams),
             campaign,
+            &episodes,
+            &calibrated_faults,
             &mut factories,
             progress,
         )?),
@@ -743,9 +799,10 @@ mod tests {
         let g = DEFAULT_GRID;
         assert_eq!(select_margin(&g, &[5, 3, 0, 0, 1]), Some(2));
         assert_eq!(select_margin(&g, &[0, 9]), Some(0));
-        // Not monotone: 16 violates again (more margin hands more steps to a_h), 8 is chosen.
+        // Not monotone: 4 violates again (more margin hands more steps to a_h), 3 is chosen.
         assert_eq!(select_margin(&g, &[9, 9, 9, 9, 9, 9, 0, 4, 0, 0]), Some(6));
-        assert_eq!(select_margin(&g, &[1; 10]), None);
+        assert_eq!(g[6], 3.0);
+        assert_eq!(select_margin(&g, &[1; 16]), None);
         assert_eq!(select_margin(&g, &[]), None);
         // Only the tried prefix counts (the scan stops at the first zero).
         assert_eq!(select_margin(&g, &[2, 2, 2]), None);

@@ -17,6 +17,7 @@ use crate::certify::{name_hash, run_episode, splitmix64, Episode, FamilySpec, Ke
 use crate::controllers::ControllerFactory;
 use crate::faults::FaultSpec;
 use crate::flash::Flash;
+use crate::sil::Start;
 
 /// The fault kinds of the campaign, in report order.
 pub const KINDS: [&str; 6] = ["nan", "inf", "dropout", "stuck", "noise", "saturate"];
@@ -180,7 +181,7 @@ pub fn describe_policy(p: &shield_core::FaultPolicy<'_>) -> String {
 
 /// What the campaign runs on.
 pub struct Campaign<'c> {
-    /// The bundle flashed at the certified δ.
+    /// The bundle flashed at the δ being checked.
     pub flash: &'c Flash,
     /// The plant.
     pub task: TaskId,
@@ -190,60 +191,145 @@ pub struct Campaign<'c> {
     pub max_steps: Option<usize>,
     /// The families, indexed as the episodes'.
     pub families: &'c [FamilySpec],
-    /// The campaign's episodes, with their figures at δ without faults.
-    pub episodes: &'c [Episode],
 }
 
-/// Run every kind × duration on every episode of `c`.
+impl<'c> Campaign<'c> {
+    /// The campaign on `flash` (a bundle flashed at the δ being checked).
+    pub fn new(
+        flash: &'c Flash,
+        task: TaskId,
+        obs_dim: usize,
+        max_steps: Option<usize>,
+        families: &'c [FamilySpec],
+    ) -> Self {
+        Campaign {
+            flash,
+            task,
+            obs_dim,
+            max_steps,
+            families,
+        }
+    }
+}
+
+/// The episode a faulty run is compared with: the same episode at δ without the fault.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Baseline {
+    /// Index into the campaign's families.
+    pub family: usize,
+    /// Start set.
+    pub start: Start,
+    /// Plant / controller seed.
+    pub seed: u64,
+    /// Steps it ran at δ (the fault lands inside them).
+    pub steps: usize,
+    /// Its violating steps at δ.
+    pub violations: f64,
+}
+
+impl From<&Episode> for Baseline {
+    fn from(e: &Episode) -> Self {
+        Baseline {
+            family: e.family,
+            start: e.start,
+            seed: e.seed,
+            steps: e.with.steps,
+            violations: e.with.violations,
+        }
+    }
+}
+
+/// The faulty run that failed a margin in calibration: the first fault of up to
+/// [`TARGET_FRAMES`] frames that cost a calibration episode an extra violation at that δ.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FaultStop {
+    /// Index into the certificate's episodes.
+    pub episode: usize,
+    /// Fault kind.
+    pub kind: &'static str,
+    /// Duration in frames.
+    pub frames: usize,
+    /// Its extra violating steps.
+    pub extra: f64,
+}
+
+/// Run one fault of `kind` and `frames` on episode `index` (compared with `b`).
+fn run_fault(
+    c: &Campaign<'_>,
+    index: usize,
+    b: &Baseline,
+    kind: &'static str,
+    frames: usize,
+    factories: &mut [Box<dyn ControllerFactory + '_>],
+) -> Result<FaultRun> {
+    let (start, component) = placement(b.seed, kind, frames, b.steps, c.obs_dim);
+    let spec = spec_text(kind, start, frames, component);
+    let faults: FaultSpec = spec.parse().with_context(|| format!("fault spec {spec}"))?;
+    let key = Key {
+        task: c.task,
+        start: b.start,
+        seed: b.seed,
+        max_steps: c.max_steps,
+    };
+    let factory = factories
+        .get_mut(b.family)
+        .context("the episode's family")?;
+    let (r, detected, _) = run_episode(c.flash, key, factory.as_mut(), true, false, &faults)
+        .with_context(|| {
+            let name = c.families.get(b.family).map_or("?", |f| f.name.as_str());
+            format!(
+                "{name} from {} (seed {}) with {spec}",
+                b.start.name(),
+                b.seed
+            )
+        })?;
+    Ok(FaultRun {
+        episode: index,
+        kind,
+        frames,
+        spec,
+        steps: r.steps,
+        violations: r.violations,
+        extra: (r.violations - b.violations).max(0.0),
+        detected: detected.all,
+    })
+}
+
+/// Run every kind × duration on every episode, reusing the runs in `done` (the calibration
+/// check's, made on the same flash at the same δ: the same runs, so not run twice).
 ///
 /// # Errors
 /// A run that fails (a controller process that exited).
 pub fn run_campaign(
     c: &Campaign<'_>,
     campaign: &FaultCampaign,
+    episodes: &[Episode],
+    done: &[FaultRun],
     factories: &mut [Box<dyn ControllerFactory + '_>],
     progress: &mut dyn Progress,
 ) -> Result<FaultTable> {
-    let n = campaign.kinds.len() * campaign.durations.len() * c.episodes.len();
-    progress.phase("faults, shield at δ", n as u64);
+    let n = campaign.kinds.len() * campaign.durations.len() * episodes.len();
+    progress.phase("faults, shield at δ", n.saturating_sub(done.len()) as u64);
     let mut runs = Vec::with_capacity(n);
     for &kind in &campaign.kinds {
         for &frames in &campaign.durations {
-            for (i, e) in c.episodes.iter().enumerate() {
-                let (start, component) = placement(e.seed, kind, frames, e.with.steps, c.obs_dim);
-                let spec = spec_text(kind, start, frames, component);
-                let faults: FaultSpec =
-                    spec.parse().with_context(|| format!("fault spec {spec}"))?;
-                let key = Key {
-                    task: c.task,
-                    start: e.start,
-                    seed: e.seed,
-                    max_steps: c.max_steps,
-                };
-                let factory = factories
-                    .get_mut(e.family)
-                    .context("the episode's family")?;
-                let (r, detected, _) =
-                    run_episode(c.flash, key, factory.as_mut(), true, false, &faults)
-                        .with_context(|| {
-                            let name = c.families.get(e.family).map_or("?", |f| f.name.as_str());
-                            format!(
-                                "{name} from {} (seed {}) with {spec}",
-                                e.start.name(),
-                                e.seed
-                            )
-                        })?;
-                progress.episode();
-                runs.push(FaultRun {
-                    episode: i,
+            for (i, e) in episodes.iter().enumerate() {
+                let reused = done
+                    .iter()
+                    .find(|r| r.episode == i && r.kind == kind && r.frames == frames);
+                if let Some(r) = reused {
+                    runs.push(r.clone());
+                    continue;
+                }
+                runs.push(run_fault(
+                    c,
+                    i,
+                    &Baseline::from(e),
                     kind,
                     frames,
-                    spec,
-                    steps: r.steps,
-                    violations: r.violations,
-                    extra: (r.violations - e.with.violations).max(0.0),
-                    detected: detected.all,
-                });
+                    factories,
+                )?);
+                progress.episode();
             }
         }
     }
@@ -251,6 +337,65 @@ pub fn run_campaign(
         campaign: campaign.clone(),
         runs,
     })
+}
+
+/// The calibration half's fault check at one δ: every kind × duration of up to
+/// [`TARGET_FRAMES`] frames on each of `episodes` (index into the certificate's episodes, and
+/// the episode at δ without the fault), until the first run with an extra violation. The run that
+/// stopped the previous δ (`first`) goes first: it is the likeliest to fail again.
+///
+/// Returns the runs made and the stop (`None`: the whole check ran clean, and the runs are
+/// every short fault on the half).
+///
+/// # Errors
+/// A run that fails (a controller process that exited).
+pub fn calibration_check(
+    c: &Campaign<'_>,
+    campaign: &FaultCampaign,
+    episodes: &[(usize, Baseline)],
+    first: Option<FaultStop>,
+    factories: &mut [Box<dyn ControllerFactory + '_>],
+    progress: &mut dyn Progress,
+) -> Result<(Vec<FaultRun>, Option<FaultStop>)> {
+    let mut plan: Vec<(&'static str, usize, usize)> = Vec::new();
+    for &kind in &campaign.kinds {
+        for &frames in campaign.durations.iter().filter(|&&d| d <= TARGET_FRAMES) {
+            for (pos, _) in episodes.iter().enumerate() {
+                plan.push((kind, frames, pos));
+            }
+        }
+    }
+    if let Some(f) = first {
+        let hit = plan
+            .iter()
+            .position(|&(k, d, pos)| k == f.kind && d == f.frames && episodes[pos].0 == f.episode);
+        if let Some(at) = hit {
+            let p = plan.remove(at);
+            plan.insert(0, p);
+        }
+    }
+    progress.phase(
+        &format!("faults of up to {TARGET_FRAMES} frames on the calibration half"),
+        plan.len() as u64,
+    );
+    let mut runs = Vec::with_capacity(plan.len());
+    for (kind, frames, pos) in plan {
+        let (index, b) = &episodes[pos];
+        let r = run_fault(c, *index, b, kind, frames, factories)?;
+        progress.episode();
+        if r.extra > 0.0 {
+            let stop = FaultStop {
+                episode: *index,
+                kind,
+                frames,
+                extra: r.extra,
+            };
+            runs.push(r);
+            return Ok((runs, Some(stop)));
+        }
+        runs.push(r);
+    }
+    Ok((runs, None))
 }
 
 #[cfg(test)]

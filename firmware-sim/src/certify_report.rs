@@ -3,6 +3,7 @@
 
 use std::fmt::Write as _;
 
+use crate::certify_faults::TARGET_FRAMES;
 use serde_json::{json, Value};
 
 use crate::certify::{Certificate, Episode, EpisodeStats, Half};
@@ -176,13 +177,25 @@ impl Certificate {
         match self.margin {
             None => format!(
                 "NOT CERTIFIED: no margin on the grid ({}) gives zero violations over the {} calibration \
-                 episodes; at δ = {}: {} calibration and {} of {} held-out episodes violate with the shield",
+                 episodes{}; at δ = {}: {} calibration and {} of {} held-out episodes violate with the shield{}",
                 grid_text(&self.grid),
                 cal.episodes,
+                if self.faults.is_some() {
+                    format!(" and under every fault of up to {TARGET_FRAMES} frames on them")
+                } else {
+                    String::new()
+                },
                 self.evaluated_margin,
                 cal.violating_with,
                 held.violating_with,
-                held.episodes
+                held.episodes,
+                match self.calibration.last().and_then(|c| c.fault) {
+                    Some(f) if self.calibration.last().is_some_and(|c| c.margin == self.evaluated_margin) => format!(
+                        ", and {} for {} frame(s) costs a calibration episode {} extra violating steps",
+                        f.kind, f.frames, f.extra
+                    ),
+                    _ => String::new(),
+                }
             ),
             Some(m) if held.violating_with > 0 => format!(
                 "NOT CERTIFIED: δ = {m} calibrates ({} episodes without a violation), but {} of {} \
@@ -196,9 +209,14 @@ impl Certificate {
             ),
             Some(m) => format!(
                 "CERTIFIED: δ = {m} (the smallest on the grid with no violation over {} calibration \
-                 episodes); held out: 0 of {} episodes violate with the shield ({} without it), \
+                 episodes{}); held out: 0 of {} episodes violate with the shield ({} without it), \
                  mean k {} (0: every filtered step is a_h)",
                 cal.episodes,
+                if self.faults.is_some() {
+                    format!(", nor an extra one under any fault of up to {TARGET_FRAMES} frames on them")
+                } else {
+                    String::new()
+                },
                 held.episodes,
                 held.violating_without,
                 held.mean_k().map_or("-".to_string(), |k| format!("{k:.3}"))
@@ -290,16 +308,27 @@ impl Certificate {
         let _ = writeln!(s, "## Margins tried on the calibration half\n");
         let _ = writeln!(
             s,
-            "| δ | episodes run | violating steps seen | the episode that violated |\n|---:|---:|---:|---|"
+            "| δ | episodes run | violating steps seen | the episode that violated | the fault that cost an extra violation |\n|---:|---:|---:|---|---|"
         );
         for c in &self.calibration {
             let who = c
                 .violator
                 .and_then(|i| self.episodes.get(i))
                 .map_or("-".to_string(), |e| self.describe(e));
+            let fault = c.fault.map_or("-".to_string(), |f| {
+                format!(
+                    "{} for {} frame(s) on {} ({} extra violating steps)",
+                    f.kind,
+                    f.frames,
+                    self.episodes
+                        .get(f.episode)
+                        .map_or("?".to_string(), |e| self.describe(e)),
+                    f.extra
+                )
+            });
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {who} |",
+                "| {} | {} | {} | {who} | {fault} |",
                 c.margin, c.episodes_run, c.violations
             );
         }
@@ -373,6 +402,16 @@ impl Certificate {
                     "family": self.families.get(e.family),
                     "start": e.start.name(),
                     "seed": e.seed,
+                })),
+                "fault": c.fault.map(|f| json!({
+                    "kind": f.kind,
+                    "frames": f.frames,
+                    "extra_violations": f.extra,
+                    "episode": self.episodes.get(f.episode).map(|e| json!({
+                        "family": self.families.get(e.family),
+                        "start": e.start.name(),
+                        "seed": e.seed,
+                    })),
                 })),
             })).collect::<Vec<_>>(),
             "families": families,

@@ -297,10 +297,10 @@ fn delta_selection_on_a_constant_certificate_has_the_known_answer() {
         .iter()
         .map(|c| (c.margin, c.episodes_run))
         .collect();
-    // Up to δ = 1 the first calibration episode violates (and stops the scan); δ = 2 runs both.
+    // Up to δ = 1.5 the first calibration episode violates (and stops the scan); δ = 2 runs both.
     assert_eq!(
         tried,
-        vec![(0.0, 1), (0.25, 1), (0.5, 1), (1.0, 1), (2.0, 2)]
+        vec![(0.0, 1), (0.25, 1), (0.5, 1), (1.0, 1), (1.5, 1), (2.0, 2)]
     );
     let cal = cert.summary(None, Some(Half::Calibration));
     let held = cert.summary(None, Some(Half::HeldOut));
@@ -342,6 +342,66 @@ fn delta_selection_on_a_constant_certificate_has_the_known_answer() {
     let bytes = synthetic::constant_certificate(TaskId::CartpoleMove, 0.3, &PD);
     let cert = certify::certify(&bytes, &cfg, &mut Quiet).unwrap();
     assert_eq!(cert.margin, Some(0.5));
+}
+
+/// The margin must also hold short faults on the calibration half (issue 15). On the shipped
+/// quadrotor networks (bundle `weights/quadrotor.bin`, any δ written in: the grid sets it), δ = 2
+/// runs the aggressive controller's calibration half clean, but saturating the thrust to a fifth
+/// for 4 frames costs one of its episodes extra violations, so δ = 2 fails and δ = 3 is chosen;
+/// and the fault table is the same whether δ = 3 was reached from 2 (its calibration fault runs
+/// reused) or flashed alone.
+#[test]
+fn a_margin_that_a_short_fault_breaks_on_the_calibration_half_is_not_chosen() {
+    let bytes =
+        std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/quadrotor.bin"))
+            .unwrap();
+    let cfg = CertifyConfig {
+        only: Some(vec!["aggressive".into()]),
+        grid: vec![2.0, 3.0],
+        faults: Some(firmware_sim::certify_faults::FaultCampaign {
+            kinds: vec!["saturate", "nan"],
+            durations: vec![4, 16],
+        }),
+        ..CertifyConfig::default()
+    };
+    let cert = certify::certify(&bytes, &cfg, &mut Quiet).unwrap();
+    assert_eq!(cert.margin, Some(3.0), "{}", cert.verdict());
+    let at2 = cert.calibration[0];
+    assert_eq!((at2.margin, at2.violator), (2.0, None));
+    let stop = at2.fault.expect("a short fault fails δ = 2");
+    assert_eq!((stop.kind, stop.frames), ("saturate", 4));
+    assert!(stop.extra > 0.0);
+    assert_eq!(cert.episodes[stop.episode].half, Half::Calibration);
+    assert_eq!(cert.calibration[1].fault, None);
+    assert!(cert.certified(), "{}", cert.verdict());
+    let table = cert.faults.as_ref().unwrap();
+    assert!(table.target_met());
+    // 16 frames are not part of the calibration check, and are reported as they are.
+    assert_eq!(table.runs.len(), 2 * 2 * cert.episodes.len());
+
+    let alone = certify::certify(
+        &bytes,
+        &CertifyConfig {
+            grid: vec![3.0],
+            ..cfg.clone()
+        },
+        &mut Quiet,
+    )
+    .unwrap();
+    assert_eq!(alone.faults, cert.faults);
+    assert_eq!(alone.episodes, cert.episodes);
+
+    // Without the fault campaign δ = 2 is chosen, as before issue 15's calibration.
+    let blind = certify::certify(
+        &bytes,
+        &CertifyConfig {
+            faults: None,
+            ..cfg
+        },
+        &mut Quiet,
+    )
+    .unwrap();
+    assert_eq!(blind.margin, Some(2.0));
 }
 
 #[test]
@@ -622,6 +682,9 @@ fn certify_adds_your_own_controller_as_a_family() {
         "90",
         "--margins",
         "2",
+        // The protocol count below is of these episodes alone (the fault campaign's runs are
+        // counted apart).
+        "--no-faults",
         "--families",
         "external",
         "--controller-cmd",
