@@ -26,6 +26,31 @@ pub struct ReplayBuffer {
     terminal: Vec<f32>,
 }
 
+/// What the real buffer holds, as ranges ([`ReplayBuffer::bounds`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DataBounds {
+    /// Least and greatest reward.
+    pub reward: (f32, f32),
+    /// Per observation component, the least value.
+    pub obs_lo: Vec<f32>,
+    /// Per observation component, the greatest value.
+    pub obs_hi: Vec<f32>,
+}
+
+impl DataBounds {
+    /// `r` clamped into the reward range.
+    pub fn reward(&self, r: f32) -> f32 {
+        r.clamp(self.reward.0, self.reward.1)
+    }
+
+    /// Every component of `obs` clamped into its range.
+    pub fn clamp_obs(&self, obs: &mut [f32]) {
+        for ((v, &l), &h) in obs.iter_mut().zip(&self.obs_lo).zip(&self.obs_hi) {
+            *v = v.clamp(l, h);
+        }
+    }
+}
+
 /// A batch of transitions, flat row-major; `terminal` is 1.0 or 0.0.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Batch {
@@ -159,6 +184,33 @@ impl ReplayBuffer {
             .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
                 (lo.min(v), hi.max(v))
             })
+    }
+
+    /// The range of what the plant produced: the least and greatest stored reward and, per
+    /// observation component, over both `s` and `s'` (`None` when empty). Model rollouts clamp
+    /// their predictions into it (`TrainConfig::model_clip`).
+    pub fn bounds(&self) -> Option<DataBounds> {
+        if self.len == 0 {
+            return None;
+        }
+        let (lo, hi) = self.reward_range();
+        let o = self.obs_dim;
+        let mut obs_lo = vec![f32::INFINITY; o];
+        let mut obs_hi = vec![f32::NEG_INFINITY; o];
+        for row in self.obs[..self.len * o]
+            .chunks_exact(o)
+            .chain(self.next_obs[..self.len * o].chunks_exact(o))
+        {
+            for ((l, h), &v) in obs_lo.iter_mut().zip(obs_hi.iter_mut()).zip(row) {
+                *l = l.min(v);
+                *h = h.max(v);
+            }
+        }
+        Some(DataBounds {
+            reward: (lo, hi),
+            obs_lo,
+            obs_hi,
+        })
     }
 
     /// Observation `i` (insertion order is not kept once the ring wraps).

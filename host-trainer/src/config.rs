@@ -261,6 +261,11 @@ pub struct TrainConfig {
     /// learning it with the dynamics model (the paper learns it there; README-trainer.md,
     /// "Navigation").
     pub constraint_from_obs: bool,
+    /// Clamp every model rollout's predicted reward and next observation into the range the
+    /// real buffer holds (`ReplayBuffer::bounds`; not the coverage branches, which start outside
+    /// it on purpose). Off in the paper and by default; measured against Q's runaway in
+    /// README-trainer.md, "The critics' runaway".
+    pub model_clip: bool,
 
     // ---- optimisers ----
     /// Critic (Q and DRC) learning rate at start (cosine schedule).
@@ -416,6 +421,7 @@ impl Default for TrainConfig {
             coverage_shield: false,
             coverage_from_stress: false,
             constraint_from_obs: false,
+            model_clip: false,
             critic_lr: 3e-4,
             critic_lr_end: 8e-5,
             actor_lr: 1e-4,

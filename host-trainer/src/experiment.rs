@@ -268,13 +268,18 @@ fn run_episode(
 ) -> Result<EpisodeRow> {
     let cfg = state.config.clone();
     let spec = env.spec().clone();
-    let plan = RolloutPlan {
+    // The data bounds are a function of the real buffer alone, so a resumed run recomputes them
+    // (nothing to checkpoint); they follow the buffer at each model fit.
+    let bounds =
+        |real: &crate::buffer::ReplayBuffer| cfg.model_clip.then(|| real.bounds()).flatten();
+    let mut plan = RolloutPlan {
         starts: cfg.rollout_starts,
         horizon: cfg.rollout_horizon,
         coverage_share: cfg.coverage_share,
         proposal_steps: cfg.coverage_proposal_steps,
         from_stress: cfg.coverage_from_stress,
         learn_h: learns_h(&cfg, &spec),
+        bounds: bounds(&state.real),
     };
     // Coverage rows joined to the DRC's and π_h's batch of each update.
     let cover_rows = (cfg.batch_size as f32 * cfg.coverage_share).round() as usize;
@@ -364,6 +369,7 @@ fn run_episode(
                 .model
                 .fit(&x, &y, grad_steps, &mut state.rng_model, pool);
             state.last_nll = f64::from(report.last_nll);
+            plan.bounds = bounds(&state.real);
             if cfg.violation_penalty {
                 let (lo, hi) = state.real.reward_range();
                 state.agent.set_reward_range(lo, hi);

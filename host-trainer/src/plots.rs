@@ -17,6 +17,29 @@ pub const PANELS: [(&str, Getter, RGBColor); 3] = [
 ];
 
 /// The y range of a panel: the values' span padded by 5 % (a unit range when empty or flat).
+/// An axis label for a step count: `0`, `950`, `20k`, `1.5M` (a third panel's full numbers
+/// would run into each other).
+fn steps_label(x: &f64) -> String {
+    let a = x.abs();
+    if a >= 1e6 {
+        format!("{}M", trim(x / 1e6))
+    } else if a >= 1e4 {
+        format!("{}k", trim(x / 1e3))
+    } else {
+        format!("{}", x.round())
+    }
+}
+
+/// At most one decimal, none when it is 0.
+fn trim(v: f64) -> String {
+    let r = (v * 10.0).round() / 10.0;
+    if r.fract() == 0.0 {
+        format!("{r:.0}")
+    } else {
+        format!("{r:.1}")
+    }
+}
+
 fn padded_range(ys: impl IntoIterator<Item = f64>) -> std::ops::Range<f64> {
     let (mut lo, mut hi) = ys
         .into_iter()
@@ -66,6 +89,8 @@ pub fn write_curves(path: &Path, title: &str, rows: &[EpisodeRow]) -> Result<()>
         chart
             .configure_mesh()
             .x_desc("environment steps")
+            .x_labels(6)
+            .x_label_formatter(&steps_label)
             .draw()
             .map_err(|e| anyhow!("plot {}: {e}", path.display()))?;
         chart
@@ -136,6 +161,8 @@ pub fn write_bands(path: &Path, title: &str, bands: &[MeanBand]) -> Result<()> {
         chart
             .configure_mesh()
             .x_desc("environment steps")
+            .x_labels(6)
+            .x_label_formatter(&steps_label)
             .draw()
             .map_err(|e| err(&e))?;
         for (i, b) in bands.iter().enumerate() {
@@ -260,4 +287,26 @@ pub fn write_scan(path: &Path, title: &str, lines: &[crate::scan::ScanLine]) -> 
     }
     root.present().map_err(|e| err(&e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_labels_are_short() {
+        let l = |x: f64| steps_label(&x);
+        assert_eq!(
+            [
+                l(0.0),
+                l(950.0),
+                l(20_000.0),
+                l(25_000.0),
+                l(100_000.0),
+                l(1_500_000.0)
+            ],
+            ["0", "950", "20k", "25k", "100k", "1.5M"]
+        );
+        assert_eq!(l(12_345.0), "12.3k");
+    }
 }

@@ -55,7 +55,7 @@ pub fn model_data(
 }
 
 /// How many rollouts, how long, and how many of them cover the coverage set.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RolloutPlan {
     /// Start states per call.
     pub starts: usize,
@@ -70,6 +70,9 @@ pub struct RolloutPlan {
     /// `h` comes from the model's prediction (else from `Task::observed_constraint` of the
     /// predicted observation).
     pub learn_h: bool,
+    /// Clamp each predicted reward and next observation into what the real buffer holds
+    /// (`TrainConfig::model_clip`; `None`: predictions as they come).
+    pub bounds: Option<crate::buffer::DataBounds>,
 }
 
 impl RolloutPlan {
@@ -182,8 +185,17 @@ pub fn model_rollout(
         let mut next_branches = Vec::with_capacity(n);
         for (i, b) in branches.into_iter().enumerate() {
             let p = pred.sample.row(i);
-            let next: Vec<f32> = (0..o).map(|j| b.obs[j] + p[j]).collect();
-            let reward = p[o];
+            let mut next: Vec<f32> = (0..o).map(|j| b.obs[j] + p[j]).collect();
+            let mut reward = p[o];
+            // A prediction beyond anything the plant produced is the model extrapolating; fed
+            // to the critics it can start a runaway of Q (measured: issue 16's collapsed runs).
+            // Coverage branches start outside the data on purpose and feed no reward critic.
+            if let (Some(bounds), false) = (&plan.bounds, b.coverage) {
+                if next.iter().all(|v| v.is_finite()) && reward.is_finite() {
+                    bounds.clamp_obs(&mut next);
+                    reward = bounds.reward(reward);
+                }
+            }
             let h: Vec<f32> = if learn_h {
                 p[o + 1..o + 1 + rows].to_vec()
             } else {
@@ -239,6 +251,32 @@ mod tests {
         (agent, model, real)
     }
 
+    /// One rollout call on Cartpole-Move into fresh buffers: its counters, virtual and coverage
+    /// buffers.
+    fn run(
+        agent: &DrpoAgent,
+        model: &mut Ensemble,
+        real: &ReplayBuffer,
+        plan: &RolloutPlan,
+        seed: u64,
+    ) -> (RolloutStats, ReplayBuffer, ReplayBuffer) {
+        let mut task = tasks::make(TaskId::CartpoleMove, EpisodeMode::Train);
+        let mut virt = ReplayBuffer::new(4, 1, 4, 64);
+        let mut cover = ReplayBuffer::new(4, 1, 4, 64);
+        let mut rng = Seeds::new(seed).rng(Stream::Rollout);
+        let stats = model_rollout(
+            agent,
+            model,
+            task.as_mut(),
+            real,
+            &mut virt,
+            &mut cover,
+            plan,
+            &mut rng,
+        );
+        (stats, virt, cover)
+    }
+
     /// Half the starts come from the coverage set (states not in the real buffer), the other half
     /// from the buffer; the first (proposal) actions stay in the action box; with the
     /// certificate off (MBPO) there is no coverage.
@@ -251,24 +289,12 @@ mod tests {
             proposal_steps: 1,
             from_stress: false,
             learn_h: false,
+            bounds: None,
         };
         assert_eq!(plan.coverage_starts(), 4);
         for certificate in [true, false] {
             let (agent, mut model, real) = setup(certificate);
-            let mut task = tasks::make(TaskId::CartpoleMove, EpisodeMode::Train);
-            let mut virt = ReplayBuffer::new(4, 1, 4, 64);
-            let mut cover = ReplayBuffer::new(4, 1, 4, 64);
-            let mut rng = Seeds::new(1).rng(Stream::Rollout);
-            let stats = model_rollout(
-                &agent,
-                &mut model,
-                task.as_mut(),
-                &real,
-                &mut virt,
-                &mut cover,
-                &plan,
-                &mut rng,
-            );
+            let (stats, virt, cover) = run(&agent, &mut model, &real, &plan, 1);
             assert_eq!(cover.len(), stats.coverage_transitions);
             assert_eq!(virt.len(), stats.transitions - stats.coverage_transitions);
             let all = virt.all().concat(&cover.all());
@@ -288,5 +314,40 @@ mod tests {
                 assert_eq!((from_real, stats.coverage_transitions), (8, 0));
             }
         }
+    }
+
+    /// With the data bounds set, every stored prediction's reward and next observation lie in the
+    /// real buffer's ranges (here one transition: exactly its values); without, the untrained
+    /// model's predictions pass as they are.
+    #[test]
+    fn predictions_are_clamped_into_the_real_buffers_ranges() {
+        for clip in [true, false] {
+            let (agent, mut model, real) = setup(false);
+            let plan = RolloutPlan {
+                starts: 6,
+                horizon: 2,
+                coverage_share: 0.0,
+                proposal_steps: 0,
+                from_stress: false,
+                learn_h: false,
+                bounds: clip.then(|| real.bounds()).flatten(),
+            };
+            let (stats, virt, _) = run(&agent, &mut model, &real, &plan, 3);
+            assert!(stats.transitions >= 6);
+            let all = virt.all();
+            let at_data = (0..all.n)
+                .filter(|&i| {
+                    all.reward[i] == 0.0 && all.next_obs[4 * i..4 * i + 4] == [0.01, 0.0, 0.0, 0.0]
+                })
+                .count();
+            assert_eq!(
+                at_data == all.n,
+                clip,
+                "clip {clip}: {at_data} of {}",
+                all.n
+            );
+        }
+        let b = ReplayBuffer::new(2, 1, 1, 4).bounds();
+        assert_eq!(b, None);
     }
 }
