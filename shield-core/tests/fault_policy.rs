@@ -8,7 +8,7 @@ use shield_core::{
     write_bundle, write_bundle_unchecked, Answer, Bundle, BundleError as E, DecodeKind,
     FaultPolicy, Implausible, WriteError, PREAMBLE_LEN,
 };
-use support::{recrc, Spec, Synth};
+use support::{rebody, recrc, Spec, Synth};
 
 /// A v1 bundle with obs 3, act 2 (synthetic, f32).
 fn v1() -> Vec<u8> {
@@ -288,13 +288,7 @@ fn a_predictor_follows_the_policy_only_with_the_answer_predict() {
     // Removing the policy gives back the v1 bytes.
     assert_eq!(with_fault_policy(&v2, None).unwrap(), base);
     // A `Predict` policy cut before its predictor ends early.
-    let mut cut = v2.clone();
-    let keep = v2.len() - 4 - 86;
-    cut.truncate(keep);
-    cut.extend_from_slice(&[0; 4]);
-    let body = u32::try_from(keep - PREAMBLE_LEN).unwrap();
-    cut[6..10].copy_from_slice(&body.to_le_bytes());
-    recrc(&mut cut);
+    let cut = rebody(&v2[..v2.len() - 4 - 86], &[]);
     assert_eq!(
         Bundle::parse(&cut).unwrap_err(),
         E::Decode {

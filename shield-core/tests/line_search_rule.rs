@@ -6,7 +6,7 @@ mod support;
 
 use bundle_build::{parse_rule, with_fault_policy, with_line_search, OwnedFaultPolicy, RuleError};
 use shield_core::{Answer, Bundle, BundleError as E, DecodeKind, LineSearchRule, RULE_BISECTION};
-use support::{recrc, Spec, Synth};
+use support::{rebody, recrc, Spec, Synth};
 
 fn v1() -> Vec<u8> {
     Synth::new(&Spec::small(21)).f32_owned().to_bytes()
@@ -118,11 +118,7 @@ fn a_v3_tail_that_is_short_or_long_has_its_decode_error() {
         }
     );
     // The tag without the rule byte.
-    let mut cut = v3[..v3.len() - 5].to_vec();
-    cut.extend_from_slice(&[0; 4]);
-    let body = (cut.len() - 14) as u32;
-    cut[6..10].copy_from_slice(&body.to_le_bytes());
-    recrc(&mut cut);
+    let cut = rebody(&v3[..v3.len() - 5], &[]);
     assert_eq!(
         Bundle::parse(&cut).unwrap_err(),
         E::Decode {
@@ -130,11 +126,7 @@ fn a_v3_tail_that_is_short_or_long_has_its_decode_error() {
         }
     );
     // A byte after the rule.
-    let mut long = v3[..v3.len() - 4].to_vec();
-    long.extend_from_slice(&[RULE_BISECTION, 0, 0, 0, 0]);
-    let body = (long.len() - 14) as u32;
-    long[6..10].copy_from_slice(&body.to_le_bytes());
-    recrc(&mut long);
+    let long = rebody(&v3[..v3.len() - 4], &[RULE_BISECTION]);
     assert_eq!(
         Bundle::parse(&long).unwrap_err(),
         E::UnusedBody { extra: 1 }

@@ -31,6 +31,22 @@ pub fn recrc(bytes: &mut [u8]) {
     }
 }
 
+/// A bundle made of `prefix` (its preamble and the first bytes of a body) and `tail`, with the
+/// preamble's body length and the CRC made to match: a well-formed frame around a cut or
+/// extended body, so that parsing reaches the body's decoder.
+#[allow(dead_code)] // not every test binary that includes this module cuts bodies
+pub fn rebody(prefix: &[u8], tail: &[u8]) -> Vec<u8> {
+    let mut b = prefix.to_vec();
+    b.extend_from_slice(tail);
+    b.extend_from_slice(&[0; 4]);
+    let body = u32::try_from(b.len().saturating_sub(14)).unwrap_or(u32::MAX);
+    if b.len() >= 10 {
+        b[6..10].copy_from_slice(&body.to_le_bytes());
+    }
+    recrc(&mut b);
+    b
+}
+
 /// Shape and knobs of a synthetic bundle.
 #[derive(Clone, Debug)]
 pub struct Spec {
