@@ -75,11 +75,8 @@ pub(crate) unsafe fn i8_avx2<const B: usize>(
         let r = if c + 4 <= n_out { 4 } else { 1 };
         if r == 4 && B >= 4 {
             for (k, d) in wide.0.iter_mut().enumerate() {
-                let src = row(c + k);
-                for (j, v) in d.iter_mut().enumerate().take(n) {
-                    // SAFETY: j < n, inside row c + k (2).
-                    *v = i16::from(unsafe { *src.add(j) } as i8);
-                }
+                // SAFETY: (1); row c + k < n_out holds n weights from j0 (2), and n ≤ CAP.
+                unsafe { widen_i8(row(c + k), d, n) };
             }
         }
         let wrows: [*const u8; 4] = core::array::from_fn(|k| wide.0[k].as_ptr().cast());
@@ -127,6 +124,29 @@ pub(crate) unsafe fn i8_avx2<const B: usize>(
             emit(c + k, *s);
         }
         c += r;
+    }
+}
+
+/// The first `n` i8 weights at `src` sign-extended into `dst`, 16 at a time (`vpmovsxbw`).
+///
+/// # Safety
+/// AVX2 available; `src` readable for `n` bytes; `n ≤ CAP` (the stores stay in `dst`).
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn widen_i8(src: *const u8, dst: &mut [i16; CAP], n: usize) {
+    let n = n.min(CAP);
+    let mut j = 0;
+    while j + 16 <= n {
+        // SAFETY: j + 16 ≤ n: inside `src` (contract) and inside `dst` (n ≤ CAP).
+        unsafe {
+            let v = _mm256_cvtepi8_epi16(_mm_loadu_si128(src.add(j).cast()));
+            _mm256_storeu_si256(dst.as_mut_ptr().add(j).cast(), v);
+        }
+        j += 16;
+    }
+    for (k, d) in dst.iter_mut().enumerate().take(n).skip(j) {
+        // SAFETY: k < n (contract).
+        *d = i16::from(unsafe { *src.add(k) } as i8);
     }
 }
 
