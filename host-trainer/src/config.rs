@@ -266,6 +266,10 @@ pub struct TrainConfig {
     /// it on purpose). Off in the paper and by default; measured against Q's runaway in
     /// README-trainer.md, "The critics' runaway".
     pub model_clip: bool,
+    /// Clamp only the predicted reward into the real buffer's range (not the observation, whose
+    /// clamp also caps the constraint a rollout can predict; README-trainer.md, "The critics'
+    /// runaway"). Implied by `model_clip`.
+    pub model_clip_reward: bool,
 
     // ---- optimisers ----
     /// Critic (Q and DRC) learning rate at start (cosine schedule).
@@ -422,6 +426,7 @@ impl Default for TrainConfig {
             coverage_from_stress: false,
             constraint_from_obs: false,
             model_clip: false,
+            model_clip_reward: false,
             critic_lr: 3e-4,
             critic_lr_end: 8e-5,
             actor_lr: 1e-4,

@@ -270,8 +270,8 @@ fn run_episode(
     let spec = env.spec().clone();
     // The data bounds are a function of the real buffer alone, so a resumed run recomputes them
     // (nothing to checkpoint); they follow the buffer at each model fit.
-    let bounds =
-        |real: &crate::buffer::ReplayBuffer| cfg.model_clip.then(|| real.bounds()).flatten();
+    let clip = cfg.model_clip || cfg.model_clip_reward;
+    let bounds = |real: &crate::buffer::ReplayBuffer| clip.then(|| real.bounds()).flatten();
     let mut plan = RolloutPlan {
         starts: cfg.rollout_starts,
         horizon: cfg.rollout_horizon,
@@ -280,6 +280,7 @@ fn run_episode(
         from_stress: cfg.coverage_from_stress,
         learn_h: learns_h(&cfg, &spec),
         bounds: bounds(&state.real),
+        clip_reward_only: !cfg.model_clip,
     };
     // Coverage rows joined to the DRC's and π_h's batch of each update.
     let cover_rows = (cfg.batch_size as f32 * cfg.coverage_share).round() as usize;

@@ -73,6 +73,8 @@ pub struct RolloutPlan {
     /// Clamp each predicted reward and next observation into what the real buffer holds
     /// (`TrainConfig::model_clip`; `None`: predictions as they come).
     pub bounds: Option<crate::buffer::DataBounds>,
+    /// With `bounds`, clamp the reward only (`TrainConfig::model_clip_reward`).
+    pub clip_reward_only: bool,
 }
 
 impl RolloutPlan {
@@ -192,7 +194,9 @@ pub fn model_rollout(
             // Coverage branches start outside the data on purpose and feed no reward critic.
             if let (Some(bounds), false) = (&plan.bounds, b.coverage) {
                 if next.iter().all(|v| v.is_finite()) && reward.is_finite() {
-                    bounds.clamp_obs(&mut next);
+                    if !plan.clip_reward_only {
+                        bounds.clamp_obs(&mut next);
+                    }
                     reward = bounds.reward(reward);
                 }
             }
@@ -290,6 +294,7 @@ mod tests {
             from_stress: false,
             learn_h: false,
             bounds: None,
+            clip_reward_only: false,
         };
         assert_eq!(plan.coverage_starts(), 4);
         for certificate in [true, false] {
@@ -321,7 +326,12 @@ mod tests {
     /// model's predictions pass as they are.
     #[test]
     fn predictions_are_clamped_into_the_real_buffers_ranges() {
-        for clip in [true, false] {
+        // (clip, reward only) → (every reward at the data's, every next observation at it)
+        for (clip, reward_only, want) in [
+            (true, false, (true, true)),
+            (true, true, (true, false)),
+            (false, false, (false, false)),
+        ] {
             let (agent, mut model, real) = setup(false);
             let plan = RolloutPlan {
                 starts: 6,
@@ -331,20 +341,17 @@ mod tests {
                 from_stress: false,
                 learn_h: false,
                 bounds: clip.then(|| real.bounds()).flatten(),
+                clip_reward_only: reward_only,
             };
             let (stats, virt, _) = run(&agent, &mut model, &real, &plan, 3);
             assert!(stats.transitions >= 6);
             let all = virt.all();
-            let at_data = (0..all.n)
-                .filter(|&i| {
-                    all.reward[i] == 0.0 && all.next_obs[4 * i..4 * i + 4] == [0.01, 0.0, 0.0, 0.0]
-                })
-                .count();
+            let rewards = (0..all.n).all(|i| all.reward[i] == 0.0);
+            let next = (0..all.n).all(|i| all.next_obs[4 * i..4 * i + 4] == [0.01, 0.0, 0.0, 0.0]);
             assert_eq!(
-                at_data == all.n,
-                clip,
-                "clip {clip}: {at_data} of {}",
-                all.n
+                (rewards, next),
+                want,
+                "clip {clip}, reward only {reward_only}"
             );
         }
         let b = ReplayBuffer::new(2, 1, 1, 4).bounds();
