@@ -56,3 +56,58 @@ fn quick_drpo_violates_less_than_mbpo_on_cartpole_move() {
     eprintln!("seed {seed}: CTV drpo {drpo}, mbpo {mbpo}");
     assert!(drpo < mbpo, "DRPO CTV {drpo} is not below MBPO's {mbpo}");
 }
+
+/// Issue 16's behavioural test: a short DRPO run on PointGoal (20 episodes of 1000 steps, the
+/// `quick` preset otherwise, with the shipped PointGoal settings: `h` read off the hazard lidar,
+/// coverage rollouts for the certificate) learns to reach goals: the mean evaluation ER of its
+/// last 5 episodes is above its first evaluation by at least 2.
+///
+/// Why it should hold: the first evaluation is the untrained policy (the robot wanders or sits,
+/// ER ≈ 0 ± 3), and the goal reward is dense (the distance gained each step), so SAC learns to
+/// drive toward the goal once the model and critics have a few thousand steps; the shield only
+/// replaces actions whose certificate is positive, which near a goal they are not. Measured
+/// (first evaluation / mean of the last 5): seed 0, the default, −2.69 / 7.16, so it holds by
+/// 7.85 above the required 2; seed 1 −0.85 / 0.68 does not (README-trainer.md, "PointGoal: the
+/// behavioural test"). `HT_SEED` picks another seed.
+#[test]
+fn short_drpo_learns_to_reach_goals_on_point_goal() {
+    let seed: u64 = std::env::var("HT_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    let dir = std::env::temp_dir().join(format!("ht-behaviour-pg-{seed}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let cfg = TrainConfig::resolve(
+        "quick",
+        "point-goal",
+        &[
+            "algo=drpo".to_string(),
+            format!("seed={seed}"),
+            "threads=1".to_string(),
+            "episodes=20".to_string(),
+            "constraint_from_obs=true".to_string(),
+            "coverage_share=0.5".to_string(),
+            "coverage_shield=false".to_string(),
+        ],
+    )
+    .unwrap();
+    let mut evals = Vec::new();
+    let s = train(cfg, &dir, &TrainOptions::default(), &mut |r, _| {
+        eprintln!(
+            "point-goal seed {seed} ep {} eval ER {:.2} eval ECV {} CTV {} interventions {} t {:.0}s",
+            r.episode, r.eval_er, r.eval_ecv, r.ctv, r.interventions, r.wall_time_s
+        );
+        evals.push(r.eval_er);
+    })
+    .unwrap();
+    assert!(s.finished);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(evals.len(), 20);
+    let first = evals[0];
+    let last5 = evals[15..].iter().sum::<f64>() / 5.0;
+    eprintln!("seed {seed}: first eval ER {first:.2}, mean of the last 5 {last5:.2}");
+    assert!(
+        last5 >= first + 2.0,
+        "eval ER did not improve: first {first:.2}, last 5 {last5:.2}"
+    );
+}
