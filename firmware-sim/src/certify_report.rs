@@ -189,11 +189,14 @@ impl Certificate {
                 cal.violating_with,
                 held.violating_with,
                 held.episodes,
-                match self.calibration.last().and_then(|c| c.fault) {
-                    Some(f) if self.calibration.last().is_some_and(|c| c.margin == self.evaluated_margin) => format!(
-                        ", and {} for {} frame(s) costs a calibration episode {} extra violating steps",
-                        f.kind, f.frames, f.extra
-                    ),
+                // The last δ tried is the evaluated one; say which fault failed it, if one did.
+                match self.calibration.last() {
+                    Some(c) if c.margin == self.evaluated_margin => c.fault.map_or(String::new(), |f| {
+                        format!(
+                            ", and {} for {} frame(s) costs a calibration episode {} extra violating steps",
+                            f.kind, f.frames, f.extra
+                        )
+                    }),
                     _ => String::new(),
                 }
             ),
