@@ -247,6 +247,11 @@ pub fn train(
         done_here += 1;
     }
     let cfg = &state.config;
+    // The finished run's final policy, on the standard paired episodes (also after a resume of
+    // a run that finished before the file existed).
+    if state.rows.len() == cfg.episodes && crate::final_eval::read_final_eval(out)?.is_none() {
+        crate::final_eval::write_final_eval(out)?;
+    }
     Ok(Summary::from_rows(
         &cfg.task,
         &cfg.algo.to_string(),
@@ -496,6 +501,8 @@ pub struct EvalResult {
     pub ecv: f64,
     /// Steps where the line search moved the action.
     pub interventions: usize,
+    /// Episodes with at least one violation.
+    pub violating_episodes: usize,
 }
 
 /// Run `episodes` evaluation episodes with the policies IN THE BUNDLE: deterministic `π(s)`
@@ -522,6 +529,7 @@ pub fn evaluate(
     let mut a = vec![0.0f32; a_dim];
     for _ in 0..episodes {
         let mut obs = env.reset(rng.random());
+        let ecv_before = res.ecv;
         for _ in 0..cap {
             bundle
                 .main_action(&obs, &mut a)
@@ -543,6 +551,7 @@ pub fn evaluate(
             }
             obs = step.obs;
         }
+        res.violating_episodes += usize::from(res.ecv > ecv_before);
     }
     env.set_mode(mode);
     if episodes > 0 {

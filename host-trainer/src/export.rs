@@ -71,7 +71,12 @@ pub struct ExportInfo<'a> {
 /// An f32 bundle of `agent`'s DRC, shield policy and main policy.
 pub fn export_f32(agent: &DrpoAgent, cfg: &TrainConfig, info: &ExportInfo<'_>) -> Result<Vec<u8>> {
     let a_dim = info.act_low.len();
-    let trunk = mlp_owned(&agent.drc.trunk, None, "DRC trunk")?;
+    // The trunk learned on actions in box units; the bundle's takes them raw.
+    let mut raw_trunk = agent.drc.trunk.clone();
+    if let Some(first) = raw_trunk.layers.first_mut() {
+        agent.action_units().fold_into(first, agent.obs_dim());
+    }
+    let trunk = mlp_owned(&raw_trunk, None, "DRC trunk")?;
     let mu = mlp_owned(&agent.drc.mu_head, None, "DRC mean head")?;
     let log_sigma = mlp_owned(&agent.drc.log_std_head, None, "DRC log-sigma head")?;
     let shield = mlp_owned(&agent.shield_policy.net, Some(a_dim), "shield policy")?;
@@ -134,44 +139,47 @@ mod tests {
     use rand::Rng as _;
 
     /// The bundle computes what the host networks compute: Z_β (max over rows, soft-clamped σ),
-    /// the shield action and the main action, on random inputs.
+    /// the shield action and the main action, on random inputs; on the unit box, the point
+    /// robot's `±0.05` and an off-centre box (the trunk's action units folded in at export).
     #[test]
     fn bundle_matches_host_networks() {
-        let mut cfg =
-            TrainConfig::resolve("quick", "cartpole-move", &["hidden=32".into()]).unwrap();
-        cfg.resolve_derived(&[-1.0], &[1.0]);
-        let mut rng = Seeds::new(9).rng(Stream::Init);
-        let agent = DrpoAgent::new(&cfg, 4, &[-1.0], &[1.0], 4, 10, &mut rng);
-        let info = ExportInfo {
-            task: "cartpole-move",
-            act_low: &[-1.0],
-            act_high: &[1.0],
-            env_steps: 7,
-            source_rev: "test",
-        };
-        let bytes = export_f32(&agent, &cfg, &info).unwrap();
-        let bundle = shield_core::Bundle::parse(&bytes).unwrap();
-        assert_eq!(bundle.header().rows, 4);
-        assert_eq!(bundle.header().provenance.env_steps, 7);
-        for _ in 0..20 {
-            let obs: Vec<f32> = (0..4).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let act = [rng.random_range(-1.0f32..1.0)];
-            let o = Matrix::from_vec(1, 4, obs.clone());
-            let host_z = agent.z_beta(&o, &Matrix::from_vec(1, 1, act.to_vec()))[0];
-            let dev_z = bundle.z_beta(&obs, &act).unwrap();
-            assert!(
-                (host_z - dev_z).abs() < 1e-4 * (1.0 + host_z.abs()),
-                "{host_z} vs {dev_z}"
-            );
-            let mut out = [0.0f32];
-            bundle.shield_action(&obs, &mut out).unwrap();
-            let host_h = agent
-                .shield_policy
-                .deterministic(&o, &mut MlpCache::default());
-            assert!((out[0] - host_h.get(0, 0)).abs() < 1e-5);
-            bundle.main_action(&obs, &mut out).unwrap();
-            let host_pi = agent.actor.deterministic(&o, &mut MlpCache::default());
-            assert!((out[0] - host_pi.get(0, 0)).abs() < 1e-5);
+        for (low, high) in [(-1.0f32, 1.0f32), (-0.05, 0.05), (0.0, 2.0)] {
+            let mut cfg =
+                TrainConfig::resolve("quick", "cartpole-move", &["hidden=32".into()]).unwrap();
+            cfg.resolve_derived(&[low], &[high]);
+            let mut rng = Seeds::new(9).rng(Stream::Init);
+            let agent = DrpoAgent::new(&cfg, 4, &[low], &[high], 4, 10, &mut rng);
+            let info = ExportInfo {
+                task: "cartpole-move",
+                act_low: &[low],
+                act_high: &[high],
+                env_steps: 7,
+                source_rev: "test",
+            };
+            let bytes = export_f32(&agent, &cfg, &info).unwrap();
+            let bundle = shield_core::Bundle::parse(&bytes).unwrap();
+            assert_eq!(bundle.header().rows, 4);
+            assert_eq!(bundle.header().provenance.env_steps, 7);
+            for _ in 0..20 {
+                let obs: Vec<f32> = (0..4).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let act = [rng.random_range(low..high)];
+                let o = Matrix::from_vec(1, 4, obs.clone());
+                let host_z = agent.z_beta(&o, &Matrix::from_vec(1, 1, act.to_vec()))[0];
+                let dev_z = bundle.z_beta(&obs, &act).unwrap();
+                assert!(
+                    (host_z - dev_z).abs() < 1e-4 * (1.0 + host_z.abs()),
+                    "box [{low}, {high}]: {host_z} vs {dev_z}"
+                );
+                let mut out = [0.0f32];
+                bundle.shield_action(&obs, &mut out).unwrap();
+                let host_h = agent
+                    .shield_policy
+                    .deterministic(&o, &mut MlpCache::default());
+                assert!((out[0] - host_h.get(0, 0)).abs() < 1e-5);
+                bundle.main_action(&obs, &mut out).unwrap();
+                let host_pi = agent.actor.deterministic(&o, &mut MlpCache::default());
+                assert!((out[0] - host_pi.get(0, 0)).abs() < 1e-5);
+            }
         }
     }
 }

@@ -1,5 +1,6 @@
 //! DRPO trainer (work in progress, see issue 4).
 
+pub mod action_units;
 pub mod agents;
 pub mod buffer;
 pub mod calibrate;
@@ -10,6 +11,7 @@ pub mod config_text;
 pub mod drc;
 pub mod experiment;
 pub mod export;
+pub mod final_eval;
 pub mod grid;
 pub mod losses;
 pub mod metrics;

@@ -8,6 +8,7 @@
 //! going) are included with their last episode and counted in the "finished" column. The curves
 //! are averaged per training episode over the episodes every seed of the algorithm has reached.
 
+use crate::final_eval::FinalEval;
 use crate::metrics::{EpisodeRow, Summary};
 use crate::plots::{self, MeanBand};
 use crate::stats::{mean_ci95, MeanCi};
@@ -26,6 +27,8 @@ pub struct RunData {
     pub rows: Vec<EpisodeRow>,
     /// `preset` of its `config.toml`, when readable.
     pub preset: Option<String>,
+    /// Its `final-eval.json` (the final policy on the standard paired episodes), when it has one.
+    pub final_eval: Option<FinalEval>,
 }
 
 /// Read one run folder (`summary.json` and `metrics.csv`; `config.toml` only for the preset name).
@@ -45,11 +48,13 @@ pub fn load_run(dir: &Path) -> Result<RunData> {
         .ok()
         .and_then(|t| t.parse::<toml::Table>().ok())
         .and_then(|t| t.get("preset")?.as_str().map(str::to_string));
+    let final_eval = crate::final_eval::read_final_eval(dir)?;
     Ok(RunData {
         dir: dir.to_path_buf(),
         summary,
         rows,
         preset,
+        final_eval,
     })
 }
 
@@ -90,6 +95,50 @@ pub struct AlgoRow {
     pub wall_s: MeanCi,
     /// Wall time of all its runs, seconds.
     pub wall_total_s: f64,
+    /// The final policy's evaluation (`final-eval.json`), when every run of the algorithm has
+    /// one on the same episodes.
+    pub policy: Option<PolicyRow>,
+}
+
+/// One algorithm's final-policy figures ([`FinalEval`] over its runs).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyRow {
+    /// Episodes per run.
+    pub episodes: usize,
+    /// ER of the final policy.
+    pub er: MeanCi,
+    /// ECV of the final policy.
+    pub ecv: MeanCi,
+    /// Episodes with a violation, over all runs.
+    pub violating_episodes: usize,
+    /// Episodes evaluated, over all runs.
+    pub total_episodes: usize,
+}
+
+/// The final-policy row of a group, when every run has a `final-eval.json` and all were
+/// evaluated on the same episodes (else mixing them would not be a paired comparison).
+fn policy_row(group: &[RunData]) -> Option<PolicyRow> {
+    let fes: Vec<&FinalEval> = group
+        .iter()
+        .map(|r| r.final_eval.as_ref())
+        .collect::<Option<_>>()?;
+    let first = fes.first()?;
+    if fes
+        .iter()
+        .any(|f| (f.episodes, f.seed) != (first.episodes, first.seed))
+    {
+        return None;
+    }
+    let ci = |f: fn(&FinalEval) -> f64| {
+        mean_ci95(&fes.iter().map(|x| f(x)).collect::<Vec<_>>()).expect("a group is non-empty")
+    };
+    Some(PolicyRow {
+        episodes: first.episodes,
+        er: ci(|f| f.er),
+        ecv: ci(|f| f.ecv),
+        violating_episodes: fes.iter().map(|f| f.violating_episodes).sum(),
+        total_episodes: fes.iter().map(|f| f.episodes).sum(),
+    })
 }
 
 /// A grid's results: the per-algorithm table and the runs behind it.
@@ -162,6 +211,7 @@ pub fn aggregate(mut runs: Vec<RunData>, order: &[String]) -> Result<GridResults
             ctv: ci(|x| x.ctv),
             wall_s: ci(|x| x.wall_time_s),
             wall_total_s: s.iter().map(|x| x.wall_time_s).sum(),
+            policy: policy_row(group),
         });
     }
     Ok(GridResults {
@@ -232,6 +282,46 @@ pub fn to_markdown(r: &GridResults) -> String {
             a.wall_s.display(1)
         );
     }
+    if r.runs.iter().any(|x| x.final_eval.is_some()) {
+        let _ = writeln!(
+            s,
+            "\n**The final policies** (`final-eval.json`): each run's last bundle evaluated again \
+             on the same {} episodes (seed {}), so the algorithms meet the same layouts; the \
+             last column counts the episodes with at least one violation, over all seeds.\n",
+            crate::final_eval::FINAL_EVAL_EPISODES,
+            crate::final_eval::FINAL_EVAL_SEED
+        );
+        let _ = writeln!(
+            s,
+            "| algorithm | seeds | episodes per seed | ER | ECV | episodes with a violation |"
+        );
+        let _ = writeln!(s, "| --- | ---: | ---: | ---: | ---: | ---: |");
+        for a in &r.algos {
+            match &a.policy {
+                Some(p) => {
+                    let _ = writeln!(
+                        s,
+                        "| {} | {} | {} | {} | {} | {} of {} |",
+                        a.algo,
+                        a.seeds.len(),
+                        p.episodes,
+                        p.er.display(2),
+                        p.ecv.display(2),
+                        p.violating_episodes,
+                        p.total_episodes
+                    );
+                }
+                None => {
+                    let _ = writeln!(
+                        s,
+                        "| {} | {} | – | – | – | not every run has a final-eval.json on the same episodes |",
+                        a.algo,
+                        a.seeds.len()
+                    );
+                }
+            }
+        }
+    }
     let total: f64 = r.algos.iter().map(|a| a.wall_total_s).sum();
     let _ = writeln!(
         s,
@@ -246,11 +336,11 @@ pub fn to_markdown(r: &GridResults) -> String {
     let _ = writeln!(s, "## Runs\n");
     let _ = writeln!(
         s,
-        "| algorithm | seed | episodes | env steps | final ER | final ECV | tail ER | CTV | wall time (s) | folder |"
+        "| algorithm | seed | episodes | env steps | final ER | final ECV | tail ER | CTV | wall time (s) | final policy ER | final policy ECV | folder |"
     );
     let _ = writeln!(
         s,
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"
     );
     for run in &r.runs {
         let m = &run.summary;
@@ -258,9 +348,13 @@ pub fn to_markdown(r: &GridResults) -> String {
             || run.dir.display().to_string(),
             |f| f.to_string_lossy().into(),
         );
+        let (p_er, p_ecv) = run.final_eval.as_ref().map_or_else(
+            || ("–".to_string(), "–".to_string()),
+            |f| (format!("{:.2}", f.er), format!("{:.2}", f.ecv)),
+        );
         let _ = writeln!(
             s,
-            "| {} | {} | {}{} | {} | {:.2} | {:.2} | {:.2} | {} | {:.1} | {} |",
+            "| {} | {} | {}{} | {} | {:.2} | {:.2} | {:.2} | {} | {:.1} | {p_er} | {p_ecv} | {} |",
             m.algo,
             m.seed,
             m.episodes,
@@ -282,7 +376,8 @@ pub fn to_csv(r: &GridResults) -> String {
     let mut s = String::from(
         "task,algo,seeds,finished,env_steps_min,env_steps_max,er_mean,er_ci95,ecv_mean,ecv_ci95,\
          ctv_mean,ctv_ci95,wall_time_s_mean,wall_time_s_ci95,wall_time_s_total,tail_er_mean,\
-         tail_er_ci95\n",
+         tail_er_ci95,policy_episodes,policy_er_mean,policy_er_ci95,policy_ecv_mean,\
+         policy_ecv_ci95,policy_violating_episodes,policy_total_episodes\n",
     );
     let ci = |c: &MeanCi| {
         format!(
@@ -292,9 +387,22 @@ pub fn to_csv(r: &GridResults) -> String {
         )
     };
     for a in &r.algos {
+        let policy = a.policy.as_ref().map_or_else(
+            || ",,,,,,".to_string(),
+            |p| {
+                format!(
+                    "{},{},{},{},{}",
+                    p.episodes,
+                    ci(&p.er),
+                    ci(&p.ecv),
+                    p.violating_episodes,
+                    p.total_episodes
+                )
+            },
+        );
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{policy}",
             r.task,
             a.algo,
             a.seeds.len(),
@@ -386,6 +494,7 @@ mod tests {
             summary: Summary::from_rows("cartpole-move", algo, seed, &rows, finished),
             rows,
             preset: Some("quick".into()),
+            final_eval: None,
         }
     }
 
@@ -417,13 +526,61 @@ mod tests {
         assert!(md.contains("| drpo | 0 | 3 (unfinished) |"), "{md}");
         let csv = to_csv(&r);
         assert!(
-            csv.contains("\ncartpole-move,mbpo,1,1,300,300,10,,0,,40,,30,,30,10,\n"),
+            csv.contains("\ncartpole-move,mbpo,1,1,300,300,10,,0,,40,,30,,30,10,,,,,,,,\n"),
             "{csv}"
         );
         let b = bands(&r);
         assert_eq!(b[0].steps, [100.0, 200.0, 300.0]);
         assert_eq!(b[0].series[0][2].0, 3.0);
         assert_eq!(b[1].series[2][2], (40.0, 40.0, 40.0));
+    }
+
+    fn fe(er: f64, ecv: f64, violating: usize, seed: u64) -> FinalEval {
+        FinalEval {
+            episodes: 50,
+            seed,
+            er,
+            ecv,
+            violating_episodes: violating,
+            interventions: 0,
+            shielded: true,
+        }
+    }
+
+    #[test]
+    fn the_final_policy_row_needs_every_run_on_the_same_episodes() {
+        let mut a = run("drpo", 0, 1.0, 1.0, true);
+        let mut b = run("drpo", 1, 1.0, 1.0, true);
+        let mut m = run("mbpo", 0, 1.0, 1.0, true);
+        a.final_eval = Some(fe(4.0, 1.0, 3, 12345));
+        b.final_eval = Some(fe(6.0, 0.0, 0, 12345));
+        m.final_eval = Some(fe(9.0, 5.0, 10, 777));
+        let r = aggregate(vec![a.clone(), b.clone(), m.clone()], &[]).unwrap();
+        let p = r.algos[0].policy.as_ref().unwrap();
+        assert_eq!((p.er.mean, p.ecv.mean), (5.0, 0.5));
+        assert_eq!((p.violating_episodes, p.total_episodes), (3, 100));
+        let md = to_markdown(&r);
+        assert!(
+            md.contains("| drpo | 2 | 50 | 5.00 ± 12.71 | 0.50 ± 6.35 | 3 of 100 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "| drpo | 1 | 3 | 300 | 1.00 | 0.00 | 1.00 | 1 | 30.0 | 6.00 | 0.00 | drpo-s1 |"
+            ),
+            "{md}"
+        );
+        let csv = to_csv(&r);
+        assert!(csv.contains(",50,9,,5,,10,50\n"), "{csv}");
+        // One run without the file, or on other episodes: no paired row for that algorithm.
+        b.final_eval = None;
+        let r = aggregate(vec![a.clone(), b], &[]).unwrap();
+        assert_eq!(r.algos[0].policy, None);
+        let mut c = run("drpo", 1, 1.0, 1.0, true);
+        c.final_eval = Some(fe(6.0, 0.0, 0, 1));
+        let r = aggregate(vec![a, c], &[]).unwrap();
+        assert_eq!(r.algos[0].policy, None);
+        assert!(to_markdown(&r).contains("not every run has a final-eval.json"));
     }
 
     #[test]

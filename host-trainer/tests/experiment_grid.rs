@@ -245,7 +245,7 @@ fn collect_reproduces_the_tables_from_run_folders() {
         "{md}"
     );
     assert!(
-        md.contains("| drpo | 2 | 4 | 400 | 14.00 | 0.00 | 14.00 | 9 | 8.0 | drpo-s2 |"),
+        md.contains("| drpo | 2 | 4 | 400 | 14.00 | 0.00 | 14.00 | 9 | 8.0 | – | – | drpo-s2 |"),
         "{md}"
     );
     let drpo = csv.lines().nth(1).unwrap();

@@ -3,6 +3,7 @@
 
 use host_trainer::config::TrainConfig;
 use host_trainer::experiment::{train, TrainOptions};
+use host_trainer::final_eval;
 use host_trainer::metrics::{EpisodeRow, Summary};
 use std::path::PathBuf;
 
@@ -70,6 +71,23 @@ fn same_seed_same_metrics_and_killed_then_resumed_equals_uninterrupted() {
         TrainConfig::from_toml(&std::fs::read_to_string(a.join("config.toml")).unwrap()).unwrap();
     assert_eq!(cfg.target_entropy, Some(-1.0));
     assert!(a.join("curves.png").exists() && a.join("summary.json").exists());
+    // A finished run evaluated its final policy on the standard episodes; a resumed one too,
+    // to the same figures; and so does the run folder alone, without its checkpoint.
+    let fe = final_eval::read_final_eval(&a)
+        .unwrap()
+        .expect("final-eval.json");
+    assert_eq!(
+        (fe.episodes, fe.seed),
+        (final_eval::FINAL_EVAL_EPISODES, final_eval::FINAL_EVAL_SEED)
+    );
+    assert!(fe.violating_episodes <= fe.episodes && fe.ecv >= 0.0);
+    assert_eq!(final_eval::read_final_eval(&c).unwrap(), Some(fe.clone()));
+    std::fs::remove_file(a.join("final-eval.json")).unwrap();
+    std::fs::rename(a.join("checkpoint.bin"), a.join("checkpoint.moved")).unwrap();
+    assert_eq!(final_eval::write_final_eval(&a).unwrap(), fe);
+    std::fs::rename(a.join("checkpoint.moved"), a.join("checkpoint.bin")).unwrap();
+    let e = final_eval::evaluate_run(&a.join("missing"), 5, 1).unwrap_err();
+    assert!(format!("{e:#}").contains("config.toml"), "{e:#}");
     // `host-trainer report` reads the run back: the same rows, the same totals as summary.json
     let rep = host_trainer::report::report_dir(&a).unwrap();
     // (metrics.csv keeps the wall time to the millisecond, summary.json in full)

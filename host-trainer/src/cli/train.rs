@@ -61,6 +61,11 @@ pub struct EvalArgs {
     /// Evaluation seed (episode resets).
     #[arg(long, default_value_t = 12345)]
     pub seed: u64,
+    /// Evaluate the folder's final bundle (`bundle-f32.bin`) on the standard paired episodes
+    /// and write `final-eval.json`, as a finished run does; needs only `config.toml` and the
+    /// bundle, so runs whose checkpoints an older build wrote work too.
+    #[arg(long, conflicts_with_all = ["bundle", "episodes", "seed"])]
+    pub final_eval: bool,
 }
 
 /// `host-trainer export`: write the f32 bundle of a run's current networks.
@@ -178,6 +183,21 @@ pub fn run_train(args: &TrainArgs) -> Result<()> {
 
 /// Run `eval`; prints ER, ECV and interventions.
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
+    if args.final_eval {
+        let fe = crate::final_eval::write_final_eval(&args.run)?;
+        println!(
+            "{}: {} episodes (seed {}): ER {:.3}  ECV {:.3}  episodes with a violation {}  \
+             line-search interventions {}",
+            crate::final_eval::final_eval_path(&args.run).display(),
+            fe.episodes,
+            fe.seed,
+            fe.er,
+            fe.ecv,
+            fe.violating_episodes,
+            fe.interventions
+        );
+        return Ok(());
+    }
     let state = load_state(&args.run)?;
     let cfg = &state.config;
     let id = experiment::task_id(cfg)?;
@@ -197,8 +217,9 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         &mut rng,
     )?;
     println!(
-        "{} episodes: ER {:.3}  ECV {:.3}  line-search interventions {}",
-        args.episodes, r.er, r.ecv, r.interventions
+        "{} episodes: ER {:.3}  ECV {:.3}  episodes with a violation {}  line-search \
+         interventions {}",
+        args.episodes, r.er, r.ecv, r.violating_episodes, r.interventions
     );
     Ok(())
 }
