@@ -259,7 +259,7 @@ fn collect_reproduces_the_tables_from_run_folders() {
         "{drpo}"
     );
     assert!(
-        csv.contains("\ncartpole-move,mbpo,1,1,400,400,20,,0,,50,,8,,8,20,\n"),
+        csv.contains("\ncartpole-move,mbpo,1,1,400,400,20,,0,,50,,8,,8,20,,,,,,,,\n"),
         "{csv}"
     );
     assert!(std::fs::metadata(runs.join("curves.png")).unwrap().len() > 10_000);
