@@ -19,7 +19,7 @@ use crate::metrics::{self, EpisodeRow, Mean, Summary};
 use crate::model::{Ensemble, EnsembleConfig};
 use crate::nn::{flush_denormals, Pool};
 use crate::plots;
-use crate::rollout::{model_data, model_rollout, RolloutPlan};
+use crate::rollout::{model_data, model_rollout, ModelClip, RolloutPlan};
 use crate::seeds::{Rng, Seeds, Stream};
 use anyhow::{anyhow, bail, Context, Result};
 use rand::Rng as _;
@@ -275,8 +275,7 @@ fn run_episode(
     let spec = env.spec().clone();
     // The data bounds are a function of the real buffer alone, so a resumed run recomputes them
     // (nothing to checkpoint); they follow the buffer at each model fit.
-    let clip = cfg.model_clip || cfg.model_clip_reward;
-    let bounds = |real: &crate::buffer::ReplayBuffer| clip.then(|| real.bounds()).flatten();
+    let clip = |real: &ReplayBuffer| ModelClip::of(cfg.model_clip, cfg.model_clip_reward, real);
     let mut plan = RolloutPlan {
         starts: cfg.rollout_starts,
         horizon: cfg.rollout_horizon,
@@ -284,8 +283,7 @@ fn run_episode(
         proposal_steps: cfg.coverage_proposal_steps,
         from_stress: cfg.coverage_from_stress,
         learn_h: learns_h(&cfg, &spec),
-        bounds: bounds(&state.real),
-        clip_reward_only: !cfg.model_clip,
+        clip: clip(&state.real),
     };
     // Coverage rows joined to the DRC's and π_h's batch of each update.
     let cover_rows = (cfg.batch_size as f32 * cfg.coverage_share).round() as usize;
@@ -375,7 +373,7 @@ fn run_episode(
                 .model
                 .fit(&x, &y, grad_steps, &mut state.rng_model, pool);
             state.last_nll = f64::from(report.last_nll);
-            plan.bounds = bounds(&state.real);
+            plan.clip = clip(&state.real);
             if cfg.violation_penalty {
                 let (lo, hi) = state.real.reward_range();
                 state.agent.set_reward_range(lo, hi);

@@ -18,7 +18,7 @@
 //! which only the DRC's and π_h's updates read (`DrpoAgent::update`).
 
 use crate::agents::DrpoAgent;
-use crate::buffer::ReplayBuffer;
+use crate::buffer::{DataBounds, ReplayBuffer};
 use crate::model::{Ensemble, Prediction};
 use crate::nn::Matrix;
 use crate::seeds::Rng;
@@ -70,11 +70,31 @@ pub struct RolloutPlan {
     /// `h` comes from the model's prediction (else from `Task::observed_constraint` of the
     /// predicted observation).
     pub learn_h: bool,
-    /// Clamp each predicted reward and next observation into what the real buffer holds
-    /// (`TrainConfig::model_clip`; `None`: predictions as they come).
-    pub bounds: Option<crate::buffer::DataBounds>,
-    /// With `bounds`, clamp the reward only (`TrainConfig::model_clip_reward`).
-    pub clip_reward_only: bool,
+    /// What of each prediction is clamped into the real buffer's ranges.
+    pub clip: ModelClip,
+}
+
+/// Which predictions of a rollout are clamped into what the real buffer holds.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelClip {
+    /// Predictions as they come.
+    Off,
+    /// The reward only (`TrainConfig::model_clip_reward`).
+    Reward(DataBounds),
+    /// The reward and the next observation (`TrainConfig::model_clip`).
+    RewardAndObs(DataBounds),
+}
+
+impl ModelClip {
+    /// The clamp a configuration asks for, over the real buffer's current ranges (`Off` while
+    /// the buffer is empty). `model_clip` wins over `model_clip_reward`.
+    pub fn of(model_clip: bool, model_clip_reward: bool, real: &ReplayBuffer) -> ModelClip {
+        match (model_clip, model_clip_reward, real.bounds()) {
+            (true, _, Some(b)) => ModelClip::RewardAndObs(b),
+            (false, true, Some(b)) => ModelClip::Reward(b),
+            _ => ModelClip::Off,
+        }
+    }
 }
 
 impl RolloutPlan {
@@ -192,12 +212,15 @@ pub fn model_rollout(
             // A prediction beyond anything the plant produced is the model extrapolating; fed
             // to the critics it can start a runaway of Q (measured: issue 16's collapsed runs).
             // Coverage branches start outside the data on purpose and feed no reward critic.
-            if let (Some(bounds), false) = (&plan.bounds, b.coverage) {
-                if next.iter().all(|v| v.is_finite()) && reward.is_finite() {
-                    if !plan.clip_reward_only {
+            let finite = next.iter().all(|v| v.is_finite()) && reward.is_finite();
+            if finite && !b.coverage {
+                match &plan.clip {
+                    ModelClip::Off => {}
+                    ModelClip::Reward(bounds) => reward = bounds.reward(reward),
+                    ModelClip::RewardAndObs(bounds) => {
                         bounds.clamp_obs(&mut next);
+                        reward = bounds.reward(reward);
                     }
-                    reward = bounds.reward(reward);
                 }
             }
             let h: Vec<f32> = if learn_h {
@@ -293,8 +316,7 @@ mod tests {
             proposal_steps: 1,
             from_stress: false,
             learn_h: false,
-            bounds: None,
-            clip_reward_only: false,
+            clip: ModelClip::Off,
         };
         assert_eq!(plan.coverage_starts(), 4);
         for certificate in [true, false] {
@@ -340,8 +362,7 @@ mod tests {
                 proposal_steps: 0,
                 from_stress: false,
                 learn_h: false,
-                bounds: clip.then(|| real.bounds()).flatten(),
-                clip_reward_only: reward_only,
+                clip: ModelClip::of(clip && !reward_only, clip && reward_only, &real),
             };
             let (stats, virt, _) = run(&agent, &mut model, &real, &plan, 3);
             assert!(stats.transitions >= 6);
