@@ -71,12 +71,7 @@ pub struct ExportInfo<'a> {
 /// An f32 bundle of `agent`'s DRC, shield policy and main policy.
 pub fn export_f32(agent: &DrpoAgent, cfg: &TrainConfig, info: &ExportInfo<'_>) -> Result<Vec<u8>> {
     let a_dim = info.act_low.len();
-    // The trunk learned on actions in box units; the bundle's takes them raw.
-    let mut raw_trunk = agent.drc.trunk.clone();
-    if let Some(first) = raw_trunk.layers.first_mut() {
-        agent.action_units().fold_into(first, agent.obs_dim());
-    }
-    let trunk = mlp_owned(&raw_trunk, None, "DRC trunk")?;
+    let trunk = mlp_owned(&agent.drc.trunk, None, "DRC trunk")?;
     let mu = mlp_owned(&agent.drc.mu_head, None, "DRC mean head")?;
     let log_sigma = mlp_owned(&agent.drc.log_std_head, None, "DRC log-sigma head")?;
     let shield = mlp_owned(&agent.shield_policy.net, Some(a_dim), "shield policy")?;
@@ -140,7 +135,7 @@ mod tests {
 
     /// The bundle computes what the host networks compute: Z_β (max over rows, soft-clamped σ),
     /// the shield action and the main action, on random inputs; on the unit box, the point
-    /// robot's `±0.05` and an off-centre box (the trunk's action units folded in at export).
+    /// robot's `±0.05` and an off-centre box.
     #[test]
     fn bundle_matches_host_networks() {
         for (low, high) in [(-1.0f32, 1.0f32), (-0.05, 0.05), (0.0, 2.0)] {

@@ -1,6 +1,5 @@
 //! DRPO trainer (work in progress, see issue 4).
 
-pub mod action_units;
 pub mod agents;
 pub mod buffer;
 pub mod calibrate;

@@ -66,10 +66,9 @@ fn quick_drpo_violates_less_than_mbpo_on_cartpole_move() {
 /// ER ≈ 0 ± 3), and the goal reward is dense (the distance gained each step), so SAC learns to
 /// drive toward the goal once the model and critics have a few thousand steps; the shield only
 /// replaces actions whose certificate is positive, which near a goal they are not. Measured
-/// (first evaluation / mean of the last 5): seed 0, the default, −2.69 / 6.96 with the critics'
-/// action input in box units (7.16 before), so it holds by 7.65 above the required 2; seed 1
-/// −0.85 / 0.68 did not before that change (README-trainer.md, "PointGoal: the behavioural
-/// test"). `HT_SEED` picks another seed.
+/// (first evaluation / mean of the last 5): seed 0, the default, −2.69 / 7.16, so it holds by
+/// 7.85 above the required 2; seed 1 −0.85 / 0.68 does not (README-trainer.md, "PointGoal: the
+/// behavioural test"). `HT_SEED` picks another seed.
 #[test]
 fn short_drpo_learns_to_reach_goals_on_point_goal() {
     let seed: u64 = std::env::var("HT_SEED")

@@ -15,7 +15,6 @@
 //! the multiplier input `Z_h` and λ's feasibility mask. All noise is drawn on the calling thread
 //! in a fixed order before any parallel work, so results do not depend on the thread count.
 
-use crate::action_units::ActionUnits;
 use crate::agents::sac::{critic_input, q_network, PolicySample, SquashedGaussian};
 use crate::buffer::Batch;
 use crate::config::{CertificateOf, ConstraintCritic, Init, MultiplierKind, TrainConfig};
@@ -321,7 +320,6 @@ impl DrpoAgent {
         let ns = safety.n;
         let same = std::ptr::eq(batch, safety);
         let (o, a_dim, rows) = (self.obs_dim, self.act_dim, self.rows);
-        let units = self.action_units();
         let cfg = &self.cfg;
         let obs = Matrix::from_vec(n, o, batch.obs.clone());
         let next_obs = Matrix::from_vec(n, o, batch.next_obs.clone());
@@ -354,10 +352,10 @@ impl DrpoAgent {
             let eps: Vec<f32> = (0..ns * a_dim).map(|_| standard_normal(rng)).collect();
             let mut s = PolicySample::default();
             self.actor.sample_with(&obs_s, &eps, &mut s);
-            critic_input(&obs_s, &s.action, &units)
+            critic_input(&obs_s, &s.action)
         });
         let alpha = self.alpha();
-        let x = critic_input(&obs, &act, &units);
+        let x = critic_input(&obs, &act);
         let x_own;
         let x_s: &Matrix = if same {
             &x
@@ -365,7 +363,6 @@ impl DrpoAgent {
             x_own = critic_input(
                 &Matrix::from_vec(ns, o, safety.obs.clone()),
                 &Matrix::from_vec(ns, a_dim, safety.act.clone()),
-                &units,
             );
             &x_own
         };
@@ -391,12 +388,12 @@ impl DrpoAgent {
                 },
             );
         }
-        let x_next = critic_input(&next_obs, &next_pi.action, &units);
+        let x_next = critic_input(&next_obs, &next_pi.action);
         let (mut q_t0, mut q_t1, mut tc) =
             (Matrix::default(), Matrix::default(), DrcCache::default());
         {
             let (t0, t1, drc_t) = (&self.q_target[0], &self.q_target[1], &self.drc_target);
-            let (x_next, next_obs, next_h, units) = (&x_next, next_obs_s, &next_h, &units);
+            let (x_next, next_obs, next_h) = (&x_next, next_obs_s, &next_h);
             let (o0, o1, oc) = (&mut q_t0, &mut q_t1, &mut tc);
             let [c0, c1] = &mut self.scratch.q_target;
             // The DRC (trunk + two heads, ≈ 2.8× a Q network's MACs) is queued first, so one
@@ -404,7 +401,7 @@ impl DrpoAgent {
             let mut jobs: Vec<ScopedJob<'_>> = Vec::with_capacity(3);
             if cfg.certificate {
                 jobs.push(Box::new(move || {
-                    drc_t.forward(&critic_input(next_obs, &next_h.action, units), oc)
+                    drc_t.forward(&critic_input(next_obs, &next_h.action), oc)
                 }));
             }
             jobs.push(Box::new(move || o0.copy_from(t0.forward(x_next, c0))));
@@ -601,7 +598,6 @@ impl DrpoAgent {
         });
         let obs = first.as_ref().unwrap_or(obs_all);
         let (o, a_dim) = (self.obs_dim, self.act_dim);
-        let units = &self.action_units();
         let alpha = self.alpha();
         let phi = self.cfg.phi_inv_beta;
         let certificate = self.cfg.certificate;
@@ -623,7 +619,7 @@ impl DrpoAgent {
             let (left, ()) = pool.join(
                 move || {
                     actor.sample_with(obs, eps_pi, pi);
-                    let x = critic_input(obs, &pi.action, units);
+                    let x = critic_input(obs, &pi.action);
                     let q = qk.forward(&x, q_cache).clone();
                     if certificate {
                         drc.forward(&x, pi_drc);
@@ -633,7 +629,7 @@ impl DrpoAgent {
                 move || {
                     if train_shield {
                         shield.sample_with(obs_all, eps_h, sh);
-                        drc.forward(&critic_input(obs_all, &sh.action, units), sh_drc);
+                        drc.forward(&critic_input(obs_all, &sh.action), sh_drc);
                     }
                 },
             );
@@ -710,7 +706,6 @@ impl DrpoAgent {
                         *x += y;
                     }
                 }
-                units.chain(&mut d_a); // back to raw actions, which the policy emits
                 let mut g = actor.net.zero_grads();
                 actor.backward(pi_ref, &d_a, d_log_prob, &mut g);
                 g
@@ -720,7 +715,6 @@ impl DrpoAgent {
                     let mut d_a = Matrix::default();
                     drc.backward(sh_drc, d_mu_h, d_ls_h, None)
                         .columns_into(o, a_dim, &mut d_a);
-                    units.chain(&mut d_a);
                     let mut g = shield.net.zero_grads();
                     shield.backward(sh, &d_a, &vec![0.0; ns], &mut g); // no entropy term
                     g
@@ -816,13 +810,12 @@ impl DrpoAgent {
             .collect();
         let eps_pi: Vec<f32> = (0..len).map(|_| standard_normal(rng)).collect();
         let (drc, phi) = (&self.drc, self.cfg.phi_inv_beta);
-        let units = &self.action_units();
         let z = |policy: &SquashedGaussian, eps: &[f32]| {
             let mut s = PolicySample::default();
             let (mut c, mut d1, mut d2) =
                 (DrcCache::default(), Matrix::default(), Matrix::default());
             policy.sample_with(obs, eps, &mut s);
-            drc.forward(&critic_input(obs, &s.action, units), &mut c);
+            drc.forward(&critic_input(obs, &s.action), &mut c);
             z_beta_batch(&c, phi, None, &mut d1, &mut d2)
         };
         let (shield, actor) = (&self.shield_policy, &self.actor);
@@ -887,16 +880,10 @@ impl DrpoAgent {
         s.action
     }
 
-    /// The map of the task's action box to the critics' input units (the policies' box).
-    pub fn action_units(&self) -> ActionUnits {
-        ActionUnits::of_box(&self.actor.low, &self.actor.high)
-    }
-
     /// `Z_β(s, a)` per row of the batch (max over constraint rows).
     pub fn z_beta(&self, obs: &Matrix, act: &Matrix) -> Vec<f32> {
         let (mut c, mut d1, mut d2) = (DrcCache::default(), Matrix::default(), Matrix::default());
-        self.drc
-            .forward(&critic_input(obs, act, &self.action_units()), &mut c);
+        self.drc.forward(&critic_input(obs, act), &mut c);
         z_beta_batch(&c, self.cfg.phi_inv_beta, None, &mut d1, &mut d2)
     }
 }
@@ -1092,17 +1079,14 @@ mod tests {
         fd_check(batch.n / 2);
     }
 
-    /// The same in the point robot's box (`±0.05`): the critics see the action in box units, and
-    /// the gradients reach the raw action through the chain rule.
+    /// The same in the point robot's box (`±0.05`), tighter: a small temperature, so the
+    /// critics' paths dominate the actor's gradient rather than its entropy term, and a relative
+    /// tolerance, since these gradients are of order 1e-3 (the others' absolute floor of 2e-2
+    /// would pass a critic path off by a factor 20).
     #[test]
     fn in_a_narrow_action_box_the_gradients_still_match_finite_differences() {
         let (mut agent, batch) = tiny_in(true, -0.05, 0.05);
-        assert!(!agent.action_units().is_identity());
-        // A small temperature, so the critics' paths (where the units enter) dominate the
-        // actor's gradient rather than its entropy term.
         agent.log_alpha = (1e-3f32).ln();
-        // Tighter than the other checks: these gradients are of order 1e-3, where a missing
-        // factor 1/half (20 here) in the critics' path must show.
         fd_check_on(agent, batch.clone(), batch.n, (5e-2, 2e-4));
     }
 

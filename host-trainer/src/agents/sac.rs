@@ -5,7 +5,6 @@
 //! ∈ [−6, 4]; `u = m + σ·ε`, `a = low + (tanh(u)+1)/2·(high−low)`. The first `act_dim` outputs are
 //! the pre-tanh means: exactly what the bundle keeps (`export`).
 
-use crate::action_units::ActionUnits;
 use crate::nn::{standard_normal, Activation, Matrix, Mlp, MlpCache, MlpGrads};
 use crate::seeds::Rng;
 use serde::{Deserialize, Serialize};
@@ -261,10 +260,10 @@ pub fn q_network(obs_dim: usize, act_dim: usize, hidden: usize, rng: &mut Rng) -
     )
 }
 
-/// `[s, a_n]` for a critic input: the action in box units ([`ActionUnits`]).
-pub fn critic_input(obs: &Matrix, act: &Matrix, units: &ActionUnits) -> Matrix {
+/// `[s, a]` for a critic input.
+pub fn critic_input(obs: &Matrix, act: &Matrix) -> Matrix {
     let mut x = Matrix::default();
-    x.hcat_into(obs, &units.to_units(act));
+    x.hcat_into(obs, act);
     x
 }
 
