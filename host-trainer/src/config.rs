@@ -256,6 +256,10 @@ pub struct TrainConfig {
     /// Coverage branches start in the task's stress set (`Task::stress_reset`, recoverable)
     /// instead of its wider coverage set (`Task::coverage_reset`).
     pub coverage_from_stress: bool,
+    /// Coverage branches start at states of the real buffer instead (where the policies drive:
+    /// the uniform proposal shows the certificate there what other actions would have done,
+    /// which the near-deterministic policies' own actions never show it).
+    pub coverage_from_real: bool,
     /// Read the constraint `h` off the observation where the task can (`Task::observed_constraint`:
     /// the navigation tasks' hazard lidar gives the nearest hazard's distance exactly) instead of
     /// learning it with the dynamics model (the paper learns it there; README-trainer.md,
@@ -424,6 +428,7 @@ impl Default for TrainConfig {
             coverage_proposal_steps: 2,
             coverage_shield: false,
             coverage_from_stress: false,
+            coverage_from_real: false,
             constraint_from_obs: false,
             model_clip: false,
             model_clip_reward: false,
@@ -683,6 +688,9 @@ impl TrainConfig {
                 bail!("config: {k} must be at least 1");
             }
         }
+        if c.coverage_from_stress && c.coverage_from_real {
+            bail!("config: coverage_from_stress and coverage_from_real both set; choose one start set");
+        }
         if c.model_elites > c.model_members {
             bail!(
                 "config: model_elites ({}) exceeds model_members ({})",
@@ -878,6 +886,12 @@ mod tests {
         assert!(format!("{e:#}").contains("unknown config key \"hiden\""));
         let e = TrainConfig::resolve("quick", "cartpole-move", &["hidden=abc".into()]);
         assert!(e.is_err());
+        let both = [
+            "coverage_from_stress=true".into(),
+            "coverage_from_real=true".into(),
+        ];
+        let e = TrainConfig::resolve("quick", "cartpole-move", &both).unwrap_err();
+        assert!(format!("{e:#}").contains("choose one start set"), "{e:#}");
     }
 
     #[test]

@@ -19,7 +19,7 @@ use crate::metrics::{self, EpisodeRow, Mean, Summary};
 use crate::model::{Ensemble, EnsembleConfig};
 use crate::nn::{flush_denormals, Pool};
 use crate::plots;
-use crate::rollout::{model_data, model_rollout, ModelClip, RolloutPlan};
+use crate::rollout::{model_data, model_rollout, CoverageFrom, ModelClip, RolloutPlan};
 use crate::seeds::{Rng, Seeds, Stream};
 use anyhow::{anyhow, bail, Context, Result};
 use rand::Rng as _;
@@ -281,7 +281,7 @@ fn run_episode(
         horizon: cfg.rollout_horizon,
         coverage_share: cfg.coverage_share,
         proposal_steps: cfg.coverage_proposal_steps,
-        from_stress: cfg.coverage_from_stress,
+        coverage_from: CoverageFrom::of(cfg.coverage_from_stress, cfg.coverage_from_real),
         learn_h: learns_h(&cfg, &spec),
         clip: clip(&state.real),
     };

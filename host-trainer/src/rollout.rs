@@ -65,13 +65,35 @@ pub struct RolloutPlan {
     pub coverage_share: f32,
     /// Proposal (uniform) actions at the start of a coverage branch.
     pub proposal_steps: usize,
-    /// Coverage branches start in the stress set instead of the coverage set.
-    pub from_stress: bool,
+    /// Where coverage branches start.
+    pub coverage_from: CoverageFrom,
     /// `h` comes from the model's prediction (else from `Task::observed_constraint` of the
     /// predicted observation).
     pub learn_h: bool,
     /// What of each prediction is clamped into the real buffer's ranges.
     pub clip: ModelClip,
+}
+
+/// Where coverage branches start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CoverageFrom {
+    /// The task's coverage set (`Task::coverage_reset`).
+    CoverageSet,
+    /// The task's stress set (`Task::stress_reset`; `coverage_from_stress`).
+    StressSet,
+    /// States of the real buffer (`coverage_from_real`).
+    RealStates,
+}
+
+impl CoverageFrom {
+    /// The start set a configuration asks for.
+    pub fn of(from_stress: bool, from_real: bool) -> CoverageFrom {
+        match (from_stress, from_real) {
+            (true, _) => CoverageFrom::StressSet,
+            (false, true) => CoverageFrom::RealStates,
+            (false, false) => CoverageFrom::CoverageSet,
+        }
+    }
 }
 
 /// Which predictions of a rollout are clamped into what the real buffer holds.
@@ -164,11 +186,10 @@ pub fn model_rollout(
         })
         .collect();
     for _ in 0..n_cover {
-        let seed = rng.random();
-        let obs = if plan.from_stress {
-            task.stress_reset(seed)
-        } else {
-            task.coverage_reset(seed)
+        let obs = match plan.coverage_from {
+            CoverageFrom::StressSet => task.stress_reset(rng.random()),
+            CoverageFrom::CoverageSet => task.coverage_reset(rng.random()),
+            CoverageFrom::RealStates => real.obs_at(rng.random_range(0..real.len())).to_vec(),
         };
         branches.push(Branch {
             obs,
@@ -314,7 +335,7 @@ mod tests {
             horizon: 1,
             coverage_share: 0.5,
             proposal_steps: 1,
-            from_stress: false,
+            coverage_from: CoverageFrom::CoverageSet,
             learn_h: false,
             clip: ModelClip::Off,
         };
@@ -343,6 +364,38 @@ mod tests {
         }
     }
 
+    /// `coverage_from_real`: the coverage branches start at real states too (all eight starts
+    /// are the buffer's one state), still go to the coverage buffer, and their first actions are
+    /// the uniform proposal, not the policy's.
+    #[test]
+    fn coverage_branches_can_start_at_real_states() {
+        let plan = RolloutPlan {
+            starts: 8,
+            horizon: 1,
+            coverage_share: 0.5,
+            proposal_steps: 1,
+            coverage_from: CoverageFrom::of(false, true),
+            learn_h: false,
+            clip: ModelClip::Off,
+        };
+        assert_eq!(plan.coverage_from, CoverageFrom::RealStates);
+        assert_eq!(CoverageFrom::of(true, false), CoverageFrom::StressSet);
+        assert_eq!(CoverageFrom::of(false, false), CoverageFrom::CoverageSet);
+        let (agent, mut model, real) = setup(true);
+        let (stats, virt, cover) = run(&agent, &mut model, &real, &plan, 1);
+        assert_eq!((stats.transitions, stats.coverage_transitions), (8, 4));
+        let (v, c) = (virt.all(), cover.all());
+        let at_real = |b: &crate::buffer::Batch| {
+            (0..b.n).all(|i| b.obs[4 * i..4 * i + 4] == [0.01, 0.0, 0.0, 0.0])
+        };
+        assert!(at_real(&v) && at_real(&c) && c.n == 4);
+        // Four uniform proposals in [-1, 1]: four different actions.
+        let mut acts = c.act.clone();
+        acts.sort_by(f32::total_cmp);
+        acts.dedup();
+        assert_eq!(acts.len(), 4, "{acts:?}");
+    }
+
     /// With the data bounds set, every stored prediction's reward and next observation lie in the
     /// real buffer's ranges (here one transition: exactly its values); without, the untrained
     /// model's predictions pass as they are.
@@ -360,7 +413,7 @@ mod tests {
                 horizon: 2,
                 coverage_share: 0.0,
                 proposal_steps: 0,
-                from_stress: false,
+                coverage_from: CoverageFrom::CoverageSet,
                 learn_h: false,
                 clip: ModelClip::of(clip && !reward_only, clip && reward_only, &real),
             };
