@@ -80,6 +80,10 @@ impl PartialEq for CriticScratch {
 /// Every network, optimiser and counter of a DRPO agent (serialisable for checkpoints).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DrpoAgent {
+    /// As TOML text in checkpoints (`config_text`): as a postcard struct, every configuration
+    /// key added later made every earlier checkpoint unreadable ("Found a bool that wasn't 0
+    /// or 1"), the run's own `TrainState::config` already being text.
+    #[serde(with = "crate::config_text")]
     cfg: TrainConfig,
     obs_dim: usize,
     act_dim: usize,
@@ -1244,6 +1248,21 @@ mod tests {
         let best = (0..8).fold(0, |b, i| if q[i] < q[b] { i } else { b });
         assert_eq!(least, s.action.row(best));
         assert_eq!(rejected, best != 0);
+    }
+
+    /// The agent's configuration travels as TOML text, so a checkpoint survives a build that
+    /// adds a configuration key (the key takes its default).
+    #[test]
+    fn the_agents_configuration_is_checkpointed_as_text() {
+        let (agent, _) = tiny_agent(true);
+        let bytes = postcard::to_allocvec(&agent).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(
+            text.contains("hidden = 16"),
+            "no TOML text in the agent's bytes"
+        );
+        let back: DrpoAgent = postcard::from_bytes(&bytes).unwrap();
+        assert_eq!(back, agent);
     }
 
     #[test]
