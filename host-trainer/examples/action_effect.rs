@@ -104,6 +104,13 @@ fn main() -> Result<()> {
                     .iter()
                     .map(|act| bundle.z_beta(s, act).map_err(|e| anyhow!("{e}")))
                     .collect::<Result<_>>()?;
+                // the certificate's sensitivity to the forward velocity (obs[6]) at that state
+                let mut faster = s.clone();
+                faster[6] += 0.1;
+                let z_fast = bundle.z_beta(&faster, &a_h).map_err(|e| anyhow!("{e}"))?;
+                let z_here = bundle.z_beta(s, &a_h).map_err(|e| anyhow!("{e}"))?;
+                println!("  v_fwd {:.2}: z {:.3}, with v_fwd + 0.1: {:.3}; plant Δv_fwd(brake − full) {:.3}, model {:.3}",
+                    s[6], z_here, z_fast, d_true[6], d_model[6]);
                 rows.push((norm(&d_true), norm(&d_model), f64::from(z[0] - z[1])));
             }
             was = violating;
