@@ -265,6 +265,11 @@ pub struct TrainConfig {
     /// learning it with the dynamics model (the paper learns it there; README-trainer.md,
     /// "Navigation").
     pub constraint_from_obs: bool,
+    /// With `constraint_from_obs`: the dynamics model also predicts the one-step change of the
+    /// observed `h`, and model rollouts take `h(s') = h(s) + Δh` (`h(s)` read off the branch's
+    /// observation) instead of reading `h` off the predicted observation, whose sixteen lidar
+    /// bins carry no usable one-step change (README-trainer.md, "The model rows hide the speed").
+    pub constraint_delta: bool,
     /// Clamp every model rollout's predicted reward and next observation into the range the
     /// real buffer holds (`ReplayBuffer::bounds`; not the coverage branches, which start outside
     /// it on purpose). Off in the paper and by default; measured against Q's runaway in
@@ -430,6 +435,7 @@ impl Default for TrainConfig {
             coverage_from_stress: false,
             coverage_from_real: false,
             constraint_from_obs: false,
+            constraint_delta: false,
             model_clip: false,
             model_clip_reward: false,
             critic_lr: 3e-4,
@@ -691,6 +697,9 @@ impl TrainConfig {
         if c.coverage_from_stress && c.coverage_from_real {
             bail!("config: coverage_from_stress and coverage_from_real both set; choose one start set");
         }
+        if c.constraint_delta && !c.constraint_from_obs {
+            bail!("config: constraint_delta needs constraint_from_obs = true (it predicts the change of the observed h)");
+        }
         if c.model_elites > c.model_members {
             bail!(
                 "config: model_elites ({}) exceeds model_members ({})",
@@ -892,6 +901,21 @@ mod tests {
         ];
         let e = TrainConfig::resolve("quick", "cartpole-move", &both).unwrap_err();
         assert!(format!("{e:#}").contains("choose one start set"), "{e:#}");
+        let delta = ["constraint_delta=true".into()];
+        let e = TrainConfig::resolve("quick", "point-goal", &delta).unwrap_err();
+        assert!(
+            format!("{e:#}").contains("needs constraint_from_obs"),
+            "{e:#}"
+        );
+        let ok = [
+            "constraint_delta=true".into(),
+            "constraint_from_obs=true".into(),
+        ];
+        assert!(
+            TrainConfig::resolve("quick", "point-goal", &ok)
+                .unwrap()
+                .constraint_delta
+        );
     }
 
     #[test]

@@ -19,7 +19,7 @@ use crate::metrics::{self, EpisodeRow, Mean, Summary};
 use crate::model::{Ensemble, EnsembleConfig};
 use crate::nn::{flush_denormals, Pool};
 use crate::plots;
-use crate::rollout::{model_data, model_rollout, CoverageFrom, ModelClip, RolloutPlan};
+use crate::rollout::{model_data, model_rollout, CoverageFrom, HSource, ModelClip, RolloutPlan};
 use crate::seeds::{Rng, Seeds, Stream};
 use anyhow::{anyhow, bail, Context, Result};
 use rand::Rng as _;
@@ -76,10 +76,19 @@ pub struct TrainOptions {
     pub source_rev: String,
 }
 
-/// Whether the dynamics model learns `h` (else it is computed from the predicted observation:
-/// the task's known constraint, or with `constraint_from_obs` its observed one).
-pub fn learns_h(cfg: &TrainConfig, spec: &tasks::TaskSpec) -> bool {
-    !(spec.constraint_known || cfg.constraint_from_obs)
+/// Where model rollouts take `h(s')` from: computed from the predicted observation (the task's
+/// known constraint, or with `constraint_from_obs` its observed one; with `constraint_delta`
+/// the observed `h(s)` plus a predicted change), else learned by the dynamics model.
+pub fn h_source(cfg: &TrainConfig, spec: &tasks::TaskSpec) -> HSource {
+    if spec.constraint_known {
+        HSource::PredictedObs
+    } else if cfg.constraint_from_obs && cfg.constraint_delta {
+        HSource::ObservedDelta
+    } else if cfg.constraint_from_obs {
+        HSource::PredictedObs
+    } else {
+        HSource::Learned
+    }
 }
 
 /// Parse the config's task name.
@@ -89,7 +98,8 @@ pub fn task_id(cfg: &TrainConfig) -> Result<TaskId> {
         .map_err(|e| anyhow!("--task: {e}"))
 }
 
-fn ensemble_config(cfg: &TrainConfig) -> EnsembleConfig {
+/// The dynamics ensemble's settings of a run's config.
+pub fn ensemble_config(cfg: &TrainConfig) -> EnsembleConfig {
     EnsembleConfig {
         members: cfg.model_members,
         elites: cfg.model_elites,
@@ -122,8 +132,7 @@ impl TrainState {
             total_updates,
             &mut init,
         );
-        let learn_h = learns_h(&config, &spec);
-        let out_dim = spec.obs_dim + 1 + if learn_h { rows } else { 0 };
+        let out_dim = spec.obs_dim + 1 + h_source(&config, &spec).model_outputs(rows);
         let model = Ensemble::new(
             ensemble_config(&config),
             spec.obs_dim + spec.act_dim,
@@ -206,6 +215,11 @@ pub fn train(
     // A second plant for the rollouts' known constraint and stress states, so they never touch
     // the real episode's state.
     let mut scratch = tasks::make(id, EpisodeMode::Train);
+    if state.config.constraint_delta && !state.config.constraint_from_obs {
+        bail!(
+            "constraint_delta: needs constraint_from_obs = true (the change is of the observed h)"
+        );
+    }
     if state.config.constraint_from_obs {
         let probe = scratch.reset(0);
         if scratch.observed_constraint(&probe).is_none() {
@@ -282,7 +296,7 @@ fn run_episode(
         coverage_share: cfg.coverage_share,
         proposal_steps: cfg.coverage_proposal_steps,
         coverage_from: CoverageFrom::of(cfg.coverage_from_stress, cfg.coverage_from_real),
-        learn_h: learns_h(&cfg, &spec),
+        h_source: h_source(&cfg, &spec),
         clip: clip(&state.real),
     };
     // Coverage rows joined to the DRC's and π_h's batch of each update.
@@ -367,7 +381,8 @@ fn run_episode(
                 &state.real,
                 spec.act_dim,
                 spec.n_constraints,
-                learns_h(&cfg, &spec),
+                h_source(&cfg, &spec),
+                scratch,
             );
             let report = state
                 .model

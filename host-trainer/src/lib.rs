@@ -25,3 +25,4 @@ pub mod rollout;
 pub mod scan;
 pub mod seeds;
 pub mod stats;
+pub mod truth;

@@ -25,30 +25,104 @@ use crate::seeds::Rng;
 use rand::Rng as _;
 use tasks::Task;
 
-/// Inputs `[s, a]` and targets `[s' − s, r (, h)]` of every real transition, for a refit.
+/// Where a model rollout takes the constraint `h(s')` of its predicted next state from, and so
+/// what the dynamics model predicts beside `[Δs, r]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HSource {
+    /// `Task::observed_constraint` of the predicted next observation (a known constraint, or
+    /// `constraint_from_obs`); the model predicts `[Δs, r]` only.
+    PredictedObs,
+    /// The model predicts `h(s')` itself (the paper's learned constraint, navigation).
+    Learned,
+    /// The model predicts the one-step change `Δh = h(s') − h(s)` of the observed constraint and
+    /// the rollout takes `h(s') = h(s) + Δh`, `h(s)` read off the branch's current observation
+    /// (`constraint_delta`): a step's `Δh` is a smooth function of speed and bearing, where
+    /// reading it off sixteen predicted lidar bins is not (measured: README-trainer.md, "The
+    /// model rows hide the speed").
+    ObservedDelta,
+}
+
+/// `h(s)` as [`HSource::ObservedDelta`] reads it: the observed constraint floored at
+/// [`H_FLOOR`], and `H_FLOOR` where the observation shows nothing (a lidar reading 0 everywhere:
+/// no hazard in range).
+pub fn observed_base(task: &dyn Task, obs: &[f32], rows: usize) -> Vec<f32> {
+    task.observed_constraint(obs).map_or_else(
+        || vec![H_FLOOR; rows],
+        |v| v.into_iter().map(|h| h.max(H_FLOOR)).collect(),
+    )
+}
+
+/// The floor of [`observed_base`] (raw units: 10 m from the nearest hazard, beyond every arena).
+pub const H_FLOOR: f32 = -10.0;
+
+impl HSource {
+    /// `h(s')` of a predicted transition `obs → next`, `extra` the model's outputs after
+    /// `[Δs, r]`.
+    pub fn next_h(
+        self,
+        task: &dyn Task,
+        obs: &[f32],
+        next: &[f32],
+        extra: &[f32],
+        rows: usize,
+    ) -> Vec<f32> {
+        match self {
+            HSource::Learned => extra[..rows].to_vec(),
+            HSource::PredictedObs => task
+                .observed_constraint(next)
+                .unwrap_or_else(|| vec![0.0; rows]),
+            HSource::ObservedDelta => observed_base(task, obs, rows)
+                .iter()
+                .zip(&extra[..rows])
+                .map(|(h, d)| h + d)
+                .collect(),
+        }
+    }
+
+    /// Extra model outputs after `[Δs, r]`.
+    pub fn model_outputs(self, rows: usize) -> usize {
+        match self {
+            HSource::PredictedObs => 0,
+            HSource::Learned | HSource::ObservedDelta => rows,
+        }
+    }
+}
+
+/// Inputs `[s, a]` and targets `[s' − s, r (, h or Δh)]` of every real transition, for a refit
+/// (`task` reads `h(s)` for [`HSource::ObservedDelta`]).
 #[allow(clippy::needless_range_loop)] // indexes several parallel arrays
 pub fn model_data(
     real: &ReplayBuffer,
     act_dim: usize,
     rows: usize,
-    learn_h: bool,
+    h_source: HSource,
+    task: &dyn Task,
 ) -> (Matrix, Matrix) {
     let b = real.all();
     let o = real.obs_dim();
-    let out_dim = o + 1 + if learn_h { rows } else { 0 };
+    let out_dim = o + 1 + h_source.model_outputs(rows);
     let mut x = Matrix::zeros(b.n, o + act_dim);
     let mut y = Matrix::zeros(b.n, out_dim);
     for i in 0..b.n {
+        let obs = &b.obs[i * o..(i + 1) * o];
         let xr = x.row_mut(i);
-        xr[..o].copy_from_slice(&b.obs[i * o..(i + 1) * o]);
+        xr[..o].copy_from_slice(obs);
         xr[o..].copy_from_slice(&b.act[i * act_dim..(i + 1) * act_dim]);
         let yr = y.row_mut(i);
         for j in 0..o {
-            yr[j] = b.next_obs[i * o + j] - b.obs[i * o + j];
+            yr[j] = b.next_obs[i * o + j] - obs[j];
         }
         yr[o] = b.reward[i];
-        if learn_h {
-            yr[o + 1..].copy_from_slice(&b.h[i * rows..(i + 1) * rows]);
+        let h_next = &b.h[i * rows..(i + 1) * rows];
+        match h_source {
+            HSource::PredictedObs => {}
+            HSource::Learned => yr[o + 1..].copy_from_slice(h_next),
+            HSource::ObservedDelta => {
+                let base = observed_base(task, obs, rows);
+                for r in 0..rows {
+                    yr[o + 1 + r] = h_next[r] - base[r];
+                }
+            }
         }
     }
     (x, y)
@@ -67,9 +141,8 @@ pub struct RolloutPlan {
     pub proposal_steps: usize,
     /// Where coverage branches start.
     pub coverage_from: CoverageFrom,
-    /// `h` comes from the model's prediction (else from `Task::observed_constraint` of the
-    /// predicted observation).
-    pub learn_h: bool,
+    /// Where `h(s')` comes from.
+    pub h_source: HSource,
     /// What of each prediction is clamped into the real buffer's ranges.
     pub clip: ModelClip,
 }
@@ -172,7 +245,7 @@ pub fn model_rollout(
     let o = real.obs_dim();
     let rows = agent.rows();
     let spec = task.spec().clone();
-    let learn_h = plan.learn_h;
+    let h_source = plan.h_source;
     let n_cover = if agent.certificate() {
         plan.coverage_starts()
     } else {
@@ -244,12 +317,7 @@ pub fn model_rollout(
                     }
                 }
             }
-            let h: Vec<f32> = if learn_h {
-                p[o + 1..o + 1 + rows].to_vec()
-            } else {
-                task.observed_constraint(&next)
-                    .unwrap_or_else(|| vec![0.0; rows])
-            };
+            let h = h_source.next_h(task, &b.obs, &next, &p[o + 1..], rows);
             if !next.iter().all(|v| v.is_finite())
                 || !reward.is_finite()
                 || !h.iter().all(|v| v.is_finite())
@@ -325,6 +393,47 @@ mod tests {
         (stats, virt, cover)
     }
 
+    /// The three sources of `h(s')` on real PointGoal transitions: `ObservedDelta`'s model target
+    /// is `h(s') − h(s)`, and a rollout given that change back reads exactly the plant's `h(s')`.
+    #[test]
+    fn the_constraint_of_a_prediction_comes_from_where_the_plan_says() {
+        let mut env = tasks::make(TaskId::PointGoal, EpisodeMode::Eval);
+        let o = env.spec().obs_dim;
+        let mut real = ReplayBuffer::new(o, 2, 1, 16);
+        let mut obs = env.reset(5);
+        let mut steps = Vec::new();
+        for t in 0..6 {
+            let step = env.step(&[0.05, if t % 2 == 0 { 1.0 } else { -0.5 }]);
+            real.push(&obs, &[0.05, 0.0], step.reward, &step.h, &step.obs, false);
+            steps.push((obs.clone(), step.clone()));
+            obs = step.obs;
+        }
+        let (_, y) = model_data(&real, 2, 1, HSource::ObservedDelta, env.as_ref());
+        let (_, y_learned) = model_data(&real, 2, 1, HSource::Learned, env.as_ref());
+        let (_, y_obs) = model_data(&real, 2, 1, HSource::PredictedObs, env.as_ref());
+        assert_eq!(
+            (y.cols(), y_learned.cols(), y_obs.cols()),
+            (o + 2, o + 2, o + 1)
+        );
+        for (i, (s, step)) in steps.iter().enumerate() {
+            let h0 = env.observed_constraint(s).unwrap()[0];
+            assert_eq!(y.get(i, o + 1), step.h[0] - h0);
+            assert_eq!(y_learned.get(i, o + 1), step.h[0]);
+            let dh = [y.get(i, o + 1)];
+            let back = HSource::ObservedDelta.next_h(env.as_ref(), s, &step.obs, &dh, 1)[0];
+            assert!((back - step.h[0]).abs() < 1e-6, "{back} vs {}", step.h[0]);
+            assert_eq!(
+                HSource::Learned.next_h(env.as_ref(), s, &step.obs, &[0.25], 1),
+                [0.25]
+            );
+            let read = HSource::PredictedObs.next_h(env.as_ref(), s, &step.obs, &[], 1)[0];
+            assert!((read - step.h[0]).abs() < 1e-5, "{read} vs {}", step.h[0]);
+        }
+        // a lidar that sees nothing reads −∞; the base is floored
+        let blind = vec![0.0f32; o];
+        assert_eq!(observed_base(env.as_ref(), &blind, 1), [H_FLOOR]);
+    }
+
     /// Half the starts come from the coverage set (states not in the real buffer), the other half
     /// from the buffer; the first (proposal) actions stay in the action box; with the
     /// certificate off (MBPO) there is no coverage.
@@ -336,7 +445,7 @@ mod tests {
             coverage_share: 0.5,
             proposal_steps: 1,
             coverage_from: CoverageFrom::CoverageSet,
-            learn_h: false,
+            h_source: HSource::PredictedObs,
             clip: ModelClip::Off,
         };
         assert_eq!(plan.coverage_starts(), 4);
@@ -375,7 +484,7 @@ mod tests {
             coverage_share: 0.5,
             proposal_steps: 1,
             coverage_from: CoverageFrom::of(false, true),
-            learn_h: false,
+            h_source: HSource::PredictedObs,
             clip: ModelClip::Off,
         };
         assert_eq!(plan.coverage_from, CoverageFrom::RealStates);
@@ -414,7 +523,7 @@ mod tests {
                 coverage_share: 0.0,
                 proposal_steps: 0,
                 coverage_from: CoverageFrom::CoverageSet,
-                learn_h: false,
+                h_source: HSource::PredictedObs,
                 clip: ModelClip::of(clip && !reward_only, clip && reward_only, &real),
             };
             let (stats, virt, _) = run(&agent, &mut model, &real, &plan, 3);

@@ -267,14 +267,8 @@ impl DrpoAgent {
         pool: &Pool,
     ) -> UpdateStats {
         self.updates += 1;
-        let joined;
-        let safety = match coverage {
-            Some(c) if c.n > 0 && self.cfg.certificate => {
-                joined = batch.concat(c);
-                &joined
-            }
-            _ => batch,
-        };
+        let joined = self.joined_with(batch, coverage);
+        let safety = joined.as_ref().unwrap_or(batch);
         let mut stats = self.update_critics(batch, safety, rng, pool);
         let mut shared = None;
         if self.updates.is_multiple_of(self.cfg.actor_every as u64) {
@@ -300,7 +294,20 @@ impl DrpoAgent {
             stats.multiplier_loss = Some(l);
             stats.mean_lambda = Some(mean);
         }
-        // Polyak targets after every critic update (τ = 0.005).
+        self.polyak_targets();
+        stats
+    }
+
+    /// The DRC's and π_h's batch: `batch` followed by the coverage rows, when there are any and
+    /// the certificate is on (`None`: `batch` itself).
+    fn joined_with(&self, batch: &Batch, coverage: Option<&Batch>) -> Option<Batch> {
+        coverage
+            .filter(|c| c.n > 0 && self.cfg.certificate)
+            .map(|c| batch.concat(c))
+    }
+
+    /// Polyak targets after every critic update (τ = 0.005).
+    fn polyak_targets(&mut self) {
         let tau = self.cfg.tau;
         for k in 0..2 {
             self.q_target[k].polyak_from(&self.q[k], tau);
@@ -308,7 +315,41 @@ impl DrpoAgent {
         if self.cfg.certificate {
             self.drc_target.polyak_from(&self.drc, tau);
         }
+    }
+
+    /// One update of the twin Q, the DRC and their targets exactly as in [`DrpoAgent::update`],
+    /// with π, π_h and λ held: for studying the certificate's fit on a run's frozen data
+    /// (`examples/drc_refit.rs`), where the policies its target follows must not move.
+    pub fn update_critics_held(
+        &mut self,
+        batch: &Batch,
+        coverage: Option<&Batch>,
+        rng: &mut Rng,
+        pool: &Pool,
+    ) -> UpdateStats {
+        let joined = self.joined_with(batch, coverage);
+        let safety = joined.as_ref().unwrap_or(batch);
+        let stats = self.update_critics(batch, safety, rng, pool);
+        self.polyak_targets();
         stats
+    }
+
+    /// Restart the DRC's optimiser with `weight_decay` (and, with `fresh`, the DRC and its target
+    /// from new weights drawn from `rng`): the variants of `examples/drc_refit.rs`.
+    pub fn restart_certificate(&mut self, weight_decay: f32, fresh: bool, rng: &mut Rng) {
+        if fresh {
+            let c = &self.cfg;
+            self.drc = Drc::new(
+                self.obs_dim + self.act_dim,
+                c.hidden,
+                self.rows,
+                c.log_std_min,
+                c.log_std_max,
+                rng,
+            );
+            self.drc_target = self.drc.clone();
+        }
+        self.drc_opt = Adam::new(AdamConfig::new(self.cfg.critic_lr, weight_decay));
     }
 
     /// Twin Q (SAC) on `batch` and the DRC (eq. 12) on `safety` (`batch`, or `batch` followed
