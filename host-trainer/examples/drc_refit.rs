@@ -6,7 +6,8 @@
 //! `UPDATES` critic updates (twin Q and the DRC, batches drawn as in training: 10 % real / 90 %
 //! model rows, the coverage rows joined to the DRC's), `continue` (the run's DRC and optimiser)
 //! or a variant of flags joined by `+`: `fresh` (new DRC weights), `nowd` (an optimiser without
-//! weight decay), `real` (batches from the real buffer alone, no coverage rows). Then measures
+//! weight decay), `real` (batches from the real buffer alone, no coverage rows), `real=R` (a real share `R` of
+//! every batch, coverage rows kept). Then measures
 //! the bundle of the result against the plant (`host_trainer::truth`), on the same states for
 //! every variant: since π_h is held, the plant's values are the same targets for all of them.
 
@@ -22,7 +23,7 @@ use shield_core::Bundle;
 fn main() -> Result<()> {
     let mut args = std::env::args().skip(1);
     let usage =
-        "usage: drc_refit RUN_DIR UPDATES continue|FLAG[+FLAG…] (fresh, nowd, real) [EPISODES]";
+        "usage: drc_refit RUN_DIR UPDATES continue|FLAG[+FLAG…] (fresh, nowd, real, real=R) [EPISODES]";
     let run = std::path::PathBuf::from(args.next().context(usage)?);
     let updates: usize = args.next().context(usage)?.parse()?;
     let variant = args.next().context(usage)?;
@@ -31,13 +32,18 @@ fn main() -> Result<()> {
     let cfg = state.config.clone();
     let spec = tasks::spec(task_id(&cfg)?);
     let mut rng = Seeds::new(cfg.seed).rng(Stream::Update);
-    // VARIANT: `continue`, or any of `fresh`, `nowd`, `real` joined by `+`
+    // VARIANT: `continue`, or any of `fresh`, `nowd`, `real`, `real=R` joined by `+`
     let flags: Vec<&str> = variant.split('+').collect();
-    if let Some(f) = flags
-        .iter()
-        .find(|f| !["continue", "fresh", "nowd", "real"].contains(f))
-    {
-        bail!("unknown variant flag {f:?}; {usage}");
+    let mut real_ratio = cfg.real_ratio;
+    let mut coverage_on = true;
+    for f in &flags {
+        match *f {
+            "continue" | "fresh" | "nowd" => {}
+            // the real buffer alone, no coverage rows (are the model's rows the problem?)
+            "real" => (real_ratio, coverage_on) = (1.0, false),
+            r if r.starts_with("real=") => real_ratio = r[5..].parse()?,
+            other => bail!("unknown variant flag {other:?}; {usage}"),
+        }
     }
     let has = |f: &str| flags.contains(&f);
     let weight_decay = if has("nowd") { 0.0 } else { cfg.weight_decay };
@@ -46,10 +52,8 @@ fn main() -> Result<()> {
             .agent
             .restart_certificate(weight_decay, has("fresh"), &mut rng);
     }
-    // `real`: the real buffer alone, no coverage rows (are the model's rows the problem?)
-    let real_ratio = if has("real") { 1.0 } else { cfg.real_ratio };
     let pool = Pool::new(1);
-    let cover_rows = if has("real") {
+    let cover_rows = if !coverage_on {
         0
     } else {
         (cfg.batch_size as f32 * cfg.coverage_share).round() as usize

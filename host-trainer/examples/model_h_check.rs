@@ -118,6 +118,19 @@ fn main() -> Result<()> {
     );
     stats("model mean", &real, &mean);
     stats("model sample (what rollouts store)", &real, &sample);
+    if h_source(&state.config, task.spec()) == HSource::ObservedDelta {
+        // the run's own model predicts Δh: what its rollouts store
+        let c = o + 1;
+        let own = |m: &Matrix| -> Vec<f64> {
+            (0..picked.len()).map(|r| f64::from(m.get(r, c))).collect()
+        };
+        stats("the run's Δh output, mean", &real, &own(&p.mean));
+        stats(
+            "the run's Δh output, sample (what rollouts store)",
+            &real,
+            &own(&p.sample),
+        );
+    }
     if delta_steps > 0 {
         // A fresh ensemble with one more output, the one-step change of the observed h: can a
         // model predict Δh directly where reading it off the predicted lidar fails?

@@ -211,6 +211,11 @@ pub struct TrainConfig {
     pub batch_size: usize,
     /// Fraction of each batch from the real buffer (rest virtual).
     pub real_ratio: f32,
+    /// The DRC's batch drawn on its own with this real fraction (unset: the DRC trains on the
+    /// twin Q's batch, as in the paper). Model rows carry no usable one-step motion of the
+    /// hazard lidar, so more real rows teach the certificate the speed's effect (README-trainer.md,
+    /// "The model rows hide the speed").
+    pub safety_real_ratio: Option<f32>,
     /// Critic (twin Q + DRC) updates per real step.
     pub critic_updates_per_step: usize,
     /// Actor, shield actor and α update every this many critic updates.
@@ -410,6 +415,7 @@ impl Default for TrainConfig {
             tau: 0.005,
             init_alpha: 1.0,
             target_entropy: None,
+            safety_real_ratio: None,
             alpha_lr: 3e-4,
             policy_log_std_min: -6.0,
             policy_log_std_max: 4.0,
@@ -547,9 +553,12 @@ pub fn parse_override(kv: &str) -> Result<(String, toml::Value)> {
     Ok((key, parsed))
 }
 
+/// Keys of `Option` fields: absent from a serialised default, so known by name.
+const OPTIONAL_KEYS: [&str; 2] = ["target_entropy", "safety_real_ratio"];
+
 fn merge_into(config: &mut toml::Table, layer: &toml::Table, source: &str) -> Result<()> {
     for (key, value) in layer {
-        if !config.contains_key(key) && key != "target_entropy" {
+        if !config.contains_key(key) && !OPTIONAL_KEYS.contains(&key.as_str()) {
             bail!("{source}: unknown config key {key:?}");
         }
         config.insert(key.clone(), value.clone());
@@ -776,6 +785,9 @@ impl TrainConfig {
             ("cpo_max_kl", c.cpo_max_kl, Positive),
             ("cpo_damping", c.cpo_damping, AtLeastZero),
         ];
+        if let Some(r) = c.safety_real_ratio {
+            v.push(("safety_real_ratio", r, Unit));
+        }
         if let Some(t) = c.target_entropy {
             v.push(("target_entropy", t, Finite));
         }
@@ -943,6 +955,16 @@ mod tests {
         assert_eq!(
             set("real_ratio=nan").unwrap_err(),
             "config: real_ratio must be in [0, 1], got NaN"
+        );
+        assert_eq!(
+            set("safety_real_ratio=1.5").unwrap_err(),
+            "config: safety_real_ratio must be in [0, 1], got 1.5"
+        );
+        assert_eq!(
+            TrainConfig::resolve("quick", "point-goal", &["safety_real_ratio=0.5".into()])
+                .unwrap()
+                .safety_real_ratio,
+            Some(0.5)
         );
         assert_eq!(
             set("target_entropy=-inf").unwrap_err(),

@@ -417,11 +417,26 @@ fn run_episode(
                 cfg.real_ratio,
                 &mut state.rng_update,
             );
+            // the DRC's own rows, drawn after the shared batch so the stream without them is
+            // the same as before
+            let own = cfg.safety_real_ratio.map(|ratio| {
+                sample_mixed(
+                    &state.real,
+                    &state.virt,
+                    cfg.batch_size,
+                    ratio,
+                    &mut state.rng_update,
+                )
+            });
             let coverage = (cover_rows > 0 && !state.cover.is_empty())
                 .then(|| state.cover.sample(cover_rows, &mut state.rng_update));
-            let s = state
-                .agent
-                .update(&batch, coverage.as_ref(), &mut state.rng_update, pool);
+            let s = state.agent.update_with(
+                &batch,
+                own.as_ref(),
+                coverage.as_ref(),
+                &mut state.rng_update,
+                pool,
+            );
             block.q.add(f64::from(s.q_loss));
             block.drc.add(f64::from(s.drc_loss));
             if let Some(l) = s.actor_loss {

@@ -266,9 +266,23 @@ impl DrpoAgent {
         rng: &mut Rng,
         pool: &Pool,
     ) -> UpdateStats {
+        self.update_with(batch, None, coverage, rng, pool)
+    }
+
+    /// [`DrpoAgent::update`] with the DRC's (and, with `coverage_shield`, π_h's) rows drawn on
+    /// their own (`safety_real_ratio`): `own` replaces `batch` in front of the coverage rows.
+    pub fn update_with(
+        &mut self,
+        batch: &Batch,
+        own: Option<&Batch>,
+        coverage: Option<&Batch>,
+        rng: &mut Rng,
+        pool: &Pool,
+    ) -> UpdateStats {
         self.updates += 1;
-        let joined = self.joined_with(batch, coverage);
-        let safety = joined.as_ref().unwrap_or(batch);
+        let base = own.unwrap_or(batch);
+        let joined = self.joined_with(base, coverage);
+        let safety = joined.as_ref().unwrap_or(base);
         let mut stats = self.update_critics(batch, safety, rng, pool);
         let mut shared = None;
         if self.updates.is_multiple_of(self.cfg.actor_every as u64) {
@@ -1090,6 +1104,29 @@ mod tests {
         assert_ne!(a1.multiplier, before.multiplier);
         assert_ne!(a1.q, before.q);
         assert_ne!(a1.log_alpha, before.log_alpha);
+    }
+
+    /// `safety_real_ratio`'s own rows: the DRC learns from them exactly as it would from the same
+    /// rows as the shared batch, while the twin Q learn from the shared batch.
+    #[test]
+    fn the_certificate_can_learn_from_rows_of_its_own() {
+        let (agent, shared) = tiny(true);
+        let mut own = shared.clone();
+        for v in own.obs.iter_mut().chain(own.next_obs.iter_mut()) {
+            *v = 0.5 - *v;
+        }
+        let pool = Pool::new(1);
+        let (mut a, mut b) = (agent.clone(), agent);
+        let rng = Seeds::new(4).rng(Stream::Update);
+        a.update_with(&shared, Some(&own), None, &mut rng.clone(), &pool);
+        b.update(&own, None, &mut rng.clone(), &pool);
+        assert_eq!(a.drc, b.drc);
+        assert_ne!(a.q, b.q);
+        let mut c = a.clone();
+        c.update(&shared, None, &mut rng.clone(), &pool);
+        a.update_with(&shared, Some(&own), None, &mut rng.clone(), &pool);
+        assert_ne!(a.drc, c.drc);
+        assert_eq!(a.q, c.q);
     }
 
     #[test]
