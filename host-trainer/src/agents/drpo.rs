@@ -37,6 +37,9 @@ use crate::seeds::Rng;
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
+mod action_split;
+pub use action_split::ActionGradSplit;
+
 /// `host-trainer algos`' line.
 pub const SUMMARY: &str =
     "DRPO (the paper): model-based SAC, distributional reachability certificate, shield policy, state-wise multiplier, training switch and line search";
@@ -632,6 +635,19 @@ impl DrpoAgent {
         (g.actor_loss, g.shield_loss, g.certificates)
     }
 
+    /// λ(s) per row of `obs`, the state-wise network read at `Z_h = z_h` (or the scalar
+    /// multiplier on every row): what eq. 19 holds fixed in an actor step.
+    fn lambda_at(&self, obs: &Matrix, z_h: &[f32]) -> Vec<f32> {
+        match self.cfg.multiplier_kind {
+            MultiplierKind::StateWise => {
+                let mut mc = MultiplierCache::default();
+                self.multiplier.forward(obs, z_h, &mut mc);
+                mc.lambda
+            }
+            MultiplierKind::Scalar => vec![self.lagrange_lambda(); obs.rows()],
+        }
+    }
+
     /// The losses of eq. 19 and eq. 17 and their parameter gradients for observations `obs`,
     /// reparameterisation noise `eps_pi` (π) and `eps_h` (π_h), and critic `k` in the actor
     /// loss. λ(s) is evaluated at `Z_h` and held fixed (eq. 19). Changes nothing.
@@ -717,14 +733,7 @@ impl DrpoAgent {
                 z_pi.clone() // no shield policy: λ(s) reads the main policy's certificate
             };
             // λ fixed in this step (eq. 19)
-            let lambda = match self.cfg.multiplier_kind {
-                MultiplierKind::StateWise => {
-                    let mut mc = MultiplierCache::default();
-                    self.multiplier.forward(obs, &z_h, &mut mc);
-                    mc.lambda
-                }
-                MultiplierKind::Scalar => vec![self.lagrange_lambda(); n],
-            };
+            let lambda = self.lambda_at(obs, &z_h);
             let loss = actor_loss(
                 alpha,
                 &pi.log_prob,
