@@ -229,7 +229,7 @@ fn main() {
         gemm(BATCH, HIDDEN, HIDDEN, 1.0, a, Op::N, b, Op::T, 0.0, c);
     });
     println!(
-        "product {BATCH}x{HIDDEN} . {HIDDEN}x{HIDDEN} (nn::gemm = matrixmultiply::sgemm): {:.1} GFLOP/s wall, {:.1} GFLOP/s CPU",
+        "product {BATCH}x{HIDDEN} . {HIDDEN}x{HIDDEN} (nn::gemm = gemm::gemm): {:.1} GFLOP/s wall, {:.1} GFLOP/s CPU",
         r_nn * flop,
         r_nn_cpu * flop
     );

@@ -172,10 +172,13 @@ pub enum Op {
     T,
 }
 
-/// `C = alpha * op(A) * op(B) + beta * C` on raw row-major buffers, through `matrixmultiply::sgemm`.
+/// `C = alpha * op(A) * op(B) + beta * C` on raw row-major buffers, through the `gemm` crate
+/// (`gemm::gemm`, single-threaded: `Parallelism::None`).
 ///
 /// `op(A)` is `m x k`, `op(B)` is `k x n`, `C` is `m x n`. Transposition is done by strides, never by
-/// copying. With `beta == 0` the old contents of `C` are ignored (even NaN), as in BLAS.
+/// copying. With `beta == 0` the old contents of `C` are ignored (even NaN), as in BLAS. The summation
+/// order depends only on the shape and the CPU's instruction set, never on the thread or the buffers'
+/// alignment, so results are deterministic.
 ///
 /// # Panics
 /// If a buffer is too short for the stated shape.
@@ -199,9 +202,17 @@ pub fn gemm(
         return;
     }
     if m == 1 || n == 1 || k <= 1 {
-        // Skinny products (a critic's 1-wide output layer, outer products) run at a few GFLOP/s in
-        // sgemm's packed 8x8 kernel; plain vectorisable loops are 2-10x faster for them.
+        // Skinny products (a critic's 1-wide output layer, outer products): plain vectorisable loops,
+        // 2-3x matrixmultiply's packed kernel on them. The `gemm` crate's vector paths for them are
+        // faster still, but sum in another order; these loops keep earlier trajectories (README-nn).
         skinny(m, k, n, alpha, a, op_a, b, op_b, beta, c);
+        return;
+    }
+    if k == 2 || (op_a == Op::N && op_b == Op::T && m * n <= 256) {
+        // The `gemm` crate sends these to its own small-product kernels (k <= 2: outer-product
+        // sums; A·Bᵀ with m·n <= 256: dot-product kernels), which sum in another order than its
+        // packed kernel and than matrixmultiply. These loops keep the packed kernels' order.
+        ordered(m, k, n, alpha, a, op_a, b, op_b, beta, c);
         return;
     }
     // Row-major strides of op(X): stored N is (rows: ld, cols: 1); stored T swaps them.
@@ -213,25 +224,148 @@ pub fn gemm(
         Op::N => (n as isize, 1),
         Op::T => (1, k as isize),
     };
+    // `gemm::gemm` computes `dst = alpha_g * dst + beta_g * lhs * rhs` (the BLAS names swapped) and
+    // reads `dst` only when `read_dst` is set; every matrix takes its column stride first.
+    let read_c = beta != 0.0;
     // SAFETY: the asserts above guarantee that every index the strides reach, (m-1)*rs + (k-1)*cs etc.,
-    // lies inside the slices; C is uniquely borrowed, A and B are only read.
+    // lies inside the slices (A: m*k, B: k*n, C: m*n values, all dimensions >= 1 here); C is uniquely
+    // borrowed and does not overlap A or B, which are only read. With `read_c == false` C is only
+    // written, so its old contents (even NaN) do not matter.
     unsafe {
-        matrixmultiply::sgemm(
+        gemm::gemm(
             m,
-            k,
             n,
-            alpha,
-            a.as_ptr(),
-            rsa,
-            csa,
-            b.as_ptr(),
-            rsb,
-            csb,
-            beta,
+            k,
             c.as_mut_ptr(),
-            n as isize,
             1,
+            n as isize,
+            read_c,
+            a.as_ptr(),
+            csa,
+            rsa,
+            b.as_ptr(),
+            csb,
+            rsb,
+            beta,
+            alpha,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
         );
+    }
+    if !read_c {
+        // An element whose products are all -0 comes out -0 here but +0 from a kernel that adds
+        // them to a +0 (matrixmultiply's, `ordered`); + 0.0 maps -0 to +0 and nothing else.
+        c[..m * n].iter_mut().for_each(|v| *v += 0.0);
+    }
+}
+
+/// Depth block of [`ordered`]: the first block gets `beta`, later ones add (as a packed GEMM does).
+const ORDERED_KC: usize = 256;
+
+/// [`gemm`] in a packed kernel's arithmetic: each element's products are fused-multiply-added in
+/// order of `p` onto +0, per depth block of [`ORDERED_KC`], and the block's sum `s` is stored as
+/// `fma(alpha, s, beta * c)` (`+0` for `beta == 0`, without reading `c`). For `k <= 256` this is
+/// bit for bit what `gemm::gemm` computes in its packed kernel and what `matrixmultiply::sgemm`
+/// computes on an FMA CPU.
+#[allow(clippy::too_many_arguments)]
+fn ordered(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    op_a: Op,
+    b: &[f32],
+    op_b: Op,
+    beta: f32,
+    c: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: `ordered_fma` only enables the FMA instructions, which the CPU has (just checked).
+        unsafe { ordered_fma(m, k, n, alpha, a, op_a, b, op_b, beta, c) };
+        return;
+    }
+    // `f32::mul_add` is a fused multiply-add on every target (a libm call without FMA hardware), so
+    // the result is the same, only slower.
+    ordered_body(m, k, n, alpha, a, op_a, b, op_b, beta, c);
+}
+
+/// [`ordered_body`] compiled with FMA instructions (`mul_add` becomes `vfmadd`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn ordered_fma(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    op_a: Op,
+    b: &[f32],
+    op_b: Op,
+    beta: f32,
+    c: &mut [f32],
+) {
+    ordered_body(m, k, n, alpha, a, op_a, b, op_b, beta, c);
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn ordered_body(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    op_a: Op,
+    b: &[f32],
+    op_b: Op,
+    beta: f32,
+    c: &mut [f32],
+) {
+    const W: usize = 64;
+    let a_at = |i: usize, p: usize| match op_a {
+        Op::N => a[i * k + p],
+        Op::T => a[p * m + i],
+    };
+    let mut acc = [0.0f32; W];
+    for i in 0..m {
+        for j0 in (0..n).step_by(W) {
+            let w = W.min(n - j0);
+            let c = &mut c[i * n + j0..i * n + j0 + w];
+            for p0 in (0..k).step_by(ORDERED_KC) {
+                let acc = &mut acc[..w];
+                acc.fill(0.0);
+                for p in p0..k.min(p0 + ORDERED_KC) {
+                    let ap = a_at(i, p);
+                    match op_b {
+                        Op::N => {
+                            let b = &b[p * n + j0..p * n + j0 + w];
+                            acc.iter_mut()
+                                .zip(b)
+                                .for_each(|(s, &bv)| *s = ap.mul_add(bv, *s));
+                        }
+                        Op::T => acc
+                            .iter_mut()
+                            .enumerate()
+                            .for_each(|(jj, s)| *s = ap.mul_add(b[(j0 + jj) * k + p], *s)),
+                    }
+                }
+                let beta = if p0 == 0 { beta } else { 1.0 };
+                if beta == 0.0 {
+                    c.iter_mut()
+                        .zip(acc.iter())
+                        .for_each(|(cv, &s)| *cv = alpha.mul_add(s, 0.0));
+                } else {
+                    c.iter_mut()
+                        .zip(acc.iter())
+                        .for_each(|(cv, &s)| *cv = alpha.mul_add(s, beta * *cv));
+                }
+            }
+        }
     }
 }
 
@@ -362,6 +496,13 @@ mod tests {
             (5, 1, 4),
             (1, 1, 1),
             (9, 0, 2),
+            // k = 2, and m * n <= 256 (small-product paths inside the `gemm` crate).
+            (3, 2, 5),
+            (4, 9, 6),
+            // Register-tile edges, and k beyond one depth block (matrixmultiply: 256, gemm: 512).
+            (17, 33, 9),
+            (70, 300, 40),
+            (24, 600, 20),
         ] {
             check_gemm(m, k, n);
         }
@@ -385,11 +526,114 @@ mod tests {
                 gemm(m, k, n, 1.0, &a, ta, &b, tb, 1.0, &mut c);
                 for (x, y) in c.iter().zip(&want) {
                     assert!(
-                        (x - 2.0 * y).abs() < 1e-5,
+                        (x - 2.0 * y).abs() < 1e-5 * (k as f32).max(1.0),
                         "{m}x{k}x{n} {ta:?}{tb:?} beta 1"
                     );
                 }
+                // Any alpha and beta: 0.5 * y - 0.25 * 2y = 0.
+                gemm(m, k, n, 0.5, &a, ta, &b, tb, -0.25, &mut c);
+                for x in &c {
+                    assert!(
+                        x.abs() < 2e-5 * (k as f32).max(1.0),
+                        "{m}x{k}x{n} {ta:?}{tb:?} alpha 0.5 beta -0.25: {x}"
+                    );
+                }
+                // alpha = 0 scales C by beta (and must not read A or B into it).
+                c.copy_from_slice(&want);
+                gemm(m, k, n, 0.0, &a, ta, &b, tb, 3.0, &mut c);
+                for (x, y) in c.iter().zip(&want) {
+                    assert_eq!(*x, 3.0 * y, "{m}x{k}x{n} {ta:?}{tb:?} alpha 0");
+                }
             }
+        }
+    }
+
+    /// Each element's products fused-multiply-added in order onto +0, then `fma(alpha, s, beta c)`.
+    #[allow(clippy::too_many_arguments)]
+    fn sequential_fma(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: f32,
+        a: &[f32],
+        ta: Op,
+        b: &[f32],
+        tb: Op,
+        beta: f32,
+        c: &mut [f32],
+    ) {
+        for i in 0..m {
+            for j in 0..n {
+                let mut s = 0.0f32;
+                for p in 0..k {
+                    let av = if ta == Op::N {
+                        a[i * k + p]
+                    } else {
+                        a[p * m + i]
+                    };
+                    let bv = if tb == Op::N {
+                        b[p * n + j]
+                    } else {
+                        b[j * k + p]
+                    };
+                    s = av.mul_add(bv, s);
+                }
+                let old = if beta == 0.0 {
+                    0.0
+                } else {
+                    beta * c[i * n + j]
+                };
+                c[i * n + j] = alpha.mul_add(s, old);
+            }
+        }
+    }
+
+    /// The trainer's results must not depend on which kernel a shape takes: for k <= 256 every
+    /// product with m, n >= 2 and k >= 2 (the packed kernel and `ordered`) is bit-identical to the
+    /// in-order FMA sum, which is also what matrixmultiply computed before the switch to `gemm`.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn gemm_is_the_in_order_fma_sum_for_k_up_to_256() {
+        if !std::arch::is_x86_feature_detected!("fma") {
+            return;
+        }
+        for (m, k, n) in [
+            (2, 2, 64),
+            (128, 2, 64),
+            (128, 64, 2),
+            (6, 64, 10),
+            (16, 5, 16),
+            (17, 33, 9),
+            (64, 128, 64),
+            (128, 64, 64),
+            (70, 256, 40),
+            (256, 30, 256),
+        ] {
+            let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
+            let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.91).cos()).collect();
+            let c0: Vec<f32> = (0..m * n).map(|i| (i as f32 * 0.13).sin()).collect();
+            for ta in [Op::N, Op::T] {
+                for tb in [Op::N, Op::T] {
+                    for beta in [0.0, 1.0] {
+                        let (mut got, mut want) = (c0.clone(), c0.clone());
+                        gemm(m, k, n, 1.0, &a, ta, &b, tb, beta, &mut got);
+                        sequential_fma(m, k, n, 1.0, &a, ta, &b, tb, beta, &mut want);
+                        let same = got
+                            .iter()
+                            .zip(&want)
+                            .all(|(x, y)| x.to_bits() == y.to_bits());
+                        assert!(same, "{m}x{k}x{n} {ta:?}{tb:?} beta {beta}");
+                    }
+                }
+            }
+        }
+        // All products -0 gives +0 (as matrixmultiply did), on either path.
+        let a = vec![-0.0f32; 8 * 8];
+        let b = vec![1.0f32; 8 * 8];
+        for (m, k, n) in [(8, 8, 8), (8, 2, 8)] {
+            let mut c = vec![f32::NAN; m * n];
+            gemm(m, k, n, 1.0, &a, Op::N, &b, Op::N, 0.0, &mut c);
+            assert!(c.iter().all(|v| v.to_bits() == 0), "{m}x{k}x{n}: {c:?}");
         }
     }
 

@@ -1,8 +1,10 @@
-//! A small neural-network layer library over `matrixmultiply::sgemm`, written for the DRPO trainer.
+//! A small neural-network layer library over the `gemm` crate (`gemm::gemm`, one thread), written for
+//! the DRPO trainer.
 //!
 //! Chosen by measurement (see `host-trainer/README-nn.md`): for the 2 x 256 MLPs of SAC at batch 256 a
-//! hand-written layer stack over `matrixmultiply` beats PyTorch, burn and candle on these 2 cores, and
-//! a critic update runs at about 85 % of this CPU's `sgemm` rate.
+//! hand-written layer stack over a packed GEMM beats PyTorch, burn and candle on these 2 cores, and a
+//! critic update runs at about 85–90 % of the product's rate. `gemm` replaced `matrixmultiply`
+//! because it measured 1.01–1.26x faster on the trainer's shapes with bit-identical results.
 //!
 //! # Conventions
 //! - [`Matrix`]: row-major `f32`, **batch x features** (one sample per row).
