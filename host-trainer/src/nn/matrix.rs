@@ -463,22 +463,21 @@ fn dot(x: &[f32], y: &[f32]) -> f32 {
 mod tests {
     use super::*;
 
+    /// Element `(r, c)` of `op(x)`, an `rows × cols` matrix stored row-major as `x` or `xᵀ`.
+    fn elem(x: &[f32], op: Op, rows: usize, cols: usize, r: usize, c: usize) -> f32 {
+        match op {
+            Op::N => x[r * cols + c],
+            Op::T => x[c * rows + r],
+        }
+    }
+
     fn naive(m: usize, k: usize, n: usize, a: &[f32], ta: Op, b: &[f32], tb: Op) -> Vec<f32> {
         let mut c = vec![0.0; m * n];
         for i in 0..m {
             for j in 0..n {
                 let mut s = 0.0f64;
                 for p in 0..k {
-                    let av = if ta == Op::N {
-                        a[i * k + p]
-                    } else {
-                        a[p * m + i]
-                    };
-                    let bv = if tb == Op::N {
-                        b[p * n + j]
-                    } else {
-                        b[j * k + p]
-                    };
+                    let (av, bv) = (elem(a, ta, m, k, i, p), elem(b, tb, k, n, p, j));
                     s += f64::from(av) * f64::from(bv);
                 }
                 c[i * n + j] = s as f32;
@@ -566,17 +565,7 @@ mod tests {
             for j in 0..n {
                 let mut s = 0.0f32;
                 for p in 0..k {
-                    let av = if ta == Op::N {
-                        a[i * k + p]
-                    } else {
-                        a[p * m + i]
-                    };
-                    let bv = if tb == Op::N {
-                        b[p * n + j]
-                    } else {
-                        b[j * k + p]
-                    };
-                    s = av.mul_add(bv, s);
+                    s = elem(a, ta, m, k, i, p).mul_add(elem(b, tb, k, n, p, j), s);
                 }
                 let old = if beta == 0.0 {
                     0.0

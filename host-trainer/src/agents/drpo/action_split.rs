@@ -1,6 +1,7 @@
 //! Where eq. 19's action gradient comes from (issue 16's diagnosis): per row, the reward part
 //! `−∂Q_k(s, a)/∂a` and the constraint part `λ(s)·∂Z_β(s, a; π_h)/∂a`, at `a ~ π(s)`
-//! reparameterised exactly as in [`DrpoAgent::actor_shield_gradients`] (λ held fixed). The
+//! reparameterised as in [`DrpoAgent::actor_shield_gradients`] (λ held fixed; λ's input is
+//! `Z_β` at the shield's deterministic action, not at a sample as in training). The
 //! entropy term's gradient goes through `log π` and is left out: it is the same in MBPO.
 
 use super::DrpoAgent;
@@ -17,7 +18,8 @@ pub struct ActionGradSplit {
     pub reward: Vec<f32>,
     /// `λ(s)·∂Z_β(s, a)/∂a`: the constraint part.
     pub constraint: Vec<f32>,
-    /// λ(s) at this row (evaluated at `Z_β(s, a_h; π_h)`, as in training).
+    /// λ(s) at this row, read at [`ActionGradSplit::z_h`] (training reads it at a sampled
+    /// `a_h ~ π_h(s)`; the deterministic action keeps this diagnostic free of that noise).
     pub lambda: f32,
     /// `Z_β(s, a; π_h)` at the main policy's action.
     pub z_pi: f32,
