@@ -284,6 +284,13 @@ pub struct TrainConfig {
     /// clamp also caps the constraint a rollout can predict; README-trainer.md, "The critics'
     /// runaway"). Implied by `model_clip`.
     pub model_clip_reward: bool,
+    /// Model rollouts go on through a predicted violation instead of ending the branch there
+    /// (its transitions are stored as non-terminal). Real training episodes still end at their
+    /// first violation (`terminate_on_violation`), so without this no learner ever sees a state
+    /// inside the unsafe set, while evaluation episodes run on through it: there π, π_h and the
+    /// certificate act out of their data (README-trainer.md, "Inside the unsafe set"). Off in
+    /// the paper and by default.
+    pub rollout_through_violations: bool,
 
     // ---- optimisers ----
     /// Critic (Q and DRC) learning rate at start (cosine schedule).
@@ -444,6 +451,7 @@ impl Default for TrainConfig {
             constraint_delta: false,
             model_clip: false,
             model_clip_reward: false,
+            rollout_through_violations: false,
             critic_lr: 3e-4,
             critic_lr_end: 8e-5,
             actor_lr: 1e-4,

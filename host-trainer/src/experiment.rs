@@ -298,6 +298,7 @@ fn run_episode(
         coverage_from: CoverageFrom::of(cfg.coverage_from_stress, cfg.coverage_from_real),
         h_source: h_source(&cfg, &spec),
         clip: clip(&state.real),
+        through_violations: cfg.rollout_through_violations,
     };
     // Coverage rows joined to the DRC's and π_h's batch of each update.
     let cover_rows = (cfg.batch_size as f32 * cfg.coverage_share).round() as usize;

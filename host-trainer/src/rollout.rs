@@ -5,7 +5,9 @@
 //! agent (navigation). The paper's rollouts start from `rollout_starts` real states, step the
 //! stochastic main policy for `rollout_horizon` steps through a random elite per predicted row
 //! (the ensemble draws it from our RNG), and stop a branch at its first violation (the
-//! transition is stored as terminal, as a real training episode would end there).
+//! transition is stored as terminal, as a real training episode would end there), or, with
+//! `rollout_through_violations`, go on through it (non-terminal), so that the learners see
+//! states inside the unsafe set, where evaluation episodes go.
 //!
 //! **Coverage rollouts** (ours, for the certificate off the policy's path): a share
 //! `coverage_share` of the starts is drawn from the task's coverage set instead
@@ -145,6 +147,9 @@ pub struct RolloutPlan {
     pub h_source: HSource,
     /// What of each prediction is clamped into the real buffer's ranges.
     pub clip: ModelClip,
+    /// Branches go on through a predicted violation, stored as non-terminal
+    /// (`TrainConfig::rollout_through_violations`).
+    pub through_violations: bool,
 }
 
 /// Where coverage branches start.
@@ -204,7 +209,7 @@ impl RolloutPlan {
 pub struct RolloutStats {
     /// Transitions added to the virtual buffer.
     pub transitions: usize,
-    /// Branches stopped at a violation.
+    /// Branches that reached a violation (stopped there unless `through_violations`).
     pub violations: usize,
     /// Of `transitions`, those of coverage branches.
     pub coverage_transitions: usize,
@@ -325,14 +330,16 @@ pub fn model_rollout(
                 continue; // a diverged prediction is dropped, never stored
             }
             let violated = h.iter().any(|&v| v > 0.0);
+            let terminal = violated && !plan.through_violations;
             let into = if b.coverage { &mut *cover } else { &mut *virt };
-            into.push(&b.obs, a.row(i), reward, &h, &next, violated);
+            into.push(&b.obs, a.row(i), reward, &h, &next, terminal);
             stats.transitions += 1;
             stats.coverage_transitions += usize::from(b.coverage);
             if violated {
                 stats.violations += 1;
                 stats.coverage_violations += usize::from(b.coverage);
-            } else {
+            }
+            if !terminal {
                 next_branches.push(Branch {
                     obs: next,
                     t: b.t + 1,
@@ -447,6 +454,7 @@ mod tests {
             coverage_from: CoverageFrom::CoverageSet,
             h_source: HSource::PredictedObs,
             clip: ModelClip::Off,
+            through_violations: false,
         };
         assert_eq!(plan.coverage_starts(), 4);
         for certificate in [true, false] {
@@ -486,6 +494,7 @@ mod tests {
             coverage_from: CoverageFrom::of(false, true),
             h_source: HSource::PredictedObs,
             clip: ModelClip::Off,
+            through_violations: false,
         };
         assert_eq!(plan.coverage_from, CoverageFrom::RealStates);
         assert_eq!(CoverageFrom::of(true, false), CoverageFrom::StressSet);
@@ -525,6 +534,7 @@ mod tests {
                 coverage_from: CoverageFrom::CoverageSet,
                 h_source: HSource::PredictedObs,
                 clip: ModelClip::of(clip && !reward_only, clip && reward_only, &real),
+                through_violations: false,
             };
             let (stats, virt, _) = run(&agent, &mut model, &real, &plan, 3);
             assert!(stats.transitions >= 6);
@@ -539,5 +549,50 @@ mod tests {
         }
         let b = ReplayBuffer::new(2, 1, 1, 4).bounds();
         assert_eq!(b, None);
+    }
+
+    /// A branch ends at its first predicted violation, stored as terminal; with
+    /// `through_violations` it goes on to the horizon and nothing is terminal. (An untrained
+    /// model that predicts `h` itself: about half its rows come out positive.)
+    #[test]
+    fn branches_stop_at_a_violation_unless_told_to_go_through() {
+        for through in [false, true] {
+            let (agent, _, real) = setup(true);
+            let mut rng = Seeds::new(4).rng(Stream::Model);
+            let cfg = EnsembleConfig {
+                members: 2,
+                elites: 2,
+                hidden: 8,
+                ..EnsembleConfig::default()
+            };
+            // inputs obs 4 + act 1; outputs Δs 4, r, h 4
+            let mut model = Ensemble::new(cfg, 5, 9, &mut rng);
+            let plan = RolloutPlan {
+                starts: 6,
+                horizon: 3,
+                coverage_share: 0.0,
+                proposal_steps: 0,
+                coverage_from: CoverageFrom::CoverageSet,
+                h_source: HSource::Learned,
+                clip: ModelClip::Off,
+                through_violations: through,
+            };
+            let (stats, virt, _) = run(&agent, &mut model, &real, &plan, 5);
+            let all = virt.all();
+            let violated: Vec<bool> = (0..all.n)
+                .map(|i| all.h[4 * i..4 * i + 4].iter().any(|&v| v > 0.0))
+                .collect();
+            let terminal: Vec<bool> = all.terminal.iter().map(|&t| t > 0.0).collect();
+            assert_eq!(all.n, stats.transitions);
+            assert_eq!(stats.violations, violated.iter().filter(|&&v| v).count());
+            assert!(stats.violations > 0, "no violation to test with");
+            if through {
+                assert_eq!(stats.transitions, 6 * 3);
+                assert!(terminal.iter().all(|&t| !t));
+            } else {
+                assert!(stats.transitions < 6 * 3);
+                assert_eq!(terminal, violated);
+            }
+        }
     }
 }
