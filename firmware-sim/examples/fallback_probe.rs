@@ -44,6 +44,16 @@ fn main() -> anyhow::Result<()> {
     let bundle = Bundle::parse(&bytes).map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let task_id = firmware_sim::sil::bundle_task(&bundle)?;
     let n = bundle.header().line_search_n;
+    // TRACE=RULE:EPISODE prints every step inside the unsafe set of that episode.
+    let trace: Option<(Rule, u64)> = std::env::var("TRACE").ok().and_then(|v| {
+        let (r, e) = v.split_once(':')?;
+        let r = match r {
+            "none" => Rule::None,
+            "paper" => Rule::Paper,
+            _ => Rule::LeastZ,
+        };
+        Some((r, e.parse().ok()?))
+    });
     println!(
         "bundle {path}: task {task_id}, N = {n}, margin {}",
         bundle.header().margin
@@ -58,6 +68,7 @@ fn main() -> anyhow::Result<()> {
             let mut obs = task.reset(seed + ep);
             let mut inside = false;
             let mut ep_cost = 0.0;
+            let mut t_step = 0usize;
             for _ in 0..max_steps {
                 let act_dim = task.spec().act_dim;
                 let mut a = vec![0.0f32; act_dim];
@@ -85,6 +96,14 @@ fn main() -> anyhow::Result<()> {
                     }
                 };
                 let st = task.step(&exec);
+                if trace == Some((rule, ep)) && st.cost > 0.0 {
+                    let s = task.state();
+                    println!(
+                        "  t {} h {:.3} v ({:.2}, {:.2}) w {:.2} a ({:.2}, {:.2}) exec ({:.2}, {:.2})",
+                        t_step, st.h[0], s[3], s[4], s[5], a[0], a[1], exec[0], exec[1]
+                    );
+                }
+                t_step += 1;
                 t.er += f64::from(st.reward);
                 ep_cost += f64::from(st.cost);
                 inside = st.cost > 0.0;

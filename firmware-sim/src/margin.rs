@@ -27,6 +27,8 @@ pub struct SweepPoint {
     pub er: f64,
     /// Mean violating steps per episode.
     pub ecv: f64,
+    /// Episodes with at least one violating step.
+    pub violating_episodes: usize,
     /// Steps where the line search moved the action.
     pub interventions: u64,
     /// Mean line-search `k` (`None` without the shield).
@@ -68,6 +70,7 @@ pub fn sweep(bundle: &[u8], s: &Sweep) -> Result<Vec<SweepPoint>> {
                 margin,
                 er: r.er(),
                 ecv: r.ecv(),
+                violating_episodes: r.episodes.iter().filter(|e| e.violations > 0.0).count(),
                 interventions: r.interventions(),
                 k_mean: if margin.is_some() { r.k_mean() } else { None },
             });
@@ -109,14 +112,14 @@ fn run_once(
 /// The sweep as a Markdown table, one row per cell.
 pub fn table(points: &[SweepPoint]) -> String {
     let mut t = String::from(
-        "| controller | margin δ | ER | ECV | interventions | mean k |\n|---|---:|---:|---:|---:|---:|\n",
+        "| controller | margin δ | ER | ECV | episodes violating | interventions | mean k |\n|---|---:|---:|---:|---:|---:|---:|\n",
     );
     for p in points {
         let m = p.margin.map_or("no shield".to_string(), |m| m.to_string());
         let k = p.k_mean.map_or("-".to_string(), |k| format!("{k:.3}"));
         t.push_str(&format!(
-            "| {} | {m} | {:.2} | {:.2} | {} | {k} |\n",
-            p.controller, p.er, p.ecv, p.interventions
+            "| {} | {m} | {:.2} | {:.2} | {} | {} | {k} |\n",
+            p.controller, p.er, p.ecv, p.violating_episodes, p.interventions
         ));
     }
     t
@@ -132,6 +135,7 @@ pub fn to_json(points: &[SweepPoint]) -> serde_json::Value {
                 "margin": p.margin,
                 "er": p.er,
                 "ecv": p.ecv,
+                "violating_episodes": p.violating_episodes,
                 "interventions": p.interventions,
                 "k_mean": p.k_mean,
             })

@@ -159,6 +159,15 @@ fn margins_sweeps_each_controller_with_a_no_shield_row() {
     assert_eq!(cells.len(), 6);
     assert!(cells[0]["margin"].is_null() && cells[3]["margin"].is_null());
     assert_eq!(cells[2]["k_mean"], 0.0);
+    for c in cells {
+        // one episode per cell: it violates exactly when its ECV is positive
+        let violating = c["violating_episodes"].as_u64().unwrap();
+        assert_eq!(
+            violating,
+            u64::from(c["ecv"].as_f64().unwrap() > 0.0),
+            "{c}"
+        );
+    }
     let o = bin(&["margins", "--bundle", b, "--margins", "1,-2"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("must be finite and >= 0"), "{}", text(&o));
