@@ -68,8 +68,7 @@ fn main() -> anyhow::Result<()> {
             let mut obs = task.reset(seed + ep);
             let mut inside = false;
             let mut ep_cost = 0.0;
-            let mut t_step = 0usize;
-            for _ in 0..max_steps {
+            for t_step in 0..max_steps {
                 let act_dim = task.spec().act_dim;
                 let mut a = vec![0.0f32; act_dim];
                 bundle
@@ -103,7 +102,6 @@ fn main() -> anyhow::Result<()> {
                         t_step, st.h[0], s[3], s[4], s[5], a[0], a[1], exec[0], exec[1]
                     );
                 }
-                t_step += 1;
                 t.er += f64::from(st.reward);
                 ep_cost += f64::from(st.cost);
                 inside = st.cost > 0.0;
