@@ -14,6 +14,11 @@ use crate::requant::Rounding;
 /// on the stack per call: 20 KiB at `BLOCK = 10` on 64-bit hosts, 4 KiB at 2 on 32-bit targets).
 pub const BLOCK: usize = fmlp::BLOCK;
 
+/// Whether int8 blocks stay packed i16 between int8 layers ([`qmlp::Packed`], with the fused
+/// AVX2 layer kernel on x86-64). Elsewhere they take the f32 block layout shared with the f32
+/// kernels (the Cortex-M4's measured path, unchanged). Both give the same bits.
+const PACKED_I8: bool = cfg!(target_arch = "x86_64");
+
 /// How the certificate of several candidates is computed. All give identical bits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LineSearch {
@@ -119,6 +124,28 @@ impl Bundle<'_> {
         let mut out = [0.0f32; MAX_OUT];
         match (self.parts.header.precision, fast) {
             (Precision::F32, false) => copy(&mut out, &f32_net(net, x, None)),
+            (Precision::Int8, true) if PACKED_I8 => {
+                let mut a = qmlp::Packed::<1>::new();
+                let mut b = qmlp::Packed::<1>::new();
+                for (j, v) in x.iter().enumerate() {
+                    b.set(j, 0, centred_i16(*v, net.input_scale, net.input_zero));
+                }
+                let mut res = [[0.0f32; 1]; MAX_OUT];
+                let layers = &net.layers;
+                i8_packed_net(
+                    layers,
+                    self.mode(),
+                    qmlp::Start::Bias,
+                    false,
+                    &mut a,
+                    &mut b,
+                    Some(&mut res),
+                    1,
+                );
+                for (o, r) in out.iter_mut().zip(res.iter()) {
+                    *o = r[0];
+                }
+            }
             (_, true) => {
                 // The input is the observation only: MAX_OBS rows, not MAX_WIDTH.
                 let mut xb = [[0.0f32; 1]; MAX_OBS];
@@ -226,6 +253,9 @@ impl Bundle<'_> {
         mu: &mut [[f32; MAX_OUT]; B],
         ls: &mut [[f32; MAX_OUT]; B],
     ) {
+        if let (true, Partial::Q(p)) = (PACKED_I8, &prep.partial) {
+            return self.drc_block_i8(p, prep.obs_dim, acts, mu, ls);
+        }
         let drc = &self.parts.drc;
         let trunk = &drc.trunk;
         let act_dim = usize::from(self.parts.header.act_dim);
@@ -271,6 +301,111 @@ impl Bundle<'_> {
             }
         }
     }
+}
+
+impl Bundle<'_> {
+    /// [`Bundle::drc_block`] for int8 bundles with the activations kept packed between layers
+    /// ([`PACKED_I8`]): two packed buffers (the action tail, then the trunk's ping-pong, then
+    /// the trunk output and a head's hidden layer); a head of three or more layers overwrites
+    /// the trunk output, which is then recomputed for the next head (same bits).
+    #[inline(never)]
+    fn drc_block_i8<const B: usize>(
+        &self,
+        partial: &[i32; MAX_WIDTH],
+        obs_dim: usize,
+        acts: &[Act],
+        mu: &mut [[f32; MAX_OUT]; B],
+        ls: &mut [[f32; MAX_OUT]; B],
+    ) {
+        let drc = &self.parts.drc;
+        let trunk = &drc.trunk;
+        let act_dim = usize::from(self.parts.header.act_dim);
+        let nb = acts.len().min(B);
+        let mode = self.mode();
+        let start = qmlp::Start::Partial(partial, obs_dim);
+        let mut t0 = qmlp::Packed::<B>::new();
+        let mut t1 = qmlp::Packed::<B>::new();
+        let fill = |t1: &mut qmlp::Packed<B>| {
+            for (b, a) in acts.iter().take(nb).enumerate() {
+                for (j, aj) in a.iter().take(act_dim).enumerate() {
+                    t1.set(j, b, centred_i16(*aj, trunk.input_scale, trunk.input_zero));
+                }
+            }
+        };
+        let trunk_into = |t0: &mut qmlp::Packed<B>, t1: &mut qmlp::Packed<B>| {
+            fill(t1);
+            i8_packed_net(&trunk.layers, mode, start, false, t0, t1, None, nb)
+        };
+        let mut in_t0 = trunk_into(&mut t0, &mut t1);
+        let mut kept = true;
+        let mut out = [[0.0f32; B]; MAX_OUT];
+        for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
+            if !kept {
+                in_t0 = trunk_into(&mut t0, &mut t1);
+            }
+            let (t, spare) = if in_t0 {
+                (&mut t0, &mut t1)
+            } else {
+                (&mut t1, &mut t0)
+            };
+            i8_packed_net(
+                &net.layers,
+                mode,
+                qmlp::Start::Bias,
+                true,
+                t,
+                spare,
+                Some(&mut out),
+                nb,
+            );
+            kept = net.layers.len() <= 2;
+            for (r, row) in out.iter().enumerate() {
+                for (lane, d) in row.iter().zip(dst.iter_mut()) {
+                    if let Some(o) = d.get_mut(r) {
+                        *o = *lane;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Blocked int8 forward through `layers` on packed activations: the input in `a` (`in_a`) or
+/// `b`, each layer writing the other buffer; with `out`, the last layer writes its f32 rows
+/// there instead. Returns whether the last packed output is in `a`.
+#[allow(clippy::too_many_arguments)]
+fn i8_packed_net<const B: usize>(
+    layers: &[crate::bundle::Layer<'_>],
+    mode: Rounding,
+    start: qmlp::Start<'_>,
+    mut in_a: bool,
+    a: &mut qmlp::Packed<B>,
+    b: &mut qmlp::Packed<B>,
+    mut out: Option<&mut [[f32; B]; MAX_OUT]>,
+    lanes: usize,
+) -> bool {
+    let n = layers.len();
+    for (i, layer) in layers.iter().enumerate() {
+        let Some(l) = I8Layer::of(layer) else { break };
+        let s = if i == 0 { start } else { qmlp::Start::Bias };
+        let (src, dst) = if in_a { (&*a, &mut *b) } else { (&*b, &mut *a) };
+        match out.as_deref_mut() {
+            Some(o) if i + 1 == n => {
+                qmlp::dense_i8_packed(&l, mode, s, src, qmlp::PackedOut::Float(o), lanes);
+            }
+            _ => {
+                qmlp::dense_i8_packed(&l, mode, s, src, qmlp::PackedOut::Packed(dst), lanes);
+                in_a = !in_a;
+            }
+        }
+    }
+    in_a
+}
+
+/// [`centred`] as the i16 the packed int8 kernels take.
+#[inline]
+fn centred_i16(x: f32, scale: f32, zero: i8) -> i16 {
+    i16::from(qmlp::quantize_one(x, scale, zero)) - i16::from(zero)
 }
 
 /// A DRC head over a block: its input `t` (the trunk output), hidden layers in `spare` (and,

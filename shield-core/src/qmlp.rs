@@ -488,3 +488,126 @@ fn acc_pairs<const B: usize>(
         }
     }
 }
+
+/// int8 activations of a block kept between int8 layers: each candidate's centred inputs
+/// `x − in_zero` as i16, in the kernel crate's layout (no f32 round trip, no repacking).
+pub type Packed<const B: usize> = shield_kernels::Packed<B>;
+
+/// Where a packed int8 block layer writes.
+pub enum PackedOut<'o, const B: usize> {
+    /// The next layer's packed input (requantizing layers: the centred output `q − out_zero`).
+    Packed(&'o mut Packed<B>),
+    /// f32 rows `y[c][b]` (the dequantizing last layer; a requantizing layer writes its centred
+    /// output as f32, as [`dense_i8_block`] does).
+    Float(&'o mut [[f32; B]]),
+}
+
+/// [`dense_i8_block`] on packed activations: the same sums and output stage, bit for bit, for
+/// the first `lanes` candidates (the others of `y` keep their values). A requantizing layer
+/// with double rounding into [`PackedOut::Packed`] runs `shield_kernels::i8_layer_double`
+/// (sums, requantization and packing in registers) where the machine has it; otherwise
+/// `shield_kernels::i8_sums` and the scalar output stage, or, without a kernel, a portable loop.
+/// A dequantizing layer into [`PackedOut::Packed`] (rejected at parse) writes nothing.
+pub fn dense_i8_packed<const B: usize>(
+    l: &I8Layer<'_>,
+    mode: Rounding,
+    start: Start<'_>,
+    x: &Packed<B>,
+    y: PackedOut<'_, B>,
+    lanes: usize,
+) {
+    let (partial, j0) = match start {
+        Start::Bias => (None, 0),
+        Start::Partial(p, j0) => (Some(p), j0),
+    };
+    let lanes = lanes.min(B);
+    let n_tail = l.n_in.saturating_sub(j0);
+    let mut init = [0i32; MAX_WIDTH];
+    for (c, d) in init.iter_mut().enumerate().take(l.n_out) {
+        *d = match partial {
+            Some(p) => p.get(c).copied().unwrap_or(0),
+            None => l.b.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0),
+        };
+    }
+    let (requant, out_zero) = match l.out {
+        I8Output::Requant {
+            multiplier,
+            shift,
+            out_zero,
+        } => (Some((*multiplier, *shift)), *out_zero),
+        I8Output::Dequant { .. } => (None, 0),
+    };
+    match y {
+        PackedOut::Packed(y) => {
+            let Some((multiplier, shift)) = requant else {
+                return;
+            };
+            if mode == Rounding::Double {
+                let rq = shield_kernels::RequantDouble {
+                    multiplier,
+                    shift,
+                    out_zero,
+                    lo: if l.relu { i32::from(out_zero) } else { -128 },
+                };
+                if shield_kernels::i8_layer_double(
+                    l.w, l.n_in, l.n_out, j0, n_tail, x, &init, &rq, y, lanes,
+                ) {
+                    return;
+                }
+            }
+            let oz = i16::from(out_zero);
+            let mut put = |c: usize, acc: &[i32]| {
+                for (b, a) in acc.iter().enumerate().take(lanes) {
+                    if let Staged::Int8(v) = l.stage(c, *a, mode) {
+                        y.set(c, b, i16::from(v) - oz);
+                    }
+                }
+            };
+            sums_packed(l, j0, n_tail, x, &init, lanes, &mut put);
+        }
+        PackedOut::Float(y) => {
+            let mut put = |c: usize, acc: &[i32]| {
+                if let Some(out) = y.get_mut(c) {
+                    let mut a = [0i32; B];
+                    for (d, s) in a.iter_mut().zip(acc) {
+                        *d = *s;
+                    }
+                    stage_lanes(l.channel_stage(c), l.relu, mode, &a, out, lanes);
+                }
+            };
+            sums_packed(l, j0, n_tail, x, &init, lanes, &mut put);
+        }
+    }
+}
+
+/// `put(c, acc)` with `acc[b] = init[c] + Σ_{j < n} w[c][j0 + j]·x_b[j]` for every channel
+/// (`acc` has `B` lanes; those from `lanes` on are the kernel's or zero): the kernel crate's
+/// sums where there is a kernel, else a portable loop over the first `lanes` candidates.
+fn sums_packed<const B: usize>(
+    l: &I8Layer<'_>,
+    j0: usize,
+    n: usize,
+    x: &Packed<B>,
+    init: &[i32; MAX_WIDTH],
+    lanes: usize,
+    put: &mut impl FnMut(usize, &[i32]),
+) {
+    let i0 = |c: usize| init.get(c).copied().unwrap_or(0);
+    let mut emit = |c: usize, s: [i32; B]| {
+        let i = i0(c);
+        put(c, &s.map(|v| i.wrapping_add(v)));
+    };
+    if shield_kernels::i8_sums(l.w, l.n_in, l.n_out, j0, n, x, &mut emit) {
+        return;
+    }
+    for (c, (row, _)) in l.rows().enumerate().take(MAX_WIDTH) {
+        let row = row.get(j0..).unwrap_or(&[]);
+        let mut acc = [0i32; B];
+        for (b, a) in acc.iter_mut().enumerate().take(lanes) {
+            *a = row.iter().take(n).enumerate().fold(i0(c), |s, (j, &w)| {
+                s.wrapping_add(i32::from(w as i8) * i32::from(x.get(j, b)))
+            });
+        }
+        put(c, &acc);
+    }
+}

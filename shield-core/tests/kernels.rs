@@ -77,7 +77,12 @@ fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool, kernel: qmlp::I8Ke
     } else {
         r.random_range(1..=MAX_WIDTH)
     };
-    let n_out = r.random_range(1..=40);
+    // Multiples of 8 often: the fused packed kernel takes whole groups of eight channels.
+    let n_out = if r.random() {
+        8 * r.random_range(1..=5)
+    } else {
+        r.random_range(1..=40)
+    };
     let w: Vec<u8> = (0..n_in * n_out)
         .map(|_| if extreme { 127i8 } else { r.random_range(-127i8..=127) } as u8)
         .collect();
@@ -179,6 +184,59 @@ fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool, kernel: qmlp::I8Ke
                 want_f[c].to_bits(),
                 "i8 {kernel:?} partial B={B} c={c}"
             );
+        }
+        // The packed path (activations kept as i16 between int8 layers): from the bias over
+        // the whole input and from this candidate's partial sums over the tail, for the first
+        // `lanes` candidates; the others keep their values.
+        let lanes = r.random_range(1..=B);
+        let mut xp = qmlp::Packed::<B>::new();
+        let mut xt = qmlp::Packed::<B>::new();
+        for (b, x) in xs.iter().enumerate() {
+            for (j, xj) in x.iter().enumerate() {
+                let c = i16::from(*xj) - i16::from(in_zero);
+                xp.set(j, b, c);
+                if j >= j0 {
+                    xt.set(j - j0, b, c);
+                }
+            }
+        }
+        let mut partial = vec![0i32; n_out];
+        qmlp::reference::partial_i8(&l, &x[..j0], &mut partial);
+        for (start, input) in [
+            (qmlp::Start::Bias, &xp),
+            (qmlp::Start::Partial(&partial, j0), &xt),
+        ] {
+            const KEEP: i16 = 777;
+            let mut yq = qmlp::Packed::<B>::new();
+            let mut yf = [[f32::from(KEEP); B]; MAX_WIDTH];
+            for c in 0..MAX_WIDTH {
+                for b in 0..B {
+                    yq.set(c, b, KEEP);
+                }
+            }
+            let out = if dequant {
+                qmlp::PackedOut::Float(&mut yf)
+            } else {
+                qmlp::PackedOut::Packed(&mut yq)
+            };
+            qmlp::dense_i8_packed(&l, mode, start, input, out, lanes);
+            for c in 0..n_out {
+                let got = if dequant {
+                    yf[c][bi]
+                } else {
+                    f32::from(yq.get(c, bi))
+                };
+                let want = if bi < lanes {
+                    want_f[c]
+                } else {
+                    f32::from(KEEP)
+                };
+                assert_eq!(
+                    got.to_bits(),
+                    want.to_bits(),
+                    "i8 packed B={B} lanes={lanes} c={c} bi={bi} extreme={extreme} {mode:?}"
+                );
+            }
         }
     }
 }

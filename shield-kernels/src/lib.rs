@@ -212,3 +212,66 @@ pub fn requant_double_centred<const B: usize>(
     }
     false
 }
+
+/// The output stage of a requantizing int8 layer with TFLite-Micro's double rounding, per
+/// channel `c`: `r = requantize(acc, q[c], shift[c])` (`shield_core::requant`), then the centred
+/// output `clamp(r + out_zero, lo, 127) − out_zero`.
+#[derive(Clone, Copy, Debug)]
+pub struct RequantDouble<'a> {
+    /// `q` per channel, i32 LE (`≥ 0` in a parsed bundle).
+    pub multiplier: &'a [u8],
+    /// Shift per channel, i8 (in `[-31, 30]` in a parsed bundle; clamped there as the scalar
+    /// rule does).
+    pub shift: &'a [u8],
+    /// Zero point of the output tensor.
+    pub out_zero: i8,
+    /// Lower clamp of `r + out_zero`: `out_zero` with ReLU, else −128.
+    pub lo: i32,
+}
+
+/// A whole requantizing int8 layer for the first `lanes` candidates of a block: for every
+/// channel `c < n_out` and candidate `b < lanes`,
+/// `y_b[c] = stage(init[c] + Σ_{j < n} w[c][j0 + j] · x_b[j])` with `stage` the double-rounding
+/// output stage of `rq`, written as the next layer's centred i16 input (the sums, the
+/// requantization and the packing all in registers: no i32 or f32 block in between). Candidates
+/// `lanes..B` of `y` keep their values.
+///
+/// Returns `false`, having written nothing, when this machine has no such kernel (AVX2 only),
+/// when a multiplier is negative (never in a parsed bundle), when `n_out` is not a multiple of 8
+/// or exceeds [`CAP`], or when a slice is too short for the shapes: the caller then runs
+/// [`i8_sums`] or its portable loop with the scalar rule, which give the same values.
+#[allow(clippy::too_many_arguments)]
+pub fn i8_layer_double<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    n: usize,
+    x: &Packed<B>,
+    init: &[i32],
+    rq: &RequantDouble<'_>,
+    y: &mut Packed<B>,
+    lanes: usize,
+) -> bool {
+    let _ = (w, n_in, n_out, j0, n, x, init, rq, &y, lanes);
+    #[cfg(target_arch = "x86_64")]
+    if shapes_ok(w.len(), 1, n_in, n_out, j0, n)
+        && n_out & 7 == 0
+        && n_out <= CAP
+        && init.len() >= n_out
+        && rq.shift.len() >= n_out
+        && rq.multiplier.len() >= 4 * n_out
+        && rq
+            .multiplier
+            .chunks_exact(4)
+            .take(n_out)
+            .all(|q| q[3] & 0x80 == 0)
+        && x86::has_avx2()
+    {
+        // SAFETY: AVX2 present, the shapes checked (`x86`'s argument), `n_out ≤ CAP` and a
+        // multiple of 8, and `init`, `shift` and `multiplier` hold `n_out` channels.
+        unsafe { x86::i8_layer_avx2(w, n_in, n_out, j0, n, x, init, rq, y, lanes.min(B)) };
+        return true;
+    }
+    false
+}

@@ -591,3 +591,234 @@ pub(crate) unsafe fn requant_lanes<const B: usize>(
         }
     }
 }
+
+/// [`crate::i8_layer_double`] with AVX2: tiles of eight (channel, candidate) sums, reduced into
+/// one register whose lanes are the tile's outputs, the bias (or first-layer partial) added and
+/// the double-rounding requantization run lane by lane with each lane's own multiplier and
+/// shift ([`requant_lanes_v`]), then packed to i16 and stored as the next layer's input.
+///
+/// One candidate: eight channels per tile, their i8 rows sign-extended as they are loaded
+/// (each weight is used once). More: four channels by two candidates per tile, the group's four
+/// rows sign-extended once into a stack buffer and used by every candidate pair (an odd last
+/// candidate runs as a pair with itself and stores one half).
+///
+/// # Safety
+/// AVX2 available ([`has_avx2`]); the shapes checked (`lib.rs::shapes_ok`); `n_out ≤ CAP` and a
+/// multiple of 8; `init.len() ≥ n_out`, `rq.shift.len() ≥ n_out`,
+/// `rq.multiplier.len() ≥ 4·n_out`; `lanes ≤ B`.
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn i8_layer_avx2<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    n: usize,
+    x: &Packed<B>,
+    init: &[i32],
+    rq: &crate::RequantDouble<'_>,
+    y: &mut Packed<B>,
+    lanes: usize,
+) {
+    let xs: [*const i16; B] = core::array::from_fn(|b| x.v[b].as_ptr());
+    // SAFETY (all row pointers): row c < n_out starts at byte c·n_in, input j0 after it (2).
+    let row = |c: usize| unsafe { w.as_ptr().add(c * n_in + j0) };
+    let oz = i32::from(rq.out_zero);
+    let (q, sh, ini) = (rq.multiplier.as_ptr(), rq.shift.as_ptr(), init.as_ptr());
+    if lanes == 1 {
+        let mut c = 0;
+        while c + 8 <= n_out {
+            let rows: [*const u8; 8] = core::array::from_fn(|k| row(c + k));
+            // SAFETY: (1); rows c..c+8 < n_out hold n weights from j0 (2); candidate 0 < B.
+            let s = unsafe { tile_sums::<8, 1, false>(&rows, &[xs[0]], n) };
+            // SAFETY: channels c..c+8 ≤ n_out: inside `init` (n_out i32), `multiplier`
+            // (4·n_out bytes) and `shift` (n_out bytes), by the contract.
+            let (i0, qv, sv) = unsafe {
+                (
+                    _mm256_loadu_si256(ini.add(c).cast()),
+                    _mm256_loadu_si256(q.add(4 * c).cast()),
+                    _mm256_cvtepi8_epi32(_mm_loadl_epi64(sh.add(c).cast())),
+                )
+            };
+            let r = requant_lanes_v(_mm256_add_epi32(s, i0), qv, sv, oz, rq.lo);
+            let p = _mm_packs_epi32(_mm256_castsi256_si128(r), _mm256_extracti128_si256::<1>(r));
+            // SAFETY: channels c..c+8 ≤ n_out ≤ CAP of candidate 0's row.
+            unsafe { _mm_storeu_si128(y.v[0].as_mut_ptr().add(c).cast(), p) };
+            c += 8;
+        }
+        return;
+    }
+    let mut wide = Wide([[0; CAP]; 4]);
+    let widen = lanes >= 3;
+    let mut c = 0;
+    while c + 4 <= n_out {
+        let rows: [*const u8; 4] = if widen {
+            for (k, d) in wide.0.iter_mut().enumerate() {
+                // SAFETY: (1); row c + k < n_out holds n weights from j0 (2), and n ≤ CAP.
+                unsafe { widen_i8(row(c + k), d, n) };
+            }
+            core::array::from_fn(|k| wide.0[k].as_ptr().cast())
+        } else {
+            core::array::from_fn(|k| row(c + k))
+        };
+        // SAFETY: channels c..c+4 ≤ n_out, inside `init`, `multiplier` and `shift` (contract);
+        // the 4-byte shift read is unaligned.
+        let (i0, qv, sv) = unsafe {
+            let s4 = sh.add(c).cast::<i32>().read_unaligned();
+            (
+                _mm256_broadcastsi128_si256(_mm_loadu_si128(ini.add(c).cast())),
+                _mm256_broadcastsi128_si256(_mm_loadu_si128(q.add(4 * c).cast())),
+                _mm256_broadcastsi128_si256(_mm_cvtepi8_epi32(_mm_cvtsi32_si128(s4))),
+            )
+        };
+        let mut b = 0;
+        while b < lanes {
+            let b1 = if b + 1 < lanes { b + 1 } else { b };
+            // SAFETY: (1); the rows hold n weights (widened: i16), candidates b, b1 < lanes ≤ B.
+            let s = unsafe {
+                if widen {
+                    tile_sums::<4, 2, true>(&rows, &[xs[b], xs[b1]], n)
+                } else {
+                    tile_sums::<4, 2, false>(&rows, &[xs[b], xs[b1]], n)
+                }
+            };
+            let r = requant_lanes_v(_mm256_add_epi32(s, i0), qv, sv, oz, rq.lo);
+            let p = _mm256_packs_epi32(r, r);
+            // SAFETY: channels c..c+4 ≤ n_out ≤ CAP of rows b, b1 < B.
+            unsafe {
+                _mm_storel_epi64(y.v[b].as_mut_ptr().add(c).cast(), _mm256_castsi256_si128(p));
+                if b1 != b {
+                    _mm_storel_epi64(
+                        y.v[b1].as_mut_ptr().add(c).cast(),
+                        _mm256_extracti128_si256::<1>(p),
+                    );
+                }
+            }
+            b += 2;
+        }
+        c += 4;
+    }
+}
+
+/// `R` rows × `C` candidates (`R·C = 8`) of `Σ_{j<n} w[j]·x[j]`, reduced into one register:
+/// lane `b·R + r` is row `r`, candidate `b`. 16 inputs per step (`vpmaddwd` into i32 lanes,
+/// exact), a `vphaddd` tree at the end, the last `n mod 16` inputs one by one. With `WIDE` the
+/// rows are i16 weights already sign-extended, else i8.
+///
+/// # Safety
+/// AVX2 available; every `rows[r]` readable for `n` weights, every `xs[b]` for `n` i16.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn tile_sums<const R: usize, const C: usize, const WIDE: bool>(
+    rows: &[*const u8; R],
+    xs: &[*const i16; C],
+    n: usize,
+) -> __m256i {
+    const { assert!(R * C == 8) };
+    let mut acc = [_mm256_setzero_si256(); 8];
+    let mut j = 0;
+    while j + 16 <= n {
+        let wv: [__m256i; R] = core::array::from_fn(|r| {
+            // SAFETY: j + 16 ≤ n weights of row r (function contract).
+            unsafe {
+                if WIDE {
+                    _mm256_loadu_si256(rows[r].cast::<i16>().add(j).cast())
+                } else {
+                    _mm256_cvtepi8_epi16(_mm_loadu_si128(rows[r].add(j).cast()))
+                }
+            }
+        });
+        for (b, xb) in xs.iter().enumerate() {
+            // SAFETY: j + 16 ≤ n inputs of candidate b (function contract).
+            let xv = unsafe { _mm256_loadu_si256(xb.add(j).cast()) };
+            for (r, wr) in wv.iter().enumerate() {
+                let a = &mut acc[b * R + r];
+                *a = _mm256_add_epi32(*a, _mm256_madd_epi16(*wr, xv));
+            }
+        }
+        j += 16;
+    }
+    let mut s = if j > 0 {
+        reduce8(acc)
+    } else {
+        _mm256_setzero_si256()
+    };
+    if j < n {
+        let mut t = [0i32; 8];
+        while j < n {
+            for (r, rw) in rows.iter().enumerate() {
+                // SAFETY: j < n (function contract).
+                let wj = if WIDE {
+                    i32::from(unsafe { *rw.cast::<i16>().add(j) })
+                } else {
+                    i32::from(unsafe { *rw.add(j) } as i8)
+                };
+                for (b, xb) in xs.iter().enumerate() {
+                    // SAFETY: j < n.
+                    let v = wj * i32::from(unsafe { *xb.add(j) });
+                    t[b * R + r] = t[b * R + r].wrapping_add(v);
+                }
+            }
+            j += 1;
+        }
+        // SAFETY: an 8-lane i32 array.
+        s = _mm256_add_epi32(s, unsafe { _mm256_loadu_si256(t.as_ptr().cast()) });
+    }
+    s
+}
+
+/// Lane `k` of the result = the sum of the eight lanes of `a[k]` (wrapping, exact here).
+#[target_feature(enable = "avx2")]
+#[inline]
+fn reduce8(a: [__m256i; 8]) -> __m256i {
+    let h0 = _mm256_hadd_epi32(a[0], a[1]);
+    let h1 = _mm256_hadd_epi32(a[2], a[3]);
+    let h2 = _mm256_hadd_epi32(a[4], a[5]);
+    let h3 = _mm256_hadd_epi32(a[6], a[7]);
+    // lo half: sums of lanes 0..4 of a[0..4]; hi half: of lanes 4..8.
+    let g0 = _mm256_hadd_epi32(h0, h1);
+    let g1 = _mm256_hadd_epi32(h2, h3);
+    _mm256_add_epi32(
+        _mm256_permute2x128_si256::<0x20>(g0, g1),
+        _mm256_permute2x128_si256::<0x31>(g0, g1),
+    )
+}
+
+/// [`requant8`] on a register with a multiplier `qv` (`≥ 0`) and a shift `sv` per lane: the
+/// same integer steps, with per-lane shifts (`vpsllvd`, `vpsravd`) and the odd lanes'
+/// multipliers shifted down for `vpmuldq`. Returns the centred outputs as i32 lanes.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn requant_lanes_v(acc: __m256i, qv: __m256i, sv: __m256i, out_zero: i32, lo: i32) -> __m256i {
+    let zero = _mm256_setzero_si256();
+    let s = _mm256_min_epi32(
+        _mm256_max_epi32(sv, _mm256_set1_epi32(-31)),
+        _mm256_set1_epi32(30),
+    );
+    let left = _mm256_max_epi32(s, zero);
+    let right = _mm256_max_epi32(_mm256_sub_epi32(zero, s), zero);
+    let a = _mm256_sllv_epi32(acc, left);
+    let even = high31(_mm256_mul_epi32(a, qv));
+    let odd = high31(_mm256_mul_epi32(
+        _mm256_srli_epi64::<32>(a),
+        _mm256_srli_epi64::<32>(qv),
+    ));
+    let h = _mm256_blend_epi32::<0b1010_1010>(even, _mm256_slli_epi64::<32>(odd));
+    let one = _mm256_set1_epi32(1);
+    let mask = _mm256_sub_epi32(_mm256_sllv_epi32(one, right), one);
+    let rem = _mm256_and_si256(h, mask);
+    let thr = _mm256_sub_epi32(_mm256_srli_epi32::<1>(mask), _mm256_cmpgt_epi32(zero, h));
+    let shifted = _mm256_srav_epi32(h, right);
+    let r = _mm256_sub_epi32(shifted, _mm256_cmpgt_epi32(rem, thr));
+    let r = _mm256_min_epi32(
+        _mm256_max_epi32(r, _mm256_set1_epi32(-1000)),
+        _mm256_set1_epi32(1000),
+    );
+    let oz = _mm256_set1_epi32(out_zero);
+    let v = _mm256_add_epi32(r, oz);
+    let v = _mm256_min_epi32(
+        _mm256_max_epi32(v, _mm256_set1_epi32(lo)),
+        _mm256_set1_epi32(127),
+    );
+    _mm256_sub_epi32(v, oz)
+}
