@@ -235,10 +235,9 @@ fn hsum(v: __m256i) -> i32 {
 /// `vaddps`, for `j` ascending, where lane `l` of `t` is `w[c + l][j]`. The weights are
 /// transposed 8×8 in registers. Few candidates (`B ≤ 4`): the transposed tile stays in
 /// registers and `G = 4/B` groups of eight channels run side by side (independent add chains:
-/// one chain is bound by `vaddps`' latency). Many candidates: sixteen channels' weights are
-/// first transposed into a stack panel (16 KiB), then passes of five candidates run over it, each
-/// input broadcast once per candidate and multiplied by both groups' panel rows (ten
-/// accumulators in registers); a last group of eight uses an 8 KiB panel the same way.
+/// one chain is bound by `vaddps`' latency). Many candidates: a whole group's weights are first
+/// transposed into a stack panel (8 KiB), then every input is one panel load reused by all `B`
+/// accumulators, which then fit in registers.
 ///
 /// # Safety
 /// AVX available (implied by [`has_avx2`]) and the shapes checked (`lib.rs::shapes_ok`).
@@ -256,10 +255,6 @@ pub(crate) unsafe fn f32_avx<const B: usize>(
     let row = |c: usize| unsafe { w.as_ptr().add(4 * (c * n_in + j0)).cast::<f32>() };
     let mut c = 0;
     if B > 4 {
-        // Sixteen channels per panel, five candidates per pass: ten accumulators, and each
-        // broadcast input feeds both groups of eight channels (the passes then run at the
-        // `vmulps` port limit; what is left is the transpose).
-        c = panel_blocks::<B, 2, 5>(&row, n_out, x, init, emit);
         let mut panel = Panel([[0.0; 8]; CAP]);
         while c + 8 <= n_out {
             // SAFETY: rows c..c+8 < n_out, x.len() <= CAP inputs each (2).
@@ -326,114 +321,6 @@ pub(crate) unsafe fn f32_avx<const B: usize>(
         }
         emit(c, a);
         c += 1;
-    }
-}
-
-/// `G` groups' weights transposed: `panel[j][g][l] = w[c + 8g + l][j]` (8 KiB per group).
-#[repr(C, align(32))]
-struct PanelG<const G: usize>([[[f32; 8]; G]; CAP]);
-
-/// Blocks of `8·G` channels from channel 0 on (while a whole block fits in `n_out`): the
-/// block's weights transposed once into a stack panel, then passes of at most `C` candidates,
-/// each input's broadcast shared by the `G` groups. Returns the first channel not done.
-#[target_feature(enable = "avx")]
-#[inline]
-fn panel_blocks<const B: usize, const G: usize, const C: usize>(
-    row: &impl Fn(usize) -> *const f32,
-    n_out: usize,
-    x: &[[f32; B]],
-    init: &impl Fn(usize) -> f32,
-    emit: &mut impl FnMut(usize, [f32; B]),
-) -> usize {
-    let mut panel = PanelG::<G>([[[0.0; 8]; G]; CAP]);
-    let mut c = 0;
-    while c + 8 * G <= n_out {
-        let rows: [*const f32; 64] = core::array::from_fn(|l| row(c + l.min(8 * G - 1)));
-        // SAFETY: (1) AVX; rows c..c + 8G < n_out, each readable for x.len() <= CAP inputs (2).
-        unsafe { fill_panel::<G>(&rows, x.len(), &mut panel) };
-        let mut acc = [[_mm256_setzero_ps(); B]; G];
-        let inits: [[f32; 8]; G] = core::array::from_fn(|g| init_at(c + 8 * g, init));
-        let mut b0 = 0;
-        while b0 < B {
-            match (B - b0).min(C) {
-                1 => pass::<B, G, 1>(&panel, x, b0, &inits, &mut acc),
-                2 => pass::<B, G, 2>(&panel, x, b0, &inits, &mut acc),
-                3 => pass::<B, G, 3>(&panel, x, b0, &inits, &mut acc),
-                4 => pass::<B, G, 4>(&panel, x, b0, &inits, &mut acc),
-                _ => pass::<B, G, 5>(&panel, x, b0, &inits, &mut acc),
-            }
-            b0 += C.min(5);
-        }
-        for (g, a) in acc.iter().enumerate() {
-            emit_group(c + 8 * g, a, emit);
-        }
-        c += 8 * G;
-    }
-    c
-}
-
-/// Transpose `8·G` rows' first `n ≤ CAP` weights into `panel` (`rows[8g + l]` is channel
-/// `8g + l` of the block; entries from `8·G` on are not read).
-///
-/// # Safety
-/// AVX; `rows[..8·G]` each readable for `n` floats.
-#[target_feature(enable = "avx")]
-#[inline]
-unsafe fn fill_panel<const G: usize>(rows: &[*const f32], n: usize, panel: &mut PanelG<G>) {
-    let n = n.min(CAP);
-    let mut j = 0;
-    for dst in panel.0.chunks_exact_mut(8).take(n / 8) {
-        for (g, rg) in rows.chunks_exact(8).take(G).enumerate() {
-            // SAFETY: j + 8 <= n (function contract).
-            let t = unsafe { tile8(rg, j) };
-            for (d, tk) in dst.iter_mut().zip(t) {
-                // SAFETY: an 8-float array.
-                unsafe { _mm256_storeu_ps(d[g].as_mut_ptr(), tk) };
-            }
-        }
-        j += 8;
-    }
-    for (k, d) in panel.0.iter_mut().enumerate().take(n).skip(j) {
-        for (l, v) in d.iter_mut().flatten().enumerate() {
-            if let Some(r) = rows.get(l) {
-                // SAFETY: k < n, row l < 8·G (function contract).
-                *v = unsafe { r.add(k).read_unaligned() };
-            }
-        }
-    }
-}
-
-/// Candidates `b0..b0 + K` (those below `B`) of `G` groups of eight channels from their
-/// transposed panel: `acc[g][b] = init[g] + Σ_j panel[j][g]·x[j][b]` in `j` order (one
-/// `vmulps`, one `vaddps` per input), one broadcast per (input, candidate) shared by the groups.
-#[target_feature(enable = "avx")]
-#[inline]
-fn pass<const B: usize, const G: usize, const K: usize>(
-    panel: &PanelG<G>,
-    x: &[[f32; B]],
-    b0: usize,
-    init: &[[f32; 8]; G],
-    acc: &mut [[__m256; B]; G],
-) {
-    // SAFETY: 8-float arrays.
-    let iv = init.map(|i| unsafe { _mm256_loadu_ps(i.as_ptr()) });
-    let mut a: [[__m256; K]; G] = iv.map(|v| [v; K]);
-    for (p, xj) in panel.0.iter().zip(x) {
-        for k in 0..K {
-            let xv = _mm256_set1_ps(xj.get(b0 + k).copied().unwrap_or(0.0));
-            for (ag, pg) in a.iter_mut().zip(p) {
-                // SAFETY: an 8-float array.
-                let t = unsafe { _mm256_loadu_ps(pg.as_ptr()) };
-                ag[k] = _mm256_add_ps(ag[k], _mm256_mul_ps(t, xv));
-            }
-        }
-    }
-    for (ag, dg) in a.iter().zip(acc.iter_mut()) {
-        for (k, v) in ag.iter().enumerate() {
-            if let Some(d) = dg.get_mut(b0 + k) {
-                *d = *v;
-            }
-        }
     }
 }
 
