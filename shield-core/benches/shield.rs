@@ -97,6 +97,19 @@ fn bench(name: &str, o: &Owned, s: &Synth) {
         eval(LineSearch::Reuse),
         eval(LineSearch::Blocked),
     );
+    // f32: the same filter with the weights pre-transposed into caller-owned memory.
+    let mut panel_buf = vec![0.0f32; b.f32_panels_len()];
+    let panels = b.f32_panels(&mut panel_buf);
+    let e_panels = panels.as_ref().map(|p| {
+        let d = b.filter_with_panels(&obs, &act, Mode::Eval, p).unwrap();
+        assert!(d.same_bits(&b.filter(&obs, &act, Mode::Eval).unwrap()));
+        time_us(300.0, || {
+            black_box(
+                b.filter_with_panels(black_box(&obs), black_box(&act), Mode::Eval, p)
+                    .unwrap(),
+            );
+        })
+    });
     let macs_z = b.macs_per_z_beta();
     let macs_train = macs_z + b.macs_per_policy();
     let macs_eval_scratch = b.macs_per_policy() + n * macs_z;
@@ -121,6 +134,13 @@ fn bench(name: &str, o: &Owned, s: &Synth) {
     );
     row("Eval worst case, first-layer reuse", macs_eval, e_reuse);
     row("Eval worst case, reuse + blocked", macs_eval, e_blocked);
+    if let Some(e) = e_panels {
+        row(
+            "Eval worst case, reuse + blocked + f32 panels (filter_with_panels)",
+            macs_eval,
+            e,
+        );
+    }
     println!(
         "speed-up over scratch: reuse {:.2}x, reuse + blocked {:.2}x (MAC ratio of reuse {:.3})",
         e_scratch / e_reuse,
@@ -132,6 +152,13 @@ fn bench(name: &str, o: &Owned, s: &Synth) {
         if e_blocked <= 100.0 { "met" } else { "NOT met" },
         if shield_kernels::accelerated() { "yes" } else { "no, portable loops" }
     );
+    if let Some(e) = e_panels {
+        println!(
+            "worst-case Eval filter with f32 panels ({:.0} KiB owned by the caller) {e:.1} us, target <= 100 us (issue 13): {}",
+            (panel_buf.len() * 4) as f64 / 1024.0,
+            if e <= 100.0 { "met" } else { "NOT met" },
+        );
+    }
 }
 
 fn main() {

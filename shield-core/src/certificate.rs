@@ -132,7 +132,7 @@ impl Bundle<'_> {
                 }
                 let mut mu = [[0.0f32; MAX_OUT]; 1];
                 let mut ls = mu;
-                self.drc_block::<1>(&prep, &[a], &mut mu, &mut ls);
+                self.drc_block::<1>(&prep, &[a], &mut mu, &mut ls, None);
                 combine(&self.parts.header, &mu[0], &ls[0])
             }
         })
@@ -165,8 +165,9 @@ impl Bundle<'_> {
         norm: &[f32],
         out: &mut [f32],
         fast: bool,
+        pan: Option<&crate::fmlp::F32Panels<'_>>,
     ) -> Result<(), FilterError> {
-        let m = self.policy_means(&self.parts.shield, norm, fast);
+        let m = self.policy_means(&self.parts.shield, norm, fast, pan);
         squash(&self.parts.header, &m, NetId::Shield, out)
     }
 
@@ -204,7 +205,7 @@ impl Bundle<'_> {
         self.check_obs(obs)?;
         self.check_act_len(out.len())?;
         let norm = self.normalise(obs);
-        let m = self.policy_means(net, &norm, how != LineSearch::Scratch);
+        let m = self.policy_means(net, &norm, how != LineSearch::Scratch, None);
         squash(&self.parts.header, &m, id, out)
     }
 

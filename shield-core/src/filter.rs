@@ -24,6 +24,7 @@ use crate::bisection::bisect;
 use crate::bundle::{Bundle, LineSearchRule, MAX_ACT};
 use crate::certificate::combine;
 use crate::error::FilterError;
+use crate::fmlp::F32Panels;
 pub use crate::forward::{LineSearch, BLOCK};
 use crate::qmlp::MAX_OUT;
 use crate::rules;
@@ -116,6 +117,66 @@ impl Bundle<'_> {
         mode: Mode,
         how: LineSearch,
     ) -> Result<Decision, FilterError> {
+        self.filter_impl(obs, proposed, mode, how, None)
+    }
+
+    /// Floats [`Bundle::f32_panels`] needs for this bundle (0 for int8 bundles).
+    pub fn f32_panels_len(&self) -> usize {
+        self.f32_layers().map(|l| crate::fmlp::panel_len(&l)).sum()
+    }
+
+    /// Transposed copies of this bundle's f32 weights in `buf` (at least
+    /// [`Bundle::f32_panels_len`] floats, owned by the caller), for
+    /// [`Bundle::filter_with_panels`]; `None` for int8 bundles or a short buffer. Build once,
+    /// use for every call.
+    pub fn f32_panels<'p>(&self, buf: &'p mut [f32]) -> Option<F32Panels<'p>> {
+        if self.parts.header.precision != crate::bundle::Precision::F32 {
+            return None;
+        }
+        F32Panels::build(self.f32_layers(), buf)
+    }
+
+    /// [`Bundle::filter`] (blocked line search) with the f32 weights read from `panels`
+    /// (built by [`Bundle::f32_panels`] from this bundle): bit-identical decisions; the
+    /// accelerated f32 kernels skip their weight transposes. Layers without a panel (int8
+    /// bundles, panels of another bundle) run as in [`Bundle::filter`].
+    ///
+    /// # Errors
+    /// As [`Bundle::filter`].
+    pub fn filter_with_panels(
+        &self,
+        obs: &[f32],
+        proposed: &[f32],
+        mode: Mode,
+        panels: &F32Panels<'_>,
+    ) -> Result<Decision, FilterError> {
+        self.filter_impl(obs, proposed, mode, LineSearch::Blocked, Some(panels))
+    }
+
+    /// Every f32 layer of the bundle's networks.
+    fn f32_layers(&self) -> impl Iterator<Item = crate::fmlp::F32Layer<'_>> + '_ {
+        let p = &self.parts;
+        [
+            Some(&p.drc.trunk),
+            Some(&p.drc.mu),
+            Some(&p.drc.log_sigma),
+            Some(&p.shield),
+            p.main.as_ref(),
+        ]
+        .into_iter()
+        .flatten()
+        .flat_map(|n| n.layers.iter())
+        .filter_map(crate::fmlp::F32Layer::of)
+    }
+
+    fn filter_impl(
+        &self,
+        obs: &[f32],
+        proposed: &[f32],
+        mode: Mode,
+        how: LineSearch,
+        pan: Option<&F32Panels<'_>>,
+    ) -> Result<Decision, FilterError> {
         self.check_obs(obs)?;
         self.check_act_len(proposed.len())?;
         let h = &self.parts.header;
@@ -127,6 +188,7 @@ impl Bundle<'_> {
                 &prep.norm,
                 a_h.get_mut(..usize::from(act_dim)).unwrap_or(&mut []),
                 how != LineSearch::Scratch,
+                pan,
             )
         };
         let decision = |action, k, z_beta, intervened, candidates| Decision {
@@ -151,7 +213,7 @@ impl Bundle<'_> {
                 LineSearch::Blocked => {
                     let mut mu = [[0.0f32; MAX_OUT]; 1];
                     let mut ls = mu;
-                    self.drc_block::<1>(&prep, core::slice::from_ref(act), &mut mu, &mut ls);
+                    self.drc_block::<1>(&prep, core::slice::from_ref(act), &mut mu, &mut ls, pan);
                     combine(h, &mu[0], &ls[0])
                 }
             }
@@ -227,6 +289,7 @@ impl Bundle<'_> {
                             cands.get(..nb).unwrap_or(&[]),
                             &mut mu,
                             &mut ls,
+                            pan,
                         );
                         for ((z, m), l) in zs.iter_mut().zip(&mu).zip(&ls).take(nb) {
                             *z = combine(h, m, l);

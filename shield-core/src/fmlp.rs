@@ -328,3 +328,111 @@ pub fn dense_f32_block_with<const B: usize>(
     }
     gemv_block::<F32Le, B>(l.w, l.n_in, l.n_out, j0, x, init, emit);
 }
+
+/// Transposed copies of a bundle's f32 weights, in memory the caller owns (there is no
+/// allocator): for every f32 layer with at least eight outputs, the weights of each whole group
+/// of eight channels laid out input by input, `panel[(g·n_in + j)·8 + l] = w[8g + l][j]`, so
+/// that the accelerated kernels load eight channels' weights of one input with one load
+/// instead of transposing them in registers for every call (`shield_kernels::f32_sums_panel`).
+/// The values are the weights' own, so every result is the same bit for bit; only time changes.
+///
+/// Built once per bundle with [`crate::Bundle::f32_panels`] into a buffer of
+/// [`crate::Bundle::f32_panels_len`] floats (≈ 1.1 MB at the paper's size), then passed to
+/// [`crate::Bundle::filter_with_panels`]. Each layer's panel is tied to the address of the
+/// weights it was built from: a layer of another bundle finds none and runs without one.
+#[derive(Clone, Copy, Debug)]
+pub struct F32Panels<'p> {
+    data: &'p [f32],
+    /// Per panel: (weights address, weights length, offset in `data`, length).
+    at: [(usize, usize, usize, usize); MAX_PANELS],
+    count: usize,
+}
+
+/// Layers that can have a panel: five networks of at most four layers.
+const MAX_PANELS: usize = 20;
+
+/// Floats of one layer's panel (0 for layers without one).
+pub(crate) fn panel_len(l: &F32Layer<'_>) -> usize {
+    (l.n_out / 8) * 8 * l.n_in
+}
+
+impl<'p> F32Panels<'p> {
+    /// Fill `buf` with the panels of `layers` (in order) and index them; `None` if `buf` is
+    /// too short.
+    pub(crate) fn build<'a>(
+        layers: impl Iterator<Item = F32Layer<'a>>,
+        buf: &'p mut [f32],
+    ) -> Option<F32Panels<'p>> {
+        let mut at = [(0, 0, 0, 0); MAX_PANELS];
+        let mut count = 0;
+        let mut off = 0;
+        for l in layers {
+            let len = panel_len(&l);
+            if len == 0 || count == MAX_PANELS {
+                continue;
+            }
+            let dst = buf.get_mut(off..off + len)?;
+            let row_bytes = 4 * l.n_in;
+            for (g, dg) in dst.chunks_exact_mut(8 * l.n_in).enumerate() {
+                for (j, dj) in dg.chunks_exact_mut(8).enumerate() {
+                    for (lane, d) in dj.iter_mut().enumerate() {
+                        let at = (8 * g + lane) * row_bytes + 4 * j;
+                        *d = l.w.get(at..at + 4).map(le_f32).unwrap_or(0.0);
+                    }
+                }
+            }
+            if let Some(slot) = at.get_mut(count) {
+                *slot = (l.w.as_ptr() as usize, l.w.len(), off, len);
+            }
+            count += 1;
+            off += len;
+        }
+        let data: &'p [f32] = buf;
+        Some(F32Panels { data, at, count })
+    }
+
+    /// The panel built from exactly these weights, if any.
+    pub(crate) fn for_weights(&self, w: &[u8]) -> Option<&'p [f32]> {
+        let key = (w.as_ptr() as usize, w.len());
+        let data = self.data;
+        self.at
+            .iter()
+            .take(self.count)
+            .find(|(p, n, _, _)| (*p, *n) == key)
+            .and_then(|&(_, _, off, len)| data.get(off..off + len))
+    }
+}
+
+/// [`dense_f32_block`] with the layer's transposed panel when there is one (same bits).
+pub(crate) fn dense_f32_block_panel<const B: usize>(
+    l: &F32Layer<'_>,
+    panel: Option<&[f32]>,
+    start: Start<'_>,
+    x: &[[f32; B]],
+    y: &mut [[f32; B]],
+) {
+    let Some(panel) = panel else {
+        return dense_f32_block(l, start, x, y);
+    };
+    let (partial, j0) = match start {
+        Start::Bias => (None, 0),
+        Start::Partial(p, j0) => (Some(p), j0),
+    };
+    let bias = |c: usize| l.b.get(4 * c..4 * c + 4).map(le_f32).unwrap_or(0.0);
+    let init = |c: usize| match partial {
+        Some(p) => p.get(c).copied().unwrap_or(0.0),
+        None => bias(c),
+    };
+    let mut emit = |c: usize, acc: [f32; B]| {
+        if let Some(out) = y.get_mut(c) {
+            for (o, v) in out.iter_mut().zip(acc) {
+                *o = act(l.relu, v);
+            }
+        }
+    };
+    let xs = x.get(..l.n_in.saturating_sub(j0)).unwrap_or(x);
+    if shield_kernels::f32_sums_panel(l.w, panel, l.n_in, l.n_out, j0, xs, &init, &mut emit) {
+        return;
+    }
+    dense_f32_block(l, start, x, y);
+}

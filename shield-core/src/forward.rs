@@ -6,7 +6,7 @@
 //! changing its order, and the blocked kernels keep each channel's order (see `fmlp`, `qmlp`).
 
 use crate::bundle::{Bundle, Network, Precision, MAX_ACT, MAX_OBS, MAX_WIDTH};
-use crate::fmlp::{self, F32Layer};
+use crate::fmlp::{self, F32Layer, F32Panels};
 use crate::qmlp::{self, I8Layer, MAX_OUT};
 use crate::requant::Rounding;
 
@@ -118,6 +118,7 @@ impl Bundle<'_> {
         net: &Network<'_>,
         norm: &[f32],
         fast: bool,
+        pan: Option<&F32Panels<'_>>,
     ) -> [f32; MAX_OUT] {
         let obs_dim = usize::from(self.parts.header.obs_dim);
         let x = norm.get(..obs_dim).unwrap_or(norm);
@@ -157,7 +158,16 @@ impl Bundle<'_> {
                 }
                 let mut t0: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
                 let mut t1: fmlp::Block<1> = [[0.0; 1]; MAX_WIDTH];
-                let in_t0 = block_net(net, self.mode(), BlockStart::Bias, &xb, &mut t0, &mut t1, 1);
+                let in_t0 = block_net(
+                    net,
+                    self.mode(),
+                    pan,
+                    BlockStart::Bias,
+                    &xb,
+                    &mut t0,
+                    &mut t1,
+                    1,
+                );
                 let res = if in_t0 { &t0 } else { &t1 };
                 for (o, r) in out.iter_mut().zip(res.iter()) {
                     *o = r[0];
@@ -252,6 +262,7 @@ impl Bundle<'_> {
         acts: &[Act],
         mu: &mut [[f32; MAX_OUT]; B],
         ls: &mut [[f32; MAX_OUT]; B],
+        pan: Option<&F32Panels<'_>>,
     ) {
         if let (true, Partial::Q(p)) = (PACKED_I8, &prep.partial) {
             return self.drc_block_i8(p, prep.obs_dim, acts, mu, ls);
@@ -280,18 +291,18 @@ impl Bundle<'_> {
         let mut t0: fmlp::Block<B> = [[0.0; B]; MAX_WIDTH];
         let mut t1: fmlp::Block<B> = [[0.0; B]; MAX_WIDTH];
         let mut out = [[0.0f32; B]; MAX_OUT];
-        let mut in_t0 = block_net(trunk, mode, start, &x, &mut t0, &mut t1, nb);
+        let mut in_t0 = block_net(trunk, mode, pan, start, &x, &mut t0, &mut t1, nb);
         let mut kept = true;
         for (net, dst) in [(&drc.mu, &mut *mu), (&drc.log_sigma, &mut *ls)] {
             if !kept {
-                in_t0 = block_net(trunk, mode, start, &x, &mut t0, &mut t1, nb);
+                in_t0 = block_net(trunk, mode, pan, start, &x, &mut t0, &mut t1, nb);
             }
             let (t, spare) = if in_t0 {
                 (&mut t0, &mut t1)
             } else {
                 (&mut t1, &mut t0)
             };
-            kept = head_block(net, mode, t, spare, &mut out, nb);
+            kept = head_block(net, mode, pan, t, spare, &mut out, nb);
             for (r, row) in out.iter().enumerate() {
                 for (lane, d) in row.iter().zip(dst.iter_mut()) {
                     if let Some(o) = d.get_mut(r) {
@@ -414,6 +425,7 @@ fn centred_i16(x: f32, scale: f32, zero: i8) -> i16 {
 fn head_block<const B: usize>(
     net: &Network<'_>,
     mode: Rounding,
+    pan: Option<&F32Panels<'_>>,
     t: &mut [[f32; B]],
     spare: &mut [[f32; B]],
     out: &mut [[f32; B]],
@@ -432,7 +444,7 @@ fn head_block<const B: usize>(
                 (&*spare, &mut *t)
             }
         };
-        layer_block(layer, mode, BlockStart::Bias, src, dst, lanes);
+        layer_block(layer, mode, pan, BlockStart::Bias, src, dst, lanes);
         in_t = !in_t;
     }
     kept
@@ -457,9 +469,11 @@ enum BlockStart<'s> {
 /// `drc_block` (the trunk, and again after a deep head), and as a call the int8 Eval worst
 /// case took 5 % longer on the host.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn block_net<const B: usize>(
     net: &Network<'_>,
     mode: Rounding,
+    pan: Option<&F32Panels<'_>>,
     start: BlockStart<'_>,
     x: &[[f32; B]],
     t0: &mut fmlp::Block<B>,
@@ -474,7 +488,7 @@ fn block_net<const B: usize>(
             (_, true) => (t0.as_slice(), t1.as_mut_slice()),
             (_, false) => (t1.as_slice(), t0.as_mut_slice()),
         };
-        layer_block(layer, mode, s, src, dst, lanes);
+        layer_block(layer, mode, pan, s, src, dst, lanes);
         in_t0 = i == 0 || !in_t0;
     }
     in_t0
@@ -485,6 +499,7 @@ fn block_net<const B: usize>(
 fn layer_block<const B: usize>(
     layer: &crate::bundle::Layer<'_>,
     mode: Rounding,
+    pan: Option<&F32Panels<'_>>,
     start: BlockStart<'_>,
     src: &[[f32; B]],
     dst: &mut [[f32; B]],
@@ -495,7 +510,8 @@ fn layer_block<const B: usize>(
             BlockStart::F(f) => f,
             _ => fmlp::Start::Bias,
         };
-        fmlp::dense_f32_block(&l, fs, src, dst);
+        let panel = pan.and_then(|p| p.for_weights(l.w));
+        fmlp::dense_f32_block_panel(&l, panel, fs, src, dst);
     } else if let Some(l) = I8Layer::of(layer) {
         let qs = match start {
             BlockStart::Q(q) => q,

@@ -7,7 +7,7 @@ mod support;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use shield_core::{Bundle, LineSearch, Mode, Rounding};
+use shield_core::{Bundle, LineSearch, Mode, Precision, Rounding};
 use support::{Spec, Synth};
 
 fn random_spec(seed: u64) -> Spec {
@@ -44,6 +44,16 @@ const HOW: [LineSearch; 3] = [LineSearch::Scratch, LineSearch::Reuse, LineSearch
 
 fn check_bundle(s: &Synth, bytes: &[u8], inputs: u64) {
     let b = Bundle::parse(bytes).unwrap();
+    // Transposed f32 weights (`filter_with_panels`): this bundle's own, and, to exercise the
+    // weight-identity check, panels of another copy of an f32 bundle (never used for `b`).
+    let mut own = vec![0.0f32; b.f32_panels_len()];
+    let own = b.f32_panels(&mut own);
+    assert_eq!(own.is_some(), b.header().precision == Precision::F32);
+    let other_bytes = s.f32_owned().to_bytes();
+    let other = Bundle::parse(&other_bytes).unwrap();
+    let mut other_buf = vec![0.0f32; other.f32_panels_len()];
+    let other = other.f32_panels(&mut other_buf).unwrap();
+    assert!(b.f32_panels(&mut []).is_none() || b.f32_panels_len() == 0);
     let mut rng = ChaCha8Rng::seed_from_u64(s.spec.seed ^ 0xF00D);
     for i in 0..inputs {
         let obs = s.random_obs(&mut rng);
@@ -91,6 +101,14 @@ fn check_bundle(s: &Synth, bytes: &[u8], inputs: u64) {
                 d[0]
             );
             assert!(d[0].same_bits(&b.filter(&obs, &act, mode).unwrap()));
+            for p in own.iter().chain([&other]) {
+                let dp = b.filter_with_panels(&obs, &act, mode, p).unwrap();
+                assert!(
+                    d[0].same_bits(&dp),
+                    "{mode:?} with panels {dp:?} != reference {:?}",
+                    d[0]
+                );
+            }
         }
     }
 }

@@ -44,11 +44,71 @@ fn f32_case<const B: usize>(r: &mut ChaCha8Rng, kernel: fmlp::F32Kernel) {
     let mut y = [[0.0f32; B]; MAX_WIDTH];
     fmlp::dense_f32_block_with(kernel, &l, fmlp::Start::Bias, &block, &mut y);
     let mut yp = [[0.0f32; B]; MAX_WIDTH];
+    // The transposed-panel kernel (`shield_kernels::f32_sums_panel`), layout as documented:
+    // panel[(g·n_in + j)·8 + l] = w[8g + l][j] for whole groups of eight channels.
+    let groups = n_out / 8;
+    let mut panel = vec![0.0f32; groups * 8 * n_in];
+    for g in 0..groups {
+        for j in 0..n_in {
+            for lane in 0..8 {
+                let at = ((8 * g + lane) * n_in + j) * 4;
+                panel[(g * n_in + j) * 8 + lane] =
+                    f32::from_le_bytes(w[at..at + 4].try_into().unwrap());
+            }
+        }
+    }
+    let bias = |c: usize| f32::from_le_bytes(b[4 * c..4 * c + 4].try_into().unwrap());
+    let act = |v: f32| if l.relu { fmlp::relu(v) } else { v };
+    let mut yk = [[f32::NAN; B]; MAX_WIDTH];
+    let ran = shield_kernels::f32_sums_panel(
+        &w,
+        &panel,
+        n_in,
+        n_out,
+        0,
+        &block[..n_in],
+        &bias,
+        &mut |c, s: [f32; B]| {
+            yk[c] = s.map(act);
+        },
+    );
+    assert_eq!(
+        ran,
+        shield_kernels::accelerated() && cfg!(target_arch = "x86_64")
+    );
     for (bi, x) in xs.iter().enumerate() {
         let mut want = vec![0.0f32; n_out];
         fmlp::reference::dense_f32(&l, x, &mut want);
         let mut partial = vec![0.0f32; n_out];
         fmlp::reference::partial_f32(&l, &x[..j0], &mut partial);
+        if ran {
+            let mut ykp = [[f32::NAN; B]; MAX_WIDTH];
+            let init = |c: usize| partial[c];
+            shield_kernels::f32_sums_panel(
+                &w,
+                &panel,
+                n_in,
+                n_out,
+                j0,
+                &tail[..n_in - j0],
+                &init,
+                &mut |c, s: [f32; B]| {
+                    ykp[c] = s.map(act);
+                },
+            );
+            for c in 0..n_out {
+                assert_eq!(
+                    yk[c][bi].to_bits(),
+                    want[c].to_bits(),
+                    "f32 panel B={B} c={c}"
+                );
+                assert_eq!(
+                    ykp[c][bi].to_bits(),
+                    want[c].to_bits(),
+                    "f32 panel partial B={B} c={c}"
+                );
+            }
+        }
         fmlp::dense_f32_block_with(
             kernel,
             &l,

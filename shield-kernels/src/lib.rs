@@ -275,3 +275,37 @@ pub fn i8_layer_double<const B: usize>(
     }
     false
 }
+
+/// [`f32_sums`] from a transposed copy of the weights: `panel[(g·n_in + j)·8 + l] =
+/// w[8g + l][j]` for every whole group `g < n_out / 8` of eight channels and every input
+/// `j < n_in` (the channels past the last whole group come from `w`, row-major as in
+/// [`f32_sums`]). The same sums in the same order, bit for bit; the panel only saves the
+/// kernel its in-register transposes. Returns `false`, having emitted nothing, when this machine
+/// has no accelerated kernel or a slice is too short: the caller then runs [`f32_sums`] or its
+/// portable loop on `w`.
+#[allow(clippy::too_many_arguments)]
+pub fn f32_sums_panel<const B: usize>(
+    w: &[u8],
+    panel: &[f32],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    x: &[[f32; B]],
+    init: &impl Fn(usize) -> f32,
+    emit: &mut impl FnMut(usize, [f32; B]),
+) -> bool {
+    let _ = (w, panel, n_in, n_out, j0, x, init, &emit);
+    #[cfg(target_arch = "x86_64")]
+    if shapes_ok(w.len(), 4, n_in, n_out, j0, x.len())
+        && (n_out / 8)
+            .checked_mul(8 * n_in)
+            .is_some_and(|need| panel.len() >= need)
+        && x86::has_avx2()
+    {
+        // SAFETY: AVX2 (hence AVX) present, the shapes checked, and the panel holds every
+        // whole group's `n_in` inputs.
+        unsafe { x86::f32_avx_panel(w, panel, n_in, n_out, j0, x, init, emit) };
+        return true;
+    }
+    false
+}

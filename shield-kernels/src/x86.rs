@@ -324,6 +324,85 @@ pub(crate) unsafe fn f32_avx<const B: usize>(
     }
 }
 
+/// [`crate::f32_sums_panel`] with AVX: the weights of eight channels at one input are one
+/// aligned-free load from the transposed panel, so no transpose runs; otherwise as
+/// [`f32_avx`] (few candidates: four groups side by side, independent add chains; many: one
+/// group at a time, all `B` accumulators in registers). Channels past the last whole group
+/// come from `w`.
+///
+/// # Safety
+/// AVX available and the shapes checked (`lib.rs::shapes_ok`); `panel.len() ≥ (n_out/8)·8·n_in`.
+#[target_feature(enable = "avx")]
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn f32_avx_panel<const B: usize>(
+    w: &[u8],
+    panel: &[f32],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    x: &[[f32; B]],
+    init: &impl Fn(usize) -> f32,
+    emit: &mut impl FnMut(usize, [f32; B]),
+) {
+    // SAFETY (all group pointers): group g < n_out/8 holds n_in·8 floats from g·n_in·8, and
+    // inputs j0 + j < n_in (2), by the contract.
+    let grp = |g: usize| unsafe { panel.as_ptr().add((g * n_in + j0) * 8) };
+    let groups = n_out / 8;
+    let mut g = 0;
+    if B <= 4 {
+        while g + 4 <= groups {
+            let ps: [*const f32; 4] = core::array::from_fn(|k| grp(g + k));
+            let mut acc: [[__m256; B]; 4] = core::array::from_fn(|k| {
+                let i = init_at(8 * (g + k), init);
+                // SAFETY: an 8-float array.
+                [unsafe { _mm256_loadu_ps(i.as_ptr()) }; B]
+            });
+            for (j, xj) in x.iter().enumerate() {
+                for (a, p) in acc.iter_mut().zip(&ps) {
+                    // SAFETY: input j < x.len() of this group (contract).
+                    let t = unsafe { _mm256_loadu_ps(p.add(8 * j)) };
+                    for (v, xb) in a.iter_mut().zip(xj) {
+                        *v = _mm256_add_ps(*v, _mm256_mul_ps(t, _mm256_set1_ps(*xb)));
+                    }
+                }
+            }
+            for (k, a) in acc.iter().enumerate() {
+                emit_group(8 * (g + k), a, emit);
+            }
+            g += 4;
+        }
+    }
+    while g < groups {
+        let p = grp(g);
+        let i = init_at(8 * g, init);
+        // SAFETY: an 8-float array.
+        let mut acc = [unsafe { _mm256_loadu_ps(i.as_ptr()) }; B];
+        for (j, xj) in x.iter().enumerate() {
+            // SAFETY: input j < x.len() of this group (contract).
+            let t = unsafe { _mm256_loadu_ps(p.add(8 * j)) };
+            for (v, xb) in acc.iter_mut().zip(xj) {
+                *v = _mm256_add_ps(*v, _mm256_mul_ps(t, _mm256_set1_ps(*xb)));
+            }
+        }
+        emit_group(8 * g, &acc, emit);
+        g += 1;
+    }
+    // SAFETY (row pointers): row c < n_out, input j0 is inside w (2).
+    let row = |c: usize| unsafe { w.as_ptr().add(4 * (c * n_in + j0)).cast::<f32>() };
+    for c in 8 * groups..n_out {
+        let r = row(c);
+        let mut a = [init(c); B];
+        for (j, xj) in x.iter().enumerate() {
+            // SAFETY: j < n, inside row c (2).
+            let wj = unsafe { r.add(j).read_unaligned() };
+            for (v, xb) in a.iter_mut().zip(xj) {
+                *v += wj * xb;
+            }
+        }
+        emit(c, a);
+    }
+}
+
 /// A group's weights transposed: `panel[j][l] = w[c + l][j]`.
 #[repr(C, align(32))]
 struct Panel([[f32; 8]; CAP]);
