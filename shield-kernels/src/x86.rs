@@ -372,6 +372,35 @@ pub(crate) unsafe fn f32_avx_panel<const B: usize>(
             g += 4;
         }
     }
+    // Many candidates: two groups at a time, five candidates per pass, each broadcast input
+    // feeding both groups (a broadcast from memory costs a vector slot on this machine; with
+    // two groups the passes measured 8–10 % faster than one group with all `B` candidates,
+    // and than four groups with two).
+    const PG: usize = 2;
+    const PC: usize = 5;
+    while B > 4 && g + PG <= groups {
+        let ps: [*const f32; PG] = core::array::from_fn(|k| grp(g + k));
+        let inits: [[f32; 8]; PG] = core::array::from_fn(|k| init_at(8 * (g + k), init));
+        let mut acc = [[_mm256_setzero_ps(); B]; PG];
+        let mut b0 = 0;
+        while b0 < B {
+            // SAFETY: the groups hold x.len() inputs (contract).
+            unsafe {
+                match (B - b0).min(PC) {
+                    1 => pass2::<B, 1, PG>(&ps, x, b0, &inits, &mut acc),
+                    2 => pass2::<B, 2, PG>(&ps, x, b0, &inits, &mut acc),
+                    3 => pass2::<B, 3, PG>(&ps, x, b0, &inits, &mut acc),
+                    4 => pass2::<B, 4, PG>(&ps, x, b0, &inits, &mut acc),
+                    _ => pass2::<B, 5, PG>(&ps, x, b0, &inits, &mut acc),
+                }
+            }
+            b0 += PC;
+        }
+        for (k, a) in acc.iter().enumerate() {
+            emit_group(8 * (g + k), a, emit);
+        }
+        g += PG;
+    }
     while g < groups {
         let p = grp(g);
         let i = init_at(8 * g, init);
@@ -400,6 +429,43 @@ pub(crate) unsafe fn f32_avx_panel<const B: usize>(
             }
         }
         emit(c, a);
+    }
+}
+
+/// Candidates `b0..b0 + K` (those below `B`) of `G` panel groups: `acc[g][b] = init[g] +
+/// Σ_j panel_g[j]·x[j][b]`, `j` ascending, `vmulps` then `vaddps`, one broadcast per (input,
+/// candidate) shared by the groups.
+///
+/// # Safety
+/// AVX; both `ps[g]` readable for `8·x.len()` floats.
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn pass2<const B: usize, const K: usize, const G: usize>(
+    ps: &[*const f32; G],
+    x: &[[f32; B]],
+    b0: usize,
+    init: &[[f32; 8]; G],
+    acc: &mut [[__m256; B]; G],
+) {
+    // SAFETY: 8-float arrays.
+    let iv = init.map(|i| unsafe { _mm256_loadu_ps(i.as_ptr()) });
+    let mut a = iv.map(|v| [v; K]);
+    for (j, xj) in x.iter().enumerate() {
+        // SAFETY: input j < x.len() of every group (function contract).
+        let t = ps.map(|p| unsafe { _mm256_loadu_ps(p.add(8 * j)) });
+        for k in 0..K {
+            let xv = _mm256_set1_ps(xj.get(b0 + k).copied().unwrap_or(0.0));
+            for (ag, tg) in a.iter_mut().zip(&t) {
+                ag[k] = _mm256_add_ps(ag[k], _mm256_mul_ps(*tg, xv));
+            }
+        }
+    }
+    for (ag, dg) in a.iter().zip(acc.iter_mut()) {
+        for (k, v) in ag.iter().enumerate() {
+            if let Some(d) = dg.get_mut(b0 + k) {
+                *d = *v;
+            }
+        }
     }
 }
 
