@@ -11,6 +11,11 @@
 //! | Cortex-M4 (`thumbv7em`, chosen by `build.rs`) | `SXTB16` + `SMLAD`, 2 MACs per instruction (`m4`) | `VMLA.F32` (multiply, round, add, round: not fused) (`m4`) |
 //! | anything else | `false` | `false` |
 //!
+//! Two more entry points run where [`i8_sums`] and [`f32_sums`] do on x86-64 only:
+//! [`i8_layer_double`] (a whole requantizing int8 layer, the requantization and the packing of
+//! the next layer's inputs in registers) and [`f32_sums_panel`] (f32 sums from a caller-owned
+//! transposed copy of the weights, no per-call transposes).
+//!
 //! **Bit-exactness.** int8: every sum is exact in i32 (the bundle parser's accumulator bound,
 //! `n·127·255 + |bias| < 2³¹`, rules out overflow in any order), so any order of the products
 //! gives the reference's value. f32: each (channel, candidate) sum is computed as
