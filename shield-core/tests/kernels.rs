@@ -44,11 +44,71 @@ fn f32_case<const B: usize>(r: &mut ChaCha8Rng, kernel: fmlp::F32Kernel) {
     let mut y = [[0.0f32; B]; MAX_WIDTH];
     fmlp::dense_f32_block_with(kernel, &l, fmlp::Start::Bias, &block, &mut y);
     let mut yp = [[0.0f32; B]; MAX_WIDTH];
+    // The transposed-panel kernel (`shield_kernels::f32_sums_panel`), layout as documented:
+    // panel[(g·n_in + j)·8 + l] = w[8g + l][j] for whole groups of eight channels.
+    let groups = n_out / 8;
+    let mut panel = vec![0.0f32; groups * 8 * n_in];
+    for g in 0..groups {
+        for j in 0..n_in {
+            for lane in 0..8 {
+                let at = ((8 * g + lane) * n_in + j) * 4;
+                panel[(g * n_in + j) * 8 + lane] =
+                    f32::from_le_bytes(w[at..at + 4].try_into().unwrap());
+            }
+        }
+    }
+    let bias = |c: usize| f32::from_le_bytes(b[4 * c..4 * c + 4].try_into().unwrap());
+    let act = |v: f32| if l.relu { fmlp::relu(v) } else { v };
+    let mut yk = [[f32::NAN; B]; MAX_WIDTH];
+    let ran = shield_kernels::f32_sums_panel(
+        &w,
+        &panel,
+        n_in,
+        n_out,
+        0,
+        &block[..n_in],
+        &bias,
+        &mut |c, s: [f32; B]| {
+            yk[c] = s.map(act);
+        },
+    );
+    assert_eq!(
+        ran,
+        shield_kernels::accelerated() && cfg!(target_arch = "x86_64")
+    );
     for (bi, x) in xs.iter().enumerate() {
         let mut want = vec![0.0f32; n_out];
         fmlp::reference::dense_f32(&l, x, &mut want);
         let mut partial = vec![0.0f32; n_out];
         fmlp::reference::partial_f32(&l, &x[..j0], &mut partial);
+        if ran {
+            let mut ykp = [[f32::NAN; B]; MAX_WIDTH];
+            let init = |c: usize| partial[c];
+            shield_kernels::f32_sums_panel(
+                &w,
+                &panel,
+                n_in,
+                n_out,
+                j0,
+                &tail[..n_in - j0],
+                &init,
+                &mut |c, s: [f32; B]| {
+                    ykp[c] = s.map(act);
+                },
+            );
+            for c in 0..n_out {
+                assert_eq!(
+                    yk[c][bi].to_bits(),
+                    want[c].to_bits(),
+                    "f32 panel B={B} c={c}"
+                );
+                assert_eq!(
+                    ykp[c][bi].to_bits(),
+                    want[c].to_bits(),
+                    "f32 panel partial B={B} c={c}"
+                );
+            }
+        }
         fmlp::dense_f32_block_with(
             kernel,
             &l,
@@ -77,7 +137,12 @@ fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool, kernel: qmlp::I8Ke
     } else {
         r.random_range(1..=MAX_WIDTH)
     };
-    let n_out = r.random_range(1..=40);
+    // Multiples of 8 often: the fused packed kernel takes whole groups of eight channels.
+    let n_out = if r.random() {
+        8 * r.random_range(1..=5)
+    } else {
+        r.random_range(1..=40)
+    };
     let w: Vec<u8> = (0..n_in * n_out)
         .map(|_| if extreme { 127i8 } else { r.random_range(-127i8..=127) } as u8)
         .collect();
@@ -179,6 +244,59 @@ fn i8_case<const B: usize>(r: &mut ChaCha8Rng, extreme: bool, kernel: qmlp::I8Ke
                 want_f[c].to_bits(),
                 "i8 {kernel:?} partial B={B} c={c}"
             );
+        }
+        // The packed path (activations kept as i16 between int8 layers): from the bias over
+        // the whole input and from this candidate's partial sums over the tail, for the first
+        // `lanes` candidates; the others keep their values.
+        let lanes = r.random_range(1..=B);
+        let mut xp = qmlp::Packed::<B>::new();
+        let mut xt = qmlp::Packed::<B>::new();
+        for (b, x) in xs.iter().enumerate() {
+            for (j, xj) in x.iter().enumerate() {
+                let c = i16::from(*xj) - i16::from(in_zero);
+                xp.set(j, b, c);
+                if j >= j0 {
+                    xt.set(j - j0, b, c);
+                }
+            }
+        }
+        let mut partial = vec![0i32; n_out];
+        qmlp::reference::partial_i8(&l, &x[..j0], &mut partial);
+        for (start, input) in [
+            (qmlp::Start::Bias, &xp),
+            (qmlp::Start::Partial(&partial, j0), &xt),
+        ] {
+            const KEEP: i16 = 777;
+            let mut yq = qmlp::Packed::<B>::new();
+            let mut yf = [[f32::from(KEEP); B]; MAX_WIDTH];
+            for c in 0..MAX_WIDTH {
+                for b in 0..B {
+                    yq.set(c, b, KEEP);
+                }
+            }
+            let out = if dequant {
+                qmlp::PackedOut::Float(&mut yf)
+            } else {
+                qmlp::PackedOut::Packed(&mut yq)
+            };
+            qmlp::dense_i8_packed(&l, mode, start, input, out, lanes);
+            for c in 0..n_out {
+                let got = if dequant {
+                    yf[c][bi]
+                } else {
+                    f32::from(yq.get(c, bi))
+                };
+                let want = if bi < lanes {
+                    want_f[c]
+                } else {
+                    f32::from(KEEP)
+                };
+                assert_eq!(
+                    got.to_bits(),
+                    want.to_bits(),
+                    "i8 packed B={B} lanes={lanes} c={c} bi={bi} extreme={extreme} {mode:?}"
+                );
+            }
         }
     }
 }
