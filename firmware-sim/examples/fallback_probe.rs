@@ -6,7 +6,8 @@
 //!
 //! `cargo run --release -p firmware-sim --example fallback_probe -- BUNDLE [EPISODES] [SEED] [MARGIN]`
 use anyhow::{bail, Context as _};
-use shield_core::{Bundle, Mode};
+use shield_core::filter::candidate;
+use shield_core::{Bundle, Mode, MAX_ACT};
 use tasks::EpisodeMode;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -139,26 +140,26 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The candidate with the least certificate (ties: the larger `k`).
+/// The candidate with the least certificate (ties: the larger `k`), over the filter's own
+/// candidates (`shield_core::filter::candidate`).
 fn least_z(bundle: &Bundle<'_>, obs: &[f32], a: &[f32], n: u8) -> anyhow::Result<Vec<f32>> {
-    let mut a_h = vec![0.0f32; a.len()];
+    let dim = a.len();
+    let (mut pa, mut ph) = ([0.0f32; MAX_ACT], [0.0f32; MAX_ACT]);
+    pa.get_mut(..dim)
+        .context("action longer than MAX_ACT")?
+        .copy_from_slice(a);
     bundle
-        .shield_action(obs, &mut a_h)
+        .shield_action(obs, &mut ph[..dim])
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let mut best: Option<(f32, Vec<f32>)> = None;
+    let mut best: Option<(f32, [f32; MAX_ACT])> = None;
     for i in 0..=n {
-        let k = f32::from(n - i) / f32::from(n.max(1));
-        let c: Vec<f32> = a
-            .iter()
-            .zip(&a_h)
-            .map(|(x, h)| k * x + (1.0 - k) * h)
-            .collect();
+        let (_, c) = candidate(i, n, &pa, &ph);
         let z = bundle
-            .z_beta(obs, &c)
+            .z_beta(obs, &c[..dim])
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         if best.as_ref().is_none_or(|(bz, _)| z < *bz) {
             best = Some((z, c));
         }
     }
-    Ok(best.map(|b| b.1).unwrap_or(a_h))
+    Ok(best.map_or(ph, |b| b.1)[..dim].to_vec())
 }

@@ -304,6 +304,20 @@ pub fn dense_f32_block_with<const B: usize>(
     x: &[[f32; B]],
     y: &mut [[f32; B]],
 ) {
+    dense_f32_block_from(kernel, l, None, start, x, y);
+}
+
+/// The one body of the f32 block layer: the panel kernel when `panel` is given and the machine
+/// has it, else the accelerated row-major kernel (`F32Kernel::Simd`), else the portable loop.
+/// A kernel that answers `false` has emitted nothing, so the next one starts clean.
+fn dense_f32_block_from<const B: usize>(
+    kernel: F32Kernel,
+    l: &F32Layer<'_>,
+    panel: Option<&[f32]>,
+    start: Start<'_>,
+    x: &[[f32; B]],
+    y: &mut [[f32; B]],
+) {
     let (partial, j0) = match start {
         Start::Bias => (None, 0),
         Start::Partial(p, j0) => (Some(p), j0),
@@ -321,6 +335,11 @@ pub fn dense_f32_block_with<const B: usize>(
         }
     };
     let x = x.get(..l.n_in.saturating_sub(j0)).unwrap_or(x);
+    if let Some(panel) = panel {
+        if shield_kernels::f32_sums_panel(l.w, panel, l.n_in, l.n_out, j0, x, &init, &mut emit) {
+            return;
+        }
+    }
     if kernel == F32Kernel::Simd
         && shield_kernels::f32_sums(l.w, l.n_in, l.n_out, j0, x, &init, &mut emit)
     {
@@ -411,28 +430,5 @@ pub(crate) fn dense_f32_block_panel<const B: usize>(
     x: &[[f32; B]],
     y: &mut [[f32; B]],
 ) {
-    let Some(panel) = panel else {
-        return dense_f32_block(l, start, x, y);
-    };
-    let (partial, j0) = match start {
-        Start::Bias => (None, 0),
-        Start::Partial(p, j0) => (Some(p), j0),
-    };
-    let bias = |c: usize| l.b.get(4 * c..4 * c + 4).map(le_f32).unwrap_or(0.0);
-    let init = |c: usize| match partial {
-        Some(p) => p.get(c).copied().unwrap_or(0.0),
-        None => bias(c),
-    };
-    let mut emit = |c: usize, acc: [f32; B]| {
-        if let Some(out) = y.get_mut(c) {
-            for (o, v) in out.iter_mut().zip(acc) {
-                *o = act(l.relu, v);
-            }
-        }
-    };
-    let xs = x.get(..l.n_in.saturating_sub(j0)).unwrap_or(x);
-    if shield_kernels::f32_sums_panel(l.w, panel, l.n_in, l.n_out, j0, xs, &init, &mut emit) {
-        return;
-    }
-    dense_f32_block(l, start, x, y);
+    dense_f32_block_from(F32Kernel::Simd, l, panel, start, x, y);
 }

@@ -309,18 +309,34 @@ pub(crate) unsafe fn f32_avx<const B: usize>(
             c += 8;
         }
     }
-    while c < n_out {
+    // SAFETY: rows c..n_out < n_out hold x.len() inputs from j0 (2).
+    unsafe { scalar_rows(&row, c..n_out, x, init, emit) };
+}
+
+/// The channels `rows` one at a time in scalar code (those past the last whole group of
+/// eight), in the reference's order: `acc ← init(c)`, then `acc ← acc + w·x` for `j` ascending.
+///
+/// # Safety
+/// `row(c)` readable for `x.len()` floats for every `c` in `rows`.
+#[inline(always)]
+unsafe fn scalar_rows<const B: usize>(
+    row: &impl Fn(usize) -> *const f32,
+    rows: core::ops::Range<usize>,
+    x: &[[f32; B]],
+    init: &impl Fn(usize) -> f32,
+    emit: &mut impl FnMut(usize, [f32; B]),
+) {
+    for c in rows {
         let r = row(c);
         let mut a = [init(c); B];
         for (j, xj) in x.iter().enumerate() {
-            // SAFETY: j < n, inside row c (2).
+            // SAFETY: j < x.len(), inside row c (function contract).
             let wj = unsafe { r.add(j).read_unaligned() };
             for (v, xb) in a.iter_mut().zip(xj) {
                 *v += wj * xb;
             }
         }
         emit(c, a);
-        c += 1;
     }
 }
 
@@ -418,18 +434,8 @@ pub(crate) unsafe fn f32_avx_panel<const B: usize>(
     }
     // SAFETY (row pointers): row c < n_out, input j0 is inside w (2).
     let row = |c: usize| unsafe { w.as_ptr().add(4 * (c * n_in + j0)).cast::<f32>() };
-    for c in 8 * groups..n_out {
-        let r = row(c);
-        let mut a = [init(c); B];
-        for (j, xj) in x.iter().enumerate() {
-            // SAFETY: j < n, inside row c (2).
-            let wj = unsafe { r.add(j).read_unaligned() };
-            for (v, xb) in a.iter_mut().zip(xj) {
-                *v += wj * xb;
-            }
-        }
-        emit(c, a);
-    }
+    // SAFETY: rows 8·groups..n_out < n_out hold x.len() inputs from j0 (2).
+    unsafe { scalar_rows(&row, 8 * groups..n_out, x, init, emit) };
 }
 
 /// Candidates `b0..b0 + K` (those below `B`) of `G` panel groups: `acc[g][b] = init[g] +
