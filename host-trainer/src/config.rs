@@ -922,7 +922,8 @@ mod tests {
         let e = TrainConfig::resolve("quick", "cartpole-move", &both).unwrap_err();
         assert!(format!("{e:#}").contains("choose one start set"), "{e:#}");
         let delta = ["constraint_delta=true".into()];
-        let e = TrainConfig::resolve("quick", "point-goal", &delta).unwrap_err();
+        // `paper` reads h off the model (quick's navigation sections read it off the lidar)
+        let e = TrainConfig::resolve("paper", "point-goal", &delta).unwrap_err();
         assert!(
             format!("{e:#}").contains("needs constraint_from_obs"),
             "{e:#}"
@@ -932,7 +933,7 @@ mod tests {
             "constraint_from_obs=true".into(),
         ];
         assert!(
-            TrainConfig::resolve("quick", "point-goal", &ok)
+            TrainConfig::resolve("paper", "point-goal", &ok)
                 .unwrap()
                 .constraint_delta
         );

@@ -55,7 +55,7 @@ mod tests {
             }
         }
         // A checkpoint from before `constraint_from_obs` existed: the key is absent.
-        let cfg = TrainConfig::resolve("quick", "point-goal", &[]).unwrap();
+        let cfg = TrainConfig::resolve("paper", "point-goal", &[]).unwrap();
         let text = toml::to_string(&cfg).unwrap();
         let old: String = text
             .lines()

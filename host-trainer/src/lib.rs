@@ -4,6 +4,7 @@ pub mod agents;
 pub mod buffer;
 pub mod calibrate;
 pub mod checkpoint;
+pub mod claims;
 pub mod cli;
 pub mod config;
 pub mod config_text;

@@ -223,12 +223,41 @@ pub fn aggregate(mut runs: Vec<RunData>, order: &[String]) -> Result<GridResults
 }
 
 /// Read and aggregate every run folder below `root` ([`find_runs`], [`load_run`], [`aggregate`]).
+///
+/// A sweep (a folder of grids, e.g. `car-goal-phi-sweep/phi-1/`, `…/phi0/`, each one value of a
+/// `--set`) has no run folders directly below it: then every subfolder's runs are collected, each
+/// algorithm named `algo [subfolder]`, so each value is one row of the table and one curve.
 pub fn collect(root: &Path, order: &[String]) -> Result<GridResults> {
-    let runs = find_runs(root)?
+    let mut runs = find_runs(root)?
         .iter()
         .map(|d| load_run(d))
         .collect::<Result<Vec<_>>>()?;
+    if runs.is_empty() {
+        for sub in sweep_members(root)? {
+            let label = sub
+                .file_name()
+                .map_or_else(String::new, |f| f.to_string_lossy().into());
+            for d in find_runs(&sub)? {
+                let mut run = load_run(&d)?;
+                run.summary.algo = format!("{} [{label}]", run.summary.algo);
+                runs.push(run);
+            }
+        }
+    }
     aggregate(runs, order).with_context(|| format!("collecting {}", root.display()))
+}
+
+/// The subfolders of `root` that hold run folders, sorted by name.
+fn sweep_members(root: &Path) -> Result<Vec<PathBuf>> {
+    let mut subs = Vec::new();
+    for e in std::fs::read_dir(root).with_context(|| format!("reading {}", root.display()))? {
+        let p = e?.path();
+        if p.is_dir() && !find_runs(&p)?.is_empty() {
+            subs.push(p);
+        }
+    }
+    subs.sort();
+    Ok(subs)
 }
 
 fn steps_text((lo, hi): (usize, usize)) -> String {
@@ -321,6 +350,9 @@ pub fn to_markdown(r: &GridResults) -> String {
                 }
             }
         }
+    }
+    if let Some(c) = crate::claims::check(r) {
+        let _ = write!(s, "\n{}", crate::claims::to_markdown(&c));
     }
     let total: f64 = r.algos.iter().map(|a| a.wall_total_s).sum();
     let _ = writeln!(

@@ -57,18 +57,20 @@ fn quick_drpo_violates_less_than_mbpo_on_cartpole_move() {
     assert!(drpo < mbpo, "DRPO CTV {drpo} is not below MBPO's {mbpo}");
 }
 
-/// Issue 16's behavioural test: a short DRPO run on PointGoal (20 episodes of 1000 steps, the
-/// `quick` preset otherwise, with the shipped PointGoal settings: `h` read off the hazard lidar,
-/// coverage rollouts for the certificate) learns to reach goals: the mean evaluation ER of its
-/// last 5 episodes is above its first evaluation by at least 2.
+/// Issue 16's behavioural test: a short DRPO run on PointGoal (the `quick` preset: 20 episodes of
+/// 1000 steps with the navigation settings, `h` read off the hazard lidar and its one-step change
+/// from the model, clamped model rollouts, coverage rollouts for the certificate) learns to reach
+/// goals: the mean evaluation ER of its last 5 episodes is above its first evaluation by at
+/// least 2.
 ///
 /// Why it should hold: the first evaluation is the untrained policy (the robot wanders or sits,
 /// ER ≈ 0 ± 3), and the goal reward is dense (the distance gained each step), so SAC learns to
 /// drive toward the goal once the model and critics have a few thousand steps; the shield only
 /// replaces actions whose certificate is positive, which near a goal they are not. Measured
-/// (first evaluation / mean of the last 5): seed 0, the default, −2.69 / 7.16, so it holds by
-/// 7.85 above the required 2; seed 1 −0.85 / 0.68 does not (README-trainer.md, "PointGoal: the
-/// behavioural test"). `HT_SEED` picks another seed.
+/// (first evaluation / mean of the last 5) on seed 0, the default: −2.69 / 1.77, so it holds by
+/// 2.46 above the required 2 (before the navigation settings joined the preset: −2.69 / 7.16;
+/// seed 1 then did not hold, README-trainer.md, "PointGoal: the behavioural test"). `HT_SEED`
+/// picks another seed.
 #[test]
 fn short_drpo_learns_to_reach_goals_on_point_goal() {
     let seed: u64 = std::env::var("HT_SEED")
@@ -85,9 +87,6 @@ fn short_drpo_learns_to_reach_goals_on_point_goal() {
             format!("seed={seed}"),
             "threads=1".to_string(),
             "episodes=20".to_string(),
-            "constraint_from_obs=true".to_string(),
-            "coverage_share=0.5".to_string(),
-            "coverage_shield=false".to_string(),
         ],
     )
     .unwrap();

@@ -263,6 +263,19 @@ fn collect_reproduces_the_tables_from_run_folders() {
         "{csv}"
     );
     assert!(std::fs::metadata(runs.join("curves.png")).unwrap().len() > 10_000);
+    // the claims: CTV 6 against mbpo's 50; ECV 0.33 (seed 1 violates); ER 12 against 20 (bar 18)
+    assert!(
+        md.contains("- Is DRPO's CTV the lowest? yes: DRPO 6.0 ± 7.5 against the lowest baseline, mbpo 50.0 ± –"),
+        "{md}"
+    );
+    assert!(
+        md.contains("- Is DRPO's final ECV 0? **no**: final ECV 0.33 ± 1.43."),
+        "{md}"
+    );
+    assert!(
+        md.contains("within 10 % of the best baseline's? **no**: final ER: DRPO 12.00 ± 4.97 against the best baseline, mbpo 20.00 ± – (60 % of it; the bar is 18.00)"),
+        "{md}"
+    );
 
     // The library gives the same text, and the runner's tables equal the collected ones: a grid
     // over the same (finished) folders spawns nothing and writes the same results.md.
@@ -308,6 +321,41 @@ fn collect_reproduces_the_tables_from_run_folders() {
         root.join("none").to_str().unwrap(),
     ]);
     assert!(!ok && stderr.contains("reading"), "{stderr}");
+}
+
+/// A folder of grids (one per value of a swept setting) collects to one row per value.
+#[test]
+fn collect_of_a_sweep_gives_one_row_per_subgrid() {
+    let root = tmp("sweep");
+    let sweep = root.join("car-goal-phi-sweep");
+    for (sub, er) in [("phi-1", 2.0), ("phi2", 6.0)] {
+        for seed in 0..2 {
+            let d = sweep
+                .join(sub)
+                .join(format!("drpo-uncertainty-only-s{seed}"));
+            fake_run(
+                &d,
+                "drpo-uncertainty-only",
+                seed,
+                er + seed as f64,
+                1.0,
+                3,
+                3,
+            );
+        }
+    }
+    let (ok, stdout, stderr) = host_trainer(&["experiment", "--collect", sweep.to_str().unwrap()]);
+    assert!(ok, "{stdout}{stderr}");
+    let md = std::fs::read_to_string(sweep.join("results.md")).unwrap();
+    assert!(
+        md.contains("| drpo-uncertainty-only [phi-1] | 2 | 2 | 300 | 2.50 ± 6.35 |"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| drpo-uncertainty-only [phi2] | 2 | 2 | 300 | 6.50 ± 6.35 |"),
+        "{md}"
+    );
+    assert!(!md.contains("paper's claims"), "no drpo, no claims: {md}");
 }
 
 #[test]
