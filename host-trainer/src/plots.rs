@@ -123,8 +123,9 @@ pub struct MeanBand {
     pub series: [Vec<(f64, f64, f64)>; 3],
 }
 
-/// Colours of the grid figure's algorithms, in table order (then repeated).
-const BAND_COLORS: [RGBColor; 8] = [
+/// Colours of the grid figure's algorithms, in table order (then repeated): one per algorithm of
+/// the largest grid (the eight algorithms and four ablations).
+const BAND_COLORS: [RGBColor; 12] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
@@ -133,13 +134,20 @@ const BAND_COLORS: [RGBColor; 8] = [
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
     RGBColor(23, 190, 207),
+    RGBColor(188, 189, 34),
+    RGBColor(127, 127, 127),
+    RGBColor(0, 0, 128),
+    RGBColor(128, 0, 0),
 ];
 
 /// The grid figure (the paper's Figure 4 over seeds): the three [`PANELS`] side by side, in each
 /// a mean line and a shaded confidence band per algorithm, the legend in the ER panel.
 pub fn write_bands(path: &Path, title: &str, bands: &[MeanBand]) -> Result<()> {
     let err = |e: &dyn std::fmt::Display| anyhow!("plot {}: {e}", path.display());
-    let root = canvas(path, (1500, 480), title)?;
+    // Many algorithms: taller panels, fainter bands, so the lines stay readable.
+    let many = bands.len() > 4;
+    let root = canvas(path, (1500, if many { 620 } else { 480 }), title)?;
+    let band_alpha = if many { 0.08 } else { 0.2 };
     let areas = root.split_evenly((1, 3));
     let x_max = bands
         .iter()
@@ -175,7 +183,7 @@ pub fn write_bands(path: &Path, title: &str, bands: &[MeanBand]) -> Result<()> {
                 chart
                     .draw_series(std::iter::once(Polygon::new(
                         outline,
-                        color.mix(0.2).filled(),
+                        color.mix(band_alpha).filled(),
                     )))
                     .map_err(|e| err(&e))?;
             }
@@ -206,7 +214,7 @@ pub fn write_bands(path: &Path, title: &str, bands: &[MeanBand]) -> Result<()> {
                 .position(SeriesLabelPosition::UpperLeft)
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
-                .label_font((tasks::font::FAMILY, 14))
+                .label_font((tasks::font::FAMILY, if many { 12 } else { 14 }))
                 .draw()
                 .map_err(|e| err(&e))?;
         }
