@@ -15,9 +15,10 @@ use crate::requant::Rounding;
 pub const BLOCK: usize = fmlp::BLOCK;
 
 /// Whether int8 blocks stay packed i16 between int8 layers ([`qmlp::Packed`], with the fused
-/// AVX2 layer kernel on x86-64). Elsewhere they take the f32 block layout shared with the f32
-/// kernels (the Cortex-M4's measured path, unchanged). Both give the same bits.
-const PACKED_I8: bool = cfg!(target_arch = "x86_64");
+/// layer kernel `shield_kernels::i8_layer_double`: AVX2 on x86-64, `SMLAD` on the Cortex-M4).
+/// Elsewhere they take the f32 block layout shared with the f32 kernels. Both give the same
+/// bits.
+const PACKED_I8: bool = qmlp::KEEP_PACKED;
 
 /// How the certificate of several candidates is computed. All give identical bits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

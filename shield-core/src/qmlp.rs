@@ -489,6 +489,11 @@ fn acc_pairs<const B: usize>(
     }
 }
 
+/// Whether the filter keeps int8 activations [`Packed`] between int8 layers on this target
+/// ([`dense_i8_packed`], the fused layer kernel where there is one) rather than in the f32
+/// block layout of [`dense_i8_block`]. Both give the same bits.
+pub const KEEP_PACKED: bool = shield_kernels::KEEP_PACKED;
+
 /// int8 activations of a block kept between int8 layers: each candidate's centred inputs
 /// `x − in_zero` as i16, in the kernel crate's layout (no f32 round trip, no repacking).
 pub type Packed<const B: usize> = shield_kernels::Packed<B>;

@@ -108,6 +108,11 @@ impl<const B: usize> Default for Packed<B> {
     }
 }
 
+/// Whether int8 activations should stay [`Packed`] between int8 layers on this target: where
+/// [`i8_layer_double`] has a kernel (x86-64, where it still needs AVX2 at run time, and the
+/// Cortex-M4). Elsewhere the caller's own layout is as good. Either choice gives the same bits.
+pub const KEEP_PACKED: bool = cfg!(any(target_arch = "x86_64", m4_dsp));
+
 /// Whether [`i8_sums`] and [`f32_sums`] have an accelerated kernel on this machine.
 pub fn accelerated() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -241,10 +246,12 @@ pub struct RequantDouble<'a> {
 /// requantization and the packing all in registers: no i32 or f32 block in between). Candidates
 /// `lanes..B` of `y` keep their values.
 ///
-/// Returns `false`, having written nothing, when this machine has no such kernel (AVX2 only),
-/// when a multiplier is negative (never in a parsed bundle), when `n_out` is not a multiple of 8
-/// or exceeds [`CAP`], or when a slice is too short for the shapes: the caller then runs
-/// [`i8_sums`] or its portable loop with the scalar rule, which give the same values.
+/// Returns `false`, having written nothing, when this machine has no such kernel (AVX2 or the
+/// Cortex-M4's DSP extension), when `n_out` exceeds [`CAP`] or is not a multiple of 8 (x86-64)
+/// or 4 (Cortex-M4), when a slice is too short for the shapes, and on x86-64 when a multiplier
+/// is negative (never in a parsed bundle; the Cortex-M4 kernel takes any) and on the Cortex-M4
+/// when `rq.lo` is neither −128 nor `out_zero` (the two values a layer has): the caller then
+/// runs [`i8_sums`] or its portable loop with the scalar rule, which give the same values.
 #[allow(clippy::too_many_arguments)]
 pub fn i8_layer_double<const B: usize>(
     w: &[u8],
@@ -276,6 +283,18 @@ pub fn i8_layer_double<const B: usize>(
         // SAFETY: AVX2 present, the shapes checked (`x86`'s argument), `n_out ≤ CAP` and a
         // multiple of 8, and `init`, `shift` and `multiplier` hold `n_out` channels.
         unsafe { x86::i8_layer_avx2(w, n_in, n_out, j0, n, x, init, rq, y, lanes.min(B)) };
+        return true;
+    }
+    #[cfg(m4_dsp)]
+    if shapes_ok(w.len(), 1, n_in, n_out, j0, n)
+        && n_out & 3 == 0
+        && n_out <= CAP
+        && init.len() >= n_out
+        && rq.shift.len() >= n_out
+        && rq.multiplier.len() >= 4 * n_out
+        && (rq.lo == -128 || rq.lo == i32::from(rq.out_zero))
+    {
+        m4::i8_layer_double(w, n_in, n_out, j0, n, x, init, rq, y, lanes.min(B));
         return true;
     }
     false

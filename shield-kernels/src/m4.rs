@@ -91,23 +91,261 @@ pub(crate) fn i8_sums<const B: usize>(
     while c < n_out {
         if c + r <= n_out && r == 4 {
             // SAFETY: rows c..c+4 < n_out (2).
-            let s = unsafe { tile_i8::<4, B>(&core::array::from_fn(|k| row(c + k)), &xs, x, n) };
+            let s = unsafe { tile_i8::<4, B>(&core::array::from_fn(|k| row(c + k)), &xs, n) };
             for (k, sk) in s.into_iter().enumerate() {
                 emit(c + k, sk);
             }
             c += 4;
         } else if c + 2 <= n_out && r == 2 {
             // SAFETY: rows c, c+1 < n_out (2).
-            let s = unsafe { tile_i8::<2, B>(&[row(c), row(c + 1)], &xs, x, n) };
+            let s = unsafe { tile_i8::<2, B>(&[row(c), row(c + 1)], &xs, n) };
             for (k, sk) in s.into_iter().enumerate() {
                 emit(c + k, sk);
             }
             c += 2;
         } else {
             // SAFETY: row c < n_out (2).
-            let [s] = unsafe { tile_i8::<1, B>(&[row(c)], &xs, x, n) };
+            let [s] = unsafe { tile_i8::<1, B>(&[row(c)], &xs, n) };
             emit(c, s);
             c += 1;
+        }
+    }
+}
+
+/// `a + b`, saturated to i32 (`QADD`; may set the sticky Q flag).
+#[inline(always)]
+fn qadd(a: i32, b: i32) -> i32 {
+    let r: i32;
+    // SAFETY: (1).
+    unsafe {
+        asm!("qadd {r}, {a}, {b}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+             options(pure, nomem, nostack));
+    }
+    r
+}
+
+/// `a` clamped to `[-128, 127]` (`SSAT #8`; may set the sticky Q flag).
+#[inline(always)]
+fn ssat8(a: i32) -> i32 {
+    let r: i32;
+    // SAFETY: (1).
+    unsafe {
+        asm!("ssat {r}, #8, {a}", r = lateout(reg) r, a = in(reg) a,
+             options(pure, nomem, nostack));
+    }
+    r
+}
+
+/// `a` clamped to `[0, 31]` (`USAT #5`; may set the sticky Q flag).
+#[inline(always)]
+fn usat5(a: i32) -> u32 {
+    let r: u32;
+    // SAFETY: (1).
+    unsafe {
+        asm!("usat {r}, #5, {a}", r = lateout(reg) r, a = in(reg) a,
+             options(pure, nomem, nostack));
+    }
+    r
+}
+
+/// `a >> s`, arithmetic, for `s ≤ 31` (the caller's bound; no masking of `s`).
+#[inline(always)]
+fn asr_reg(a: i32, s: u32) -> i32 {
+    let r: i32;
+    // SAFETY: (1); `asr.w` (no `s` suffix) sets no flags.
+    unsafe {
+        asm!("asr.w {r}, {a}, {s}", r = lateout(reg) r, a = in(reg) a, s = in(reg) s,
+             options(pure, nomem, nostack, preserves_flags));
+    }
+    r
+}
+
+/// `a << s` with the ARM register-shift rule: `s ≥ 32` gives 0 (Rust's shifts would wrap `s`).
+#[inline(always)]
+fn lsl_reg(a: u32, s: u32) -> u32 {
+    let r: u32;
+    // SAFETY: (1); `lsl.w` (no `s` suffix) sets no flags.
+    unsafe {
+        asm!("lsl.w {r}, {a}, {s}", r = lateout(reg) r, a = in(reg) a, s = in(reg) s,
+             options(pure, nomem, nostack, preserves_flags));
+    }
+    r
+}
+
+/// One channel's double-rounding output stage, decoded once per channel and applied to each
+/// candidate's sum in core registers. The steps and why they equal the scalar rule
+/// (`shield_core::requant`: `rdbpot(srdhm(acc << left, q), right)`, clamped, centred):
+///
+/// - `a = (i0 + sum) << left`, wrapping, as the rule's `wrapping_mul(1 << left)`.
+/// - `srdhm(a, q) = (a·q + nudge) / 2³¹` truncated, nudge `2³⁰` for a product `≥ 0`, else
+///   `1 − 2³⁰`: for a negative product the truncation is a ceiling, `⌈(p + 1 − 2³⁰) / 2³¹⌉ =
+///   ⌊(p + 2³⁰) / 2³¹⌋`, so both signs are `⌊(a·q + 2³⁰) / 2³¹⌋`: `SMLAL` onto `2³⁰`, then
+///   `2·hi + (lo >> 31)`. The doubling is a `QADD` of `hi` with itself: `|a·q| < 2⁶²` keeps
+///   `hi` in `[-2³⁰, 2³⁰)` where it is exact, and the one product `≥ 2⁶²`, `MIN·MIN`, gives
+///   `hi = 2³⁰`, which saturates to `i32::MAX`, the rule's answer there.
+/// - `rdbpot(h, e)` = `(h >> e) + (rem > (mask >> 1) + [h < 0])` with `rem = h & (2ᵉ − 1)`:
+///   with `u = rem·2³²⁻ᵉ` (the remainder moved to the top bits, `h << (32 − e)`; `e = 0` shifts
+///   by 32, which gives 0 on ARM: no increment) the test reads `u > 2³¹ − 1 + [h < 0]`,
+///   unsigned (`rem ≥ 2ᵉ⁻¹ + [h < 0]`).
+/// - The clamp `clamp(r + out_zero, lo, 127) − out_zero`: `QADD` of the zero point (a saturated
+///   sum lands on the bound it would have reached), `SSAT #8` for `[-128, 127]`, the ReLU's
+///   lower bound `lo = out_zero` by a compare (`lo = -128` otherwise, which `SSAT` covers).
+#[derive(Clone, Copy)]
+struct Stage {
+    i0: i32,
+    q: i32,
+    left: u32,
+    right: u32,
+    up: u32,
+}
+
+impl Stage {
+    /// Channel `c`'s start value, multiplier and shift. The rule clamps the shift to
+    /// `[-31, 30]`: `right = clamp(−s, 0, 31)` is `USAT #5` of `−s`; `left = clamp(s, 0, 30)`
+    /// is `USAT #5` of `s` with 31 taken down to 30.
+    ///
+    /// # Safety
+    /// `c` is a channel of the caller's checked slices: `init[c]`, bytes `4c..4c+4` of the
+    /// multipliers and byte `c` of the shifts are readable.
+    #[inline(always)]
+    unsafe fn new(init: *const i32, q: *const u8, shift: *const u8, c: usize) -> Stage {
+        // SAFETY: function contract; the multiplier read is unaligned (LE i32, the M4's order).
+        let (i0, q, sh) = unsafe {
+            (
+                *init.add(c),
+                q.add(4 * c).cast::<i32>().read_unaligned(),
+                i32::from(*shift.add(c) as i8),
+            )
+        };
+        let right = usat5(-sh);
+        Stage {
+            i0,
+            q,
+            left: usat5(sh).min(30),
+            right,
+            up: 32 - right,
+        }
+    }
+
+    /// The centred output of sum `s` (see the type's comment); `RELU` selects the lower bound
+    /// `out_zero` (else −128).
+    #[inline(always)]
+    fn apply<const RELU: bool>(&self, s: i32, oz: i32) -> i16 {
+        let a = lsl_reg(self.i0.wrapping_add(s) as u32, self.left) as i32;
+        let x = (i64::from(a) * i64::from(self.q)).wrapping_add(1 << 30);
+        let (hi, lo) = ((x >> 32) as i32, x as u32);
+        let h = qadd(hi, hi) | (lo >> 31) as i32;
+        let u = lsl_reg(h as u32, self.up);
+        let inc = u > 0x7fff_ffff + ((h as u32) >> 31);
+        let r = asr_reg(h, self.right) + i32::from(inc);
+        let v = ssat8(qadd(r, oz));
+        let v = if RELU { v.max(oz) } else { v };
+        (v - oz) as i16
+    }
+}
+
+/// See [`crate::i8_layer_double`]; the caller checked the shapes, `n_out ≤ CAP` and a multiple
+/// of 4, `init`, `shift` and `multiplier` hold `n_out` channels, `lo` is `out_zero` or −128,
+/// and `lanes ≤ B`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn i8_layer_double<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    n: usize,
+    x: &Packed<B>,
+    init: &[i32],
+    rq: &crate::RequantDouble<'_>,
+    y: &mut Packed<B>,
+    lanes: usize,
+) {
+    if rq.lo == i32::from(rq.out_zero) {
+        layer_double::<B, true>(w, n_in, n_out, j0, n, x, init, rq, y, lanes);
+    } else {
+        layer_double::<B, false>(w, n_in, n_out, j0, n, x, init, rq, y, lanes);
+    }
+}
+
+/// [`i8_layer_double`] with the ReLU bound fixed. Candidates in pairs: two rows × two
+/// candidates per tile ([`loop_2x2`]), two tiles per group of four channels; an odd last
+/// candidate alone, four rows per tile ([`loop_4x1`]); inputs that are not a whole number of
+/// groups of four through [`tile_i8`]. Each group's outputs go straight into `y` at their
+/// `Packed` positions (`c, c + 2, c + 1, c + 3` for channels `c .. c + 4`), one `STRH` each.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn layer_double<const B: usize, const RELU: bool>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    n: usize,
+    x: &Packed<B>,
+    init: &[i32],
+    rq: &crate::RequantDouble<'_>,
+    y: &mut Packed<B>,
+    lanes: usize,
+) {
+    let xs: [*const u32; B] = core::array::from_fn(|b| x.v[b].as_ptr().cast::<u32>());
+    let ys: [*mut i16; B] = core::array::from_fn(|b| y.v[b].as_mut_ptr());
+    // SAFETY (all row pointers): row c < n_out, input j0 is inside w (2).
+    let row = |c: usize| unsafe { w.as_ptr().add(c * n_in + j0) };
+    let oz = i32::from(rq.out_zero);
+    let (ini, q, sh) = (init.as_ptr(), rq.multiplier.as_ptr(), rq.shift.as_ptr());
+    // SAFETY: c < n_out, inside init, multiplier and shift (the caller's checks).
+    let stage = |c: usize| unsafe { Stage::new(ini, q, sh, c) };
+    // SAFETY: c < n_out ≤ CAP: position p < CAP of candidate b's row of y.
+    let put = |yb: *mut i16, p: usize, v: i16| unsafe { *yb.add(p) = v };
+    let groups = n / 4;
+    let whole = n % 4 == 0 && groups > 0;
+    let mut b = 0;
+    while b + 2 <= lanes {
+        let (x0, x1) = (xs[b], xs[b + 1]);
+        let (y0, y1) = (ys[b], ys[b + 1]);
+        let mut c = 0;
+        while c + 2 <= n_out {
+            let rows = [row(c), row(c + 1)];
+            // SAFETY: rows c, c + 1 < n_out (2) hold n weights from j0; candidates b, b + 1 < B
+            // are adjacent rows of x (512 bytes apart).
+            let s = unsafe {
+                if whole {
+                    loop_2x2(&rows, x0, groups)
+                } else {
+                    let [r0, r1] = tile_i8::<2, 2>(&rows, &[x0, x1], n);
+                    [r0[0], r0[1], r1[0], r1[1]]
+                }
+            };
+            // Channels c, c + 1 (c even) sit at positions c and c + 2, or c − 1 and c + 1.
+            let p = crate::position(c);
+            let t = stage(c);
+            put(y0, p, t.apply::<RELU>(s[0], oz));
+            put(y1, p, t.apply::<RELU>(s[1], oz));
+            let t = stage(c + 1);
+            put(y0, p + 2, t.apply::<RELU>(s[2], oz));
+            put(y1, p + 2, t.apply::<RELU>(s[3], oz));
+            c += 2;
+        }
+        b += 2;
+    }
+    if b < lanes {
+        let (x0, y0) = (xs[b], ys[b]);
+        let mut c = 0;
+        while c + 4 <= n_out {
+            let rows = [row(c), row(c + 1), row(c + 2), row(c + 3)];
+            // SAFETY: rows c .. c + 4 < n_out (2), equally spaced, hold n weights from j0;
+            // candidate b < B.
+            let [s0, s1, s2, s3] = unsafe {
+                if whole {
+                    loop_4x1(&rows, x0, groups)
+                } else {
+                    tile_i8::<4, 1>(&rows, &[x0], n).map(|v| v[0])
+                }
+            };
+            put(y0, c, stage(c).apply::<RELU>(s0, oz));
+            put(y0, c + 2, stage(c + 1).apply::<RELU>(s1, oz));
+            put(y0, c + 1, stage(c + 2).apply::<RELU>(s2, oz));
+            put(y0, c + 3, stage(c + 3).apply::<RELU>(s3, oz));
+            c += 4;
         }
     }
 }
@@ -116,12 +354,12 @@ pub(crate) fn i8_sums<const B: usize>(
 /// unpacked by two `SXTB16`, and two input words per candidate, into two `SMLAD`s each.
 ///
 /// # Safety
-/// Every `rows[r]` readable for `n` bytes; `xs[b]` is row `b` of `x` (`n ≤ CAP`).
+/// Every `rows[r]` readable for `n` bytes; every `xs[b]` a row of a [`Packed`] (`CAP` i16,
+/// `n ≤ CAP`), and `xs[1]` (with `C = 2`) the row right after `xs[0]`, 512 bytes on.
 #[inline(always)]
 unsafe fn tile_i8<const R: usize, const C: usize>(
     rows: &[*const u8; R],
     xs: &[*const u32; C],
-    x: &Packed<C>,
     n: usize,
 ) -> [[i32; C]; R] {
     let mut acc = [[0i32; C]; R];
@@ -142,7 +380,7 @@ unsafe fn tile_i8<const R: usize, const C: usize>(
         }
         groups
     } else if groups > 0 && R == 2 && C == 2 {
-        // SAFETY: function contract: two rows of n bytes; x's rows 0 and 1 (512 bytes apart).
+        // SAFETY: function contract: two rows of n bytes; xs[1] 512 bytes after xs[0].
         let s = unsafe { loop_2x2(&[row(0), row(1)], x0, groups) };
         for (r, v) in s.into_iter().enumerate() {
             put(r / 2, r % 2, v);
@@ -169,8 +407,10 @@ unsafe fn tile_i8<const R: usize, const C: usize>(
         for (a, r) in acc.iter_mut().zip(rows) {
             // SAFETY: j < n (2).
             let wj = i32::from(unsafe { *r.add(j) } as i8);
-            for (b, ab) in a.iter_mut().enumerate() {
-                *ab = ab.wrapping_add(wj * i32::from(x.get(j, b)));
+            for (ab, xb) in a.iter_mut().zip(xs) {
+                // SAFETY: position(j) < CAP for j < n ≤ CAP, inside the row (2).
+                let xj = unsafe { *xb.cast::<i16>().add(crate::position(j)) };
+                *ab = ab.wrapping_add(wj * i32::from(xj));
             }
         }
     }

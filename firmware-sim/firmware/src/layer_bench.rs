@@ -1,6 +1,7 @@
 //! Layer bench: the instructions of the dense-layer kernels alone. Every layer of every network
-//! of a bundle runs once through shield-core's blocked kernels (`fmlp::dense_f32_block`,
-//! `qmlp::dense_i8_block`: packing, sums, output stage, exactly what the filter runs per layer)
+//! of a bundle runs once through shield-core's blocked kernels (`fmlp::dense_f32_block`;
+//! `qmlp::dense_i8_packed` on packed activations where the filter keeps them packed, else
+//! `qmlp::dense_i8_block`: sums, output stage, packing, exactly what the filter runs per layer)
 //! on deterministic inputs, for a block of one and of two candidates, with nothing else in
 //! between; the Cortex-M4 build counts each call, and the host compares the outputs through
 //! their checksums.
@@ -110,11 +111,14 @@ fn one<const B: usize>(
         }
     }
     let src = x.get(..n_in).unwrap_or(&[]);
+    let mode = bundle.header().rounding;
+    if let (true, Some(l)) = (qmlp::KEEP_PACKED, I8Layer::of(layer)) {
+        return one_packed(&l, mode, src, counter);
+    }
     let t = counter();
     if let Some(l) = F32Layer::of(layer) {
         fmlp::dense_f32_block(&l, fmlp::Start::Bias, src, &mut y);
     } else if let Some(l) = I8Layer::of(layer) {
-        let mode = bundle.header().rounding;
         qmlp::dense_i8_block(&l, mode, qmlp::Start::Bias, src, &mut y, B);
     }
     let insns = counter().saturating_sub(t);
@@ -122,6 +126,41 @@ fn one<const B: usize>(
         insns,
         checksum(y.iter().take(usize::from(layer.n_out)).flatten()),
     )
+}
+
+/// [`one`] for an int8 layer where the filter keeps int8 activations packed between layers
+/// (`qmlp::KEEP_PACKED`): the input packed before the count starts (the previous layer's output
+/// is already packed), then `qmlp::dense_i8_packed` into the next layer's packed input
+/// (requantizing layers: the fused layer kernel) or into f32 rows (the dequantizing last
+/// layer). The checksum covers the same values as [`one`]'s, the centred int8 outputs as f32.
+#[inline(never)]
+fn one_packed<const B: usize>(
+    l: &I8Layer<'_>,
+    mode: shield_core::Rounding,
+    src: &[[f32; B]],
+    counter: &mut dyn FnMut() -> u64,
+) -> (u64, u32) {
+    let mut x = qmlp::Packed::<B>::new();
+    x.fill_from(src, src.len());
+    let mut yq = qmlp::Packed::<B>::new();
+    let mut yf: fmlp::Block<B> = [[0.0; B]; shield_core::MAX_WIDTH];
+    let requant = matches!(l.out, shield_core::I8Output::Requant { .. });
+    let t = counter();
+    let out = if requant {
+        qmlp::PackedOut::Packed(&mut yq)
+    } else {
+        qmlp::PackedOut::Float(&mut yf)
+    };
+    qmlp::dense_i8_packed(l, mode, qmlp::Start::Bias, &x, out, B);
+    let insns = counter().saturating_sub(t);
+    if requant {
+        for (c, yc) in yf.iter_mut().enumerate().take(l.n_out) {
+            for (b, v) in yc.iter_mut().enumerate() {
+                *v = f32::from(yq.get(c, b));
+            }
+        }
+    }
+    (insns, checksum(yf.iter().take(l.n_out).flatten()))
 }
 
 /// FNV-1a over the outputs' bit patterns, channel-major (a mismatch check, not a CRC).
