@@ -266,13 +266,20 @@ pub fn i8_layer_double<const B: usize>(
     lanes: usize,
 ) -> bool {
     let _ = (w, n_in, n_out, j0, n, x, init, rq, &y, lanes);
+    // The checks both kernels rely on: the shapes, `n_out ≤ CAP` and a multiple of `group` (a
+    // power of two),
+    // and `n_out` channels in `init`, `shift` and `multiplier`.
+    #[allow(dead_code)] // unused on targets without a fused layer
+    let fits = |group: usize| {
+        shapes_ok(w.len(), 1, n_in, n_out, j0, n)
+            && n_out & (group - 1) == 0
+            && n_out <= CAP
+            && init.len() >= n_out
+            && rq.shift.len() >= n_out
+            && rq.multiplier.len() >= 4 * n_out
+    };
     #[cfg(target_arch = "x86_64")]
-    if shapes_ok(w.len(), 1, n_in, n_out, j0, n)
-        && n_out & 7 == 0
-        && n_out <= CAP
-        && init.len() >= n_out
-        && rq.shift.len() >= n_out
-        && rq.multiplier.len() >= 4 * n_out
+    if fits(8)
         && rq
             .multiplier
             .chunks_exact(4)
@@ -286,14 +293,7 @@ pub fn i8_layer_double<const B: usize>(
         return true;
     }
     #[cfg(m4_dsp)]
-    if shapes_ok(w.len(), 1, n_in, n_out, j0, n)
-        && n_out & 3 == 0
-        && n_out <= CAP
-        && init.len() >= n_out
-        && rq.shift.len() >= n_out
-        && rq.multiplier.len() >= 4 * n_out
-        && (rq.lo == -128 || rq.lo == i32::from(rq.out_zero))
-    {
+    if fits(4) && (rq.lo == -128 || rq.lo == i32::from(rq.out_zero)) {
         m4::i8_layer_double(w, n_in, n_out, j0, n, x, init, rq, y, lanes.min(B));
         return true;
     }

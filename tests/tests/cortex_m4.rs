@@ -397,3 +397,150 @@ fn cortex_m4_layer_kernels_are_bit_identical_and_counted() {
         }
     }
 }
+
+/// The fused int8 layer (`shield_kernels::i8_layer_double`, `SMLAD` sums and the double-rounding
+/// requantization in core registers) on the device, against the host at the rule's extremes:
+/// the requantizing layers of a quantized hidden-64 bundle rewritten so that their channels
+/// take every shift in `[-31, 30]`, multipliers `0`, `1`, `2³⁰`, `i32::MAX` and random ones,
+/// weights of ±127 and biases at the accumulator bound's edge (`n·127·255 + |bias| < 2³¹`),
+/// with and without ReLU; the layer bench runs each layer for one and two candidates and checks
+/// every output bit against the host's (whose kernels `shield-core/tests/kernels.rs` checks
+/// against the scalar rule).
+#[test]
+fn cortex_m4_fused_int8_layer_equals_the_host_at_the_extremes() {
+    use rand::{Rng, SeedableRng};
+    use shield_core::{I8Output, Tensors};
+    let Some(elf) = elf() else { return };
+    let s = Synthetic {
+        hidden: 64,
+        ..Synthetic::new(TaskId::CartpoleMove)
+    };
+    let f32_bytes = synthetic::bundle(&s);
+    let q = host_trainer::quantize::quantize_bundle(&f32_bytes, &Default::default()).unwrap();
+    let b = shield_core::Bundle::parse(&q.bytes).unwrap();
+    let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+    // Owned tensors of every requantizing layer, built before the parts borrow them.
+    struct Owned {
+        w: Vec<u8>,
+        b: Vec<u8>,
+        q: Vec<u8>,
+        shift: Vec<u8>,
+    }
+    let mut owned = Vec::new();
+    let p = b.parts();
+    let mut nets: Vec<&[shield_core::Layer<'_>]> = vec![
+        &p.drc.trunk.layers,
+        &p.drc.mu.layers,
+        &p.drc.log_sigma.layers,
+        &p.shield.layers,
+    ];
+    if let Some(m) = &p.main {
+        nets.push(&m.layers);
+    }
+    for (ni, layers) in nets.iter().enumerate() {
+        for (li, l) in layers.iter().enumerate() {
+            let (n_in, n_out) = (usize::from(l.n_in), usize::from(l.n_out));
+            let extreme_w = (ni + li) % 2 == 0;
+            let w: Vec<u8> = (0..n_in * n_out)
+                .map(|i| {
+                    if extreme_w {
+                        if (i / n_in) % 3 == 0 {
+                            -127i8
+                        } else {
+                            127
+                        }
+                    } else {
+                        r.random_range(-127i8..=127)
+                    }
+                })
+                .map(|v| v as u8)
+                .collect();
+            let limit = i32::MAX - (n_in as i32) * 127 * 255 - 1;
+            let bias: Vec<u8> = (0..n_out)
+                .flat_map(|c| {
+                    match c % 4 {
+                        0 => limit,
+                        1 => -limit,
+                        _ => r.random_range(-limit..=limit),
+                    }
+                    .to_le_bytes()
+                })
+                .collect();
+            let mult: Vec<u8> = (0..n_out)
+                .flat_map(|c| {
+                    match c % 6 {
+                        0 => i32::MAX,
+                        1 => 1 << 30,
+                        2 => 0,
+                        3 => 1,
+                        _ => r.random_range(0..=i32::MAX),
+                    }
+                    .to_le_bytes()
+                })
+                .collect();
+            let shift: Vec<u8> = (0..n_out)
+                .map(|c| ((c + 7 * li) % 62) as i8 - 31)
+                .map(|v| v as u8)
+                .collect();
+            owned.push(Owned {
+                w,
+                b: bias,
+                q: mult,
+                shift,
+            });
+        }
+    }
+    let mut parts = p.clone();
+    let mut k = 0;
+    let mut rewritten = 0;
+    fn fix<'a>(
+        layers: &mut [shield_core::Layer<'a>],
+        owned: &'a [Owned],
+        k: &mut usize,
+        rewritten: &mut usize,
+    ) {
+        for l in layers.iter_mut() {
+            let o = &owned[*k];
+            *k += 1;
+            if let Tensors::I8 {
+                weights,
+                bias,
+                output:
+                    I8Output::Requant {
+                        multiplier, shift, ..
+                    },
+                ..
+            } = &mut l.tensors
+            {
+                *weights = &o.w;
+                *bias = &o.b;
+                *multiplier = &o.q;
+                *shift = &o.shift;
+                // ReLU on every other requantizing layer (lower bound out_zero or −128).
+                l.relu = *rewritten & 1 == 0;
+                *rewritten += 1;
+            }
+        }
+    }
+    fix(&mut parts.drc.trunk.layers, &owned, &mut k, &mut rewritten);
+    fix(&mut parts.drc.mu.layers, &owned, &mut k, &mut rewritten);
+    fix(
+        &mut parts.drc.log_sigma.layers,
+        &owned,
+        &mut k,
+        &mut rewritten,
+    );
+    fix(&mut parts.shield.layers, &owned, &mut k, &mut rewritten);
+    if let Some(m) = &mut parts.main {
+        fix(&mut m.layers, &owned, &mut k, &mut rewritten);
+    }
+    assert!(rewritten >= 5, "every network has a requantizing layer");
+    let bytes = bundle_build::write_parts(&parts).expect("the extreme layers still parse");
+    let recs = firmware_sim::m4_layers::layer_bench(&elf, "fused-extremes", &bytes, 11)
+        .unwrap_or_else(|e| panic!("{e:#}"));
+    assert!(recs.iter().any(|r| r.n_out == 64 && r.n_in == 64));
+    say(&format!(
+        "cortex-m4 fused int8 layer at the extremes: {} layer runs bit-identical to the host",
+        recs.len()
+    ));
+}
