@@ -6,6 +6,9 @@
 //!    moved to step 300 (`--set`) so the paper's update mix starts quickly; everything else is
 //!    the paper preset. `HT_BENCH_STEPS` (default 600) sets the length.
 //! 2. Updates/s of each update kind on a paper-size agent and a 256 batch.
+//! 3. The GFLOP/s the loop achieves (the products' operations counted by `nn::gemm_flop`, per
+//!    second of wall time) beside the machine's `sgemm` peak: a 256³ product through `nn::gemm`
+//!    on one thread, times the loop's threads.
 //!
 //! Run: `cargo bench -p host-trainer --bench drpo`.
 
@@ -13,7 +16,7 @@ use host_trainer::agents::DrpoAgent;
 use host_trainer::buffer::{sample_mixed, ReplayBuffer};
 use host_trainer::config::TrainConfig;
 use host_trainer::experiment::{train, TrainOptions};
-use host_trainer::nn::{flush_denormals, Pool};
+use host_trainer::nn::{flush_denormals, gemm, gemm_flop, Op, Pool};
 use host_trainer::seeds::{Seeds, Stream};
 use rand::Rng;
 use std::time::Instant;
@@ -31,6 +34,23 @@ fn cpu_seconds() -> f64 {
     (ticks(11) + ticks(12)) / 100.0
 }
 
+/// GFLOP/s of one thread running 256³ products through `nn::gemm` for about a second.
+fn sgemm_peak() -> f64 {
+    let n = 256;
+    let a: Vec<f32> = (0..n * n).map(|i| (i as f32 * 0.37).sin()).collect();
+    let b: Vec<f32> = (0..n * n).map(|i| (i as f32 * 0.91).cos()).collect();
+    let mut c = vec![0.0f32; n * n];
+    for _ in 0..20 {
+        gemm(n, n, n, 1.0, &a, Op::N, &b, Op::N, 0.0, &mut c);
+    }
+    let (t, mut reps) = (Instant::now(), 0u32);
+    while t.elapsed().as_secs_f64() < 1.0 {
+        gemm(n, n, n, 1.0, &a, Op::N, &b, Op::N, 0.0, &mut c);
+        reps += 1;
+    }
+    2.0 * (n * n * n) as f64 * f64::from(reps) / t.elapsed().as_secs_f64() / 1e9
+}
+
 fn whole_loop() {
     let steps: usize = std::env::var("HT_BENCH_STEPS")
         .ok()
@@ -46,28 +66,37 @@ fn whole_loop() {
     let cfg = TrainConfig::resolve("paper", "cartpole-move", &set).unwrap();
     let dir = std::env::temp_dir().join(format!("ht-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
+    let peak = sgemm_peak() * cfg.threads as f64;
     let mut last = 0.0f64;
     let mut last_cpu = cpu_seconds();
+    let mut last_flop = gemm_flop();
     println!(
-        "whole loop, paper preset, cartpole-move, {} threads",
-        cfg.threads
+        "whole loop, paper preset, cartpole-move, {} threads (sgemm peak {peak:.0} GFLOP/s: \
+         256^3 products, one thread's rate x {})",
+        cfg.threads, cfg.threads
     );
     train(cfg, &dir, &TrainOptions::default(), &mut |r, _| {
         let dt = r.wall_time_s - last;
         last = r.wall_time_s;
         let cpu = cpu_seconds() - last_cpu;
         last_cpu += cpu;
+        let flop = gemm_flop() - last_flop;
+        last_flop += flop;
+        let gflops = flop as f64 / dt / 1e9;
         let note = match r.env_steps {
             0..=200 => ", random warm-up",
             201..=300 => ", warm-up + first model fit (1000 fit steps)",
             _ => "",
         };
         println!(
-            "  steps {:>5}-{:>5}: {:>6.2} env steps/s wall, {:.1} CPU-ms per step{note}",
+            "  steps {:>5}-{:>5}: {:>6.2} env steps/s wall, {:.1} CPU-ms per step, {:.1} GFLOP \
+             per step, {gflops:.0} GFLOP/s ({:.0} % of the peak){note}",
             r.env_steps - BLOCK,
             r.env_steps,
             BLOCK as f64 / dt,
-            cpu * 1e3 / BLOCK as f64
+            cpu * 1e3 / BLOCK as f64,
+            flop as f64 / BLOCK as f64 / 1e9,
+            100.0 * gflops / peak
         );
     })
     .unwrap();

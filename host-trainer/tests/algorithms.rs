@@ -121,7 +121,10 @@ fn each_algorithm_sets_what_defines_it() {
     assert_eq!(sac_lag.multiplier_kind, MultiplierKind::Scalar);
     let csc = c(Algo::Csc);
     assert_eq!(csc.constraint_critic, ConstraintCritic::Cost);
-    assert_eq!((csc.conservative_weight, csc.rejection_samples), (1.0, 100));
+    assert_eq!(
+        (csc.conservative_weight, csc.rejection_samples),
+        (0.001, 100)
+    );
     let rac = c(Algo::Rac);
     assert!(!rac.model_based && !rac.shield && !rac.train_shield_policy);
     assert_eq!(rac.constraint_critic, ConstraintCritic::Reachability);

@@ -1,6 +1,7 @@
 //! Row-major `f32` matrices (batch x features) and the one matrix product everything uses.
 
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// A dense row-major `rows x cols` matrix of `f32`.
 ///
@@ -172,6 +173,16 @@ pub enum Op {
     T,
 }
 
+/// Floating-point operations (`2·m·k·n` per product) every [`gemm`] call of this process has done.
+static GEMM_FLOP: AtomicU64 = AtomicU64::new(0);
+
+/// The floating-point operations of all [`gemm`] calls so far, on every thread: what the
+/// benchmarks divide by time for the trainer's GFLOP/s (one relaxed add per product, which costs
+/// nothing next to the product).
+pub fn gemm_flop() -> u64 {
+    GEMM_FLOP.load(Ordering::Relaxed)
+}
+
 /// `C = alpha * op(A) * op(B) + beta * C` on raw row-major buffers, through the `gemm` crate
 /// (`gemm::gemm`, single-threaded: `Parallelism::None`).
 ///
@@ -198,6 +209,7 @@ pub fn gemm(
     assert!(a.len() >= m * k, "gemm: A has {} < {m}x{k}", a.len());
     assert!(b.len() >= k * n, "gemm: B has {} < {k}x{n}", b.len());
     assert!(c.len() >= m * n, "gemm: C has {} < {m}x{n}", c.len());
+    GEMM_FLOP.fetch_add(2 * (m * k * n) as u64, Ordering::Relaxed);
     if m == 0 || n == 0 {
         return;
     }

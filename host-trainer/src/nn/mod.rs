@@ -78,7 +78,7 @@ pub use denormals::{denormals_flushed, flush_denormals};
 pub use gaussian::standard_normal;
 pub use linear::{Linear, LinearGrads};
 pub use loss::mse_loss;
-pub use matrix::{gemm, Matrix, Op};
+pub use matrix::{gemm, gemm_flop, Matrix, Op};
 pub use mlp::{Mlp, MlpCache, MlpGrads};
 pub use params::{clip_grad_norm, copy_params, count_subnormal, polyak_update};
 pub use pool::{Pool, ScopedJob};
