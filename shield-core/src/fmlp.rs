@@ -327,25 +327,42 @@ fn dense_f32_block_from<const B: usize>(
         Some(p) => p.get(c).copied().unwrap_or(0.0),
         None => bias(c),
     };
-    let mut emit = |c: usize, acc: [f32; B]| {
-        if let Some(out) = y.get_mut(c) {
-            for (o, v) in out.iter_mut().zip(acc) {
-                *o = act(l.relu, v);
-            }
-        }
-    };
     let x = x.get(..l.n_in.saturating_sub(j0)).unwrap_or(x);
     if let Some(panel) = panel {
+        let mut emit = emitter(y, l.relu);
         if shield_kernels::f32_sums_panel(l.w, panel, l.n_in, l.n_out, j0, x, &init, &mut emit) {
             return;
         }
     }
+    if kernel == F32Kernel::Simd {
+        // The whole layer (start values, sums, ReLU, stores) where the machine has it.
+        let s = match partial {
+            Some(p) => shield_kernels::F32Start::Partial(p),
+            None => shield_kernels::F32Start::Bias(l.b),
+        };
+        if shield_kernels::f32_layer(l.w, l.n_in, l.n_out, j0, x, s, l.relu, y) {
+            return;
+        }
+    }
+    let mut emit = emitter(y, l.relu);
     if kernel == F32Kernel::Simd
         && shield_kernels::f32_sums(l.w, l.n_in, l.n_out, j0, x, &init, &mut emit)
     {
         return;
     }
     gemv_block::<F32Le, B>(l.w, l.n_in, l.n_out, j0, x, init, emit);
+}
+
+/// The output stage of the row-major kernels: `y[c][b] = act(acc[b])` (channels past `y` are
+/// dropped).
+fn emitter<const B: usize>(y: &mut [[f32; B]], relu: bool) -> impl FnMut(usize, [f32; B]) + '_ {
+    move |c: usize, acc: [f32; B]| {
+        if let Some(out) = y.get_mut(c) {
+            for (o, v) in out.iter_mut().zip(acc) {
+                *o = act(relu, v);
+            }
+        }
+    }
 }
 
 /// Transposed copies of a bundle's f32 weights, in memory the caller owns (there is no

@@ -333,3 +333,53 @@ pub fn f32_sums_panel<const B: usize>(
     }
     false
 }
+
+/// Where the sums of an f32 layer start, per channel.
+#[derive(Clone, Copy, Debug)]
+pub enum F32Start<'a> {
+    /// The layer's bias, f32 LE, one 4-byte word per channel (any alignment).
+    Bias(&'a [u8]),
+    /// Per-channel partial sums over the inputs before `j0` (first-layer reuse).
+    Partial(&'a [f32]),
+}
+
+/// A whole f32 layer for a block of `B` candidates: for every channel `c < n_out` and candidate
+/// `b < B`, `y[c][b] = act(start[c] + w[c][j0]·x[0][b] + w[c][j0 + 1]·x[1][b] + …)` over
+/// `j < x.len()`, added left to right with a rounding after every multiply and every add (the
+/// order of [`f32_sums`]), `act` the ReLU `v > 0 ? v : +0.0` (negatives, `±0.0` and NaN give
+/// `+0.0`) when `relu`, else the identity. The start values, the sums, the ReLU and the stores
+/// all in one pass per tile of channels, with no call per channel.
+///
+/// Returns `false`, having written nothing, when this machine has no such kernel (the
+/// Cortex-M4 with its FPU only), for `B > 2`, when the shapes do not fit (as [`f32_sums`]),
+/// when `start` holds fewer than `n_out` channels or `y` fewer than `n_out` rows: the caller
+/// then runs [`f32_sums`] or its portable loop with its own output stage, which give the same
+/// values.
+#[allow(clippy::too_many_arguments)]
+pub fn f32_layer<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    x: &[[f32; B]],
+    start: F32Start<'_>,
+    relu: bool,
+    y: &mut [[f32; B]],
+) -> bool {
+    let _ = (w, n_in, n_out, j0, x, start, relu, &y);
+    #[cfg(m4_fpu)]
+    {
+        // The start values as bytes: f32 LE words either way (the M4 is little-endian).
+        let init = match start {
+            F32Start::Bias(b) => (b.len() / 4 >= n_out).then_some(b.as_ptr()),
+            F32Start::Partial(p) => (p.len() >= n_out).then_some(p.as_ptr().cast::<u8>()),
+        };
+        if let Some(init) = init {
+            if B <= 2 && shapes_ok(w.len(), 4, n_in, n_out, j0, x.len()) && y.len() >= n_out {
+                m4::f32_layer(w, n_in, n_out, j0, x, init, relu, y);
+                return true;
+            }
+        }
+    }
+    false
+}

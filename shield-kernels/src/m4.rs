@@ -962,3 +962,355 @@ unsafe fn vmla_4x1_aligned(rows: &[*const u8; 4], x: *const f32, iters: usize, a
         );
     }
 }
+
+/// The start values of four channels into the accumulators (`{pi}`: four f32 LE words, any
+/// alignment, by `LDR`): one candidate, `s0`–`s3`.
+#[cfg(m4_fpu)]
+macro_rules! init_4x1 {
+    () => {
+        concat!(
+            "ldr {w0}, [{pi}]\n",
+            "ldr {w1}, [{pi}, #4]\n",
+            "vmov s0, s1, {w0}, {w1}\n",
+            "ldr {w0}, [{pi}, #8]\n",
+            "ldr {w1}, [{pi}, #12]\n",
+            "vmov s2, s3, {w0}, {w1}"
+        )
+    };
+}
+
+/// [`init_4x1!`] for two candidates: each start value into both of its channel's accumulators
+/// (`s0`, `s1` for row 0 … `s6`, `s7` for row 3).
+#[cfg(m4_fpu)]
+macro_rules! init_4x2 {
+    () => {
+        concat!(
+            "ldr {w0}, [{pi}]\n",
+            "ldr {w1}, [{pi}, #4]\n",
+            "vmov s0, s1, {w0}, {w0}\n",
+            "vmov s2, s3, {w1}, {w1}\n",
+            "ldr {w0}, [{pi}, #8]\n",
+            "ldr {w1}, [{pi}, #12]\n",
+            "vmov s4, s5, {w0}, {w0}\n",
+            "vmov s6, s7, {w1}, {w1}"
+        )
+    };
+}
+
+/// One input of every row (weights `s16`–`s19`; word-aligned rows by `VLDMIA`, one each).
+#[cfg(m4_fpu)]
+macro_rules! one_weight_aligned {
+    () => {
+        concat!(
+            "vldmia {p0}!, {{s16}}\n",
+            "vldmia {p1}!, {{s17}}\n",
+            "vldmia {p2}!, {{s18}}\n",
+            "vldmia {p3}!, {{s19}}"
+        )
+    };
+}
+
+/// [`one_weight_aligned!`] for rows of any alignment (`LDR`, then pairs moved to the FPU).
+#[cfg(m4_fpu)]
+macro_rules! one_weight_unaligned {
+    () => {
+        concat!(
+            "ldr {w0}, [{p0}], #4\n",
+            "ldr {w1}, [{p1}], #4\n",
+            "vmov s16, s17, {w0}, {w1}\n",
+            "ldr {w0}, [{p2}], #4\n",
+            "ldr {w1}, [{p3}], #4\n",
+            "vmov s18, s19, {w0}, {w1}"
+        )
+    };
+}
+
+/// The remaining inputs one at a time, one candidate: input `s8`, weights by `$w`.
+#[cfg(m4_fpu)]
+macro_rules! rest_4x1 {
+    ($w:ident) => {
+        concat!(
+            "vldmia {px}!, {{s8}}\n",
+            $w!(),
+            "\n",
+            "vmla.f32 s0, s16, s8\n",
+            "vmla.f32 s1, s17, s8\n",
+            "vmla.f32 s2, s18, s8\n",
+            "vmla.f32 s3, s19, s8"
+        )
+    };
+}
+
+/// [`rest_4x1!`] for two candidates (inputs `s8`, `s9`).
+#[cfg(m4_fpu)]
+macro_rules! rest_4x2 {
+    ($w:ident) => {
+        concat!(
+            "vldmia {px}!, {{s8-s9}}\n",
+            $w!(),
+            "\n",
+            "vmla.f32 s0, s16, s8\n",
+            "vmla.f32 s1, s16, s9\n",
+            "vmla.f32 s2, s17, s8\n",
+            "vmla.f32 s3, s17, s9\n",
+            "vmla.f32 s4, s18, s8\n",
+            "vmla.f32 s5, s18, s9\n",
+            "vmla.f32 s6, s19, s8\n",
+            "vmla.f32 s7, s19, s9"
+        )
+    };
+}
+
+/// `fmlp::relu` on accumulator `$a`: `+0.0` unless `$a > 0` (`VCMP` with 0; `LE` holds for
+/// `≤ 0`, `−0.0` and unordered, i.e. NaN), from the core register `{z}`, which holds 0.
+#[cfg(m4_fpu)]
+macro_rules! relu_s {
+    ($a:literal) => {
+        concat!(
+            "vcmp.f32 ",
+            $a,
+            ", #0\n",
+            "vmrs APSR_nzcv, fpscr\n",
+            "it le\n",
+            "vmovle ",
+            $a,
+            ", {z}"
+        )
+    };
+}
+
+/// A whole four-row tile of an f32 layer in one block: the start values ([`init_4x1!`] /
+/// [`init_4x2!`]), the hand-scheduled loop over the whole iterations (`$row`, as in
+/// [`four_row_loop!`]), the remaining inputs one at a time (`$rest`), the ReLU when `{rl}` is
+/// not 0, and one `VSTMIA` of the accumulators (`[row][candidate]`, the block layout) to `{py}`.
+/// The accumulators take `j` ascending throughout: the loop, then the rest.
+///
+/// Registers: `{n}` whole iterations, `{r}` remaining inputs (both may be 0; both end at 0,
+/// and `{r}` then serves as the zero of [`relu_s!`]); FP registers `$saved` pushed and popped.
+///
+/// Safety (of the expansion site): the asm reads its operands' memory (the rows, `x`, the four
+/// start words) and writes only the tile's outputs at `{py}`; it restores the FP registers.
+#[cfg(m4_fpu)]
+macro_rules! fused_tile {
+    ($saved:literal, $init:ident, $xs:literal, $row:ident,
+     [$($a0:literal),+], [$($a1:literal),+], [$($a2:literal),+], [$($a3:literal),+],
+     $rest:ident, $w:ident, [$($acc:literal),+], $accs:literal,
+     $rows:ident, $x:ident, $iters:ident, $rem:ident, $init_ptr:ident, $relu:ident, $y:ident) => {
+        asm!(
+            concat!("vpush {{", $saved, "}}"),
+            $init!(),
+            "cmp {n}, #0",
+            "beq 3f",
+            "2:",
+            concat!("vldmia {px}!, {{", $xs, "}}"),
+            $row!("p0", $($a0),+),
+            $row!("p1", $($a1),+),
+            $row!("p2", $($a2),+),
+            $row!("p3", $($a3),+),
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            "3:",
+            "cmp {z}, #0",
+            "beq 5f",
+            "4:",
+            $rest!($w),
+            "subs {z}, {z}, #1",
+            "bne 4b",
+            "5:",
+            "cmp {rl}, #0",
+            "beq 6f",
+            $(relu_s!($acc), )+
+            "6:",
+            concat!("vstmia {py}, {{", $accs, "}}"),
+            concat!("vpop {{", $saved, "}}"),
+            pi = in(reg) $init_ptr,
+            py = in(reg) $y,
+            rl = in(reg) u32::from($relu),
+            p0 = inout(reg) $rows[0] => _,
+            p1 = inout(reg) $rows[1] => _,
+            p2 = inout(reg) $rows[2] => _,
+            p3 = inout(reg) $rows[3] => _,
+            px = inout(reg) $x => _,
+            n = inout(reg) $iters => _,
+            z = inout(reg) $rem => _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+        )
+    };
+}
+
+/// One four-row tile of [`f32_layer`]: `y[r][b] = act(init[r] + Σ_j w_r[j]·x[j][b])` for rows
+/// `r < 4` and candidates `b < C` (`C` 1 or 2), `j` ascending, written as `4·C` consecutive
+/// floats at `y`. `iters` whole iterations of the loop (`8 / C` inputs each word-aligned, `4 / C`
+/// otherwise), then `rem` inputs one at a time.
+///
+/// # Safety
+/// The four rows readable for `4·(per·iters + rem)` bytes (and word-aligned when `aligned`);
+/// `x` word-aligned and readable for `C·(per·iters + rem)` floats; `init` readable for 16
+/// bytes; `y` word-aligned and writable for `4·C` floats.
+#[cfg(m4_fpu)]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn fused_tile<const C: usize>(
+    aligned: bool,
+    rows: &[*const u8; 4],
+    x: *const f32,
+    iters: usize,
+    rem: usize,
+    init: *const u8,
+    relu: bool,
+    y: *mut f32,
+) {
+    // SAFETY: (1) for the core registers, the FP registers restored; loads inside the rows, x
+    // and init, stores inside y (the contract).
+    unsafe {
+        match (aligned, C) {
+            (true, 1) => fused_tile!(
+                "s0-s23",
+                init_4x1,
+                "s8-s15",
+                aligned_octo_row,
+                ["s0"],
+                ["s1"],
+                ["s2"],
+                ["s3"],
+                rest_4x1,
+                one_weight_aligned,
+                ["s0", "s1", "s2", "s3"],
+                "s0-s3",
+                rows,
+                x,
+                iters,
+                rem,
+                init,
+                relu,
+                y
+            ),
+            (true, _) => fused_tile!(
+                "s0-s23",
+                init_4x2,
+                "s8-s15",
+                aligned_pair_row,
+                ["s0", "s1"],
+                ["s2", "s3"],
+                ["s4", "s5"],
+                ["s6", "s7"],
+                rest_4x2,
+                one_weight_aligned,
+                ["s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7"],
+                "s0-s7",
+                rows,
+                x,
+                iters,
+                rem,
+                init,
+                relu,
+                y
+            ),
+            (false, 1) => fused_tile!(
+                "s0-s19",
+                init_4x1,
+                "s8-s11",
+                quad_row,
+                ["s0"],
+                ["s1"],
+                ["s2"],
+                ["s3"],
+                rest_4x1,
+                one_weight_unaligned,
+                ["s0", "s1", "s2", "s3"],
+                "s0-s3",
+                rows,
+                x,
+                iters,
+                rem,
+                init,
+                relu,
+                y
+            ),
+            (false, _) => fused_tile!(
+                "s0-s19",
+                init_4x2,
+                "s8-s11",
+                pair_row,
+                ["s0", "s1"],
+                ["s2", "s3"],
+                ["s4", "s5"],
+                ["s6", "s7"],
+                rest_4x2,
+                one_weight_unaligned,
+                ["s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7"],
+                "s0-s7",
+                rows,
+                x,
+                iters,
+                rem,
+                init,
+                relu,
+                y
+            ),
+        }
+    }
+}
+
+/// `fmlp::relu`: `v` when `v > 0`, else `+0.0` (negatives, `±0.0`, NaN).
+#[cfg(m4_fpu)]
+#[inline(always)]
+fn relu(v: f32) -> f32 {
+    if v > 0.0 {
+        v
+    } else {
+        0.0
+    }
+}
+
+/// See [`crate::f32_layer`]; the caller checked the shapes, `B ≤ 2`, `init` readable for
+/// `4·n_out` bytes and `y` for `n_out` channels.
+#[cfg(m4_fpu)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn f32_layer<const B: usize>(
+    w: &[u8],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+    x: &[[f32; B]],
+    init: *const u8,
+    relu_on: bool,
+    y: &mut [[f32; B]],
+) {
+    // SAFETY (all row pointers): row c < n_out, input j0 is inside w (2).
+    let row = |c: usize| unsafe { w.as_ptr().add(4 * (c * n_in + j0)) };
+    // Rows are 4·n_in bytes apart: all word-aligned when the first is.
+    let aligned = (row(0) as usize) % 4 == 0;
+    let per = if aligned { 8 / B } else { 4 / B };
+    let (iters, rem) = (x.len() / per, x.len() % per);
+    let (xp, yp) = (x.as_ptr().cast::<f32>(), y.as_mut_ptr().cast::<f32>());
+    let mut c = 0;
+    while c + 4 <= n_out {
+        let rows = [row(c), row(c + 1), row(c + 2), row(c + 3)];
+        // SAFETY: rows c .. c + 4 < n_out hold x.len() weights from j0 (2); x is a slice of
+        // [f32; B]; init holds 4·n_out bytes and y n_out channels of B floats (the caller).
+        unsafe {
+            fused_tile::<B>(
+                aligned,
+                &rows,
+                xp,
+                iters,
+                rem,
+                init.add(4 * c),
+                relu_on,
+                yp.add(B * c),
+            );
+        }
+        c += 4;
+    }
+    while c < n_out {
+        // SAFETY: init holds 4·n_out bytes (the caller); row c < n_out (2).
+        let i0 = f32::from_bits(unsafe { init.add(4 * c).cast::<u32>().read_unaligned() });
+        let [s] = unsafe { tile_f32::<1, B>(&[row(c)], x, [i0]) };
+        if let Some(out) = y.get_mut(c) {
+            *out = if relu_on { s.map(relu) } else { s };
+        }
+        c += 1;
+    }
+}

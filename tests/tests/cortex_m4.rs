@@ -398,6 +398,30 @@ fn cortex_m4_layer_kernels_are_bit_identical_and_counted() {
     }
 }
 
+/// The synthetic hidden-64 Cartpole-Move bundle (f32) the extremes tests rewrite.
+fn hidden64_f32() -> Vec<u8> {
+    synthetic::bundle(&Synthetic {
+        hidden: 64,
+        ..Synthetic::new(TaskId::CartpoleMove)
+    })
+}
+
+/// Every network's layers, in the layer bench's order (trunk, μ, log σ, shield, main).
+fn nets_mut<'p, 'a>(
+    p: &'p mut shield_core::BundleParts<'a>,
+) -> Vec<&'p mut [shield_core::Layer<'a>]> {
+    let mut nets: Vec<&mut [shield_core::Layer<'a>]> = vec![
+        &mut p.drc.trunk.layers[..],
+        &mut p.drc.mu.layers[..],
+        &mut p.drc.log_sigma.layers[..],
+        &mut p.shield.layers[..],
+    ];
+    if let Some(m) = &mut p.main {
+        nets.push(&mut m.layers[..]);
+    }
+    nets
+}
+
 /// The fused int8 layer (`shield_kernels::i8_layer_double`, `SMLAD` sums and the double-rounding
 /// requantization in core registers) on the device, against the host at the rule's extremes:
 /// the requantizing layers of a quantized hidden-64 bundle rewritten so that their channels
@@ -411,12 +435,7 @@ fn cortex_m4_fused_int8_layer_equals_the_host_at_the_extremes() {
     use rand::{Rng, SeedableRng};
     use shield_core::{I8Output, Tensors};
     let Some(elf) = elf() else { return };
-    let s = Synthetic {
-        hidden: 64,
-        ..Synthetic::new(TaskId::CartpoleMove)
-    };
-    let f32_bytes = synthetic::bundle(&s);
-    let q = host_trainer::quantize::quantize_bundle(&f32_bytes, &Default::default()).unwrap();
+    let q = host_trainer::quantize::quantize_bundle(&hidden64_f32(), &Default::default()).unwrap();
     let b = shield_core::Bundle::parse(&q.bytes).unwrap();
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(13);
     // Owned tensors of every requantizing layer, built before the parts borrow them.
@@ -428,16 +447,8 @@ fn cortex_m4_fused_int8_layer_equals_the_host_at_the_extremes() {
     }
     let mut owned = Vec::new();
     let p = b.parts();
-    let mut nets: Vec<&[shield_core::Layer<'_>]> = vec![
-        &p.drc.trunk.layers,
-        &p.drc.mu.layers,
-        &p.drc.log_sigma.layers,
-        &p.shield.layers,
-    ];
-    if let Some(m) = &p.main {
-        nets.push(&m.layers);
-    }
-    for (ni, layers) in nets.iter().enumerate() {
+    let mut shapes = p.clone();
+    for (ni, layers) in nets_mut(&mut shapes).into_iter().enumerate() {
         for (li, l) in layers.iter().enumerate() {
             let (n_in, n_out) = (usize::from(l.n_in), usize::from(l.n_out));
             let extreme_w = (ni + li) % 2 == 0;
@@ -522,17 +533,8 @@ fn cortex_m4_fused_int8_layer_equals_the_host_at_the_extremes() {
             }
         }
     }
-    fix(&mut parts.drc.trunk.layers, &owned, &mut k, &mut rewritten);
-    fix(&mut parts.drc.mu.layers, &owned, &mut k, &mut rewritten);
-    fix(
-        &mut parts.drc.log_sigma.layers,
-        &owned,
-        &mut k,
-        &mut rewritten,
-    );
-    fix(&mut parts.shield.layers, &owned, &mut k, &mut rewritten);
-    if let Some(m) = &mut parts.main {
-        fix(&mut m.layers, &owned, &mut k, &mut rewritten);
+    for layers in nets_mut(&mut parts) {
+        fix(layers, &owned, &mut k, &mut rewritten);
     }
     assert!(rewritten >= 5, "every network has a requantizing layer");
     let bytes = bundle_build::write_parts(&parts).expect("the extreme layers still parse");
@@ -543,4 +545,91 @@ fn cortex_m4_fused_int8_layer_equals_the_host_at_the_extremes() {
         "cortex-m4 fused int8 layer at the extremes: {} layer runs bit-identical to the host",
         recs.len()
     ));
+}
+
+/// The whole-layer f32 kernel (`shield_kernels::f32_layer`: start values, `VMLA.F32` sums,
+/// ReLU and stores in one block per four channels) on the device, against the host at the
+/// extremes: every f32 layer of a hidden-64 bundle rewritten with weights and biases of every
+/// kind the sums can meet without an overflow (magnitudes up to 10³⁶, denormals, `±0.0`, rows of
+/// `−0.0` weights on a `−0.0` bias, whose sums are `±0.0` by the inputs' signs), ReLU on every
+/// other layer; each layer then runs for one and two candidates from word-aligned weights (the
+/// `VLDMIA` loops) and from the unaligned original (`LDR` + `VMOV`), with widths that leave
+/// remainder inputs (5, 4) and remainder channels (1), and every output bit is compared with
+/// the host's.
+#[test]
+fn cortex_m4_f32_layer_equals_the_host_at_the_extremes() {
+    use rand::{Rng, SeedableRng};
+    use shield_core::Tensors;
+    let Some(elf) = elf() else { return };
+    let f32_bytes = hidden64_f32();
+    let b = shield_core::Bundle::parse(&f32_bytes).unwrap();
+    let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+    let value = |r: &mut rand_chacha::ChaCha8Rng, k: usize| -> f32 {
+        match k % 8 {
+            0 => r.random_range(-1e36f32..1e36),
+            1 => r.random_range(-1e-38f32..1e-38), // denormal products with |x| < 1
+            2 => -0.0,
+            3 => 0.0,
+            4 => f32::from_bits(r.random_range(1u32..0x0080_0000)), // a denormal
+            _ => r.random_range(-2.0f32..2.0),
+        }
+    };
+    let p = b.parts();
+    let mut shapes = p.clone();
+    let mut owned: Vec<(Vec<u8>, Vec<u8>)> = Vec::new();
+    for layers in nets_mut(&mut shapes) {
+        for l in layers.iter() {
+            let (n_in, n_out) = (usize::from(l.n_in), usize::from(l.n_out));
+            let mut w = Vec::with_capacity(4 * n_in * n_out);
+            let mut bias = Vec::with_capacity(4 * n_out);
+            for c in 0..n_out {
+                let kind = r.random_range(0..8usize);
+                for _ in 0..n_in {
+                    let v = if c % 5 == 2 {
+                        -0.0
+                    } else {
+                        let k = if r.random_bool(0.5) { kind } else { 7 };
+                        value(&mut r, k)
+                    };
+                    w.extend_from_slice(&v.to_le_bytes());
+                }
+                let bv = if c % 5 == 2 { -0.0 } else { value(&mut r, c) };
+                bias.extend_from_slice(&bv.to_le_bytes());
+            }
+            owned.push((w, bias));
+        }
+    }
+    let mut parts = p.clone();
+    let mut k = 0;
+    fn fix<'a>(
+        layers: &mut [shield_core::Layer<'a>],
+        owned: &'a [(Vec<u8>, Vec<u8>)],
+        k: &mut usize,
+    ) {
+        for l in layers.iter_mut() {
+            let (w, b) = &owned[*k];
+            if let Tensors::F32 { weights, bias } = &mut l.tensors {
+                *weights = w;
+                *bias = b;
+            }
+            // ReLU on every other layer.
+            l.relu = (*k).is_multiple_of(2);
+            *k += 1;
+        }
+    }
+    for layers in nets_mut(&mut parts) {
+        fix(layers, &owned, &mut k);
+    }
+    let bytes = bundle_build::write_parts(&parts).expect("the extreme layers still parse");
+    let aligned = bundle_build::with_aligned_f32_weights(&bytes).unwrap();
+    for (name, bundle) in [("f32-extremes", &bytes), ("f32-extremes aligned", &aligned)] {
+        let recs = firmware_sim::m4_layers::layer_bench(&elf, name, bundle, 19)
+            .unwrap_or_else(|e| panic!("{e:#}"));
+        assert!(recs.iter().any(|r| r.n_out == 64 && r.n_in == 64));
+        assert!(recs.iter().any(|r| r.n_out == 1), "a remainder channel");
+        say(&format!(
+            "cortex-m4 f32 layer at the extremes ({name}): {} layer runs bit-identical to the host",
+            recs.len()
+        ));
+    }
 }
