@@ -527,13 +527,6 @@ pub fn dense_i8_packed<const B: usize>(
     };
     let lanes = lanes.min(B);
     let n_tail = l.n_in.saturating_sub(j0);
-    let mut init = [0i32; MAX_WIDTH];
-    for (c, d) in init.iter_mut().enumerate().take(l.n_out) {
-        *d = match partial {
-            Some(p) => p.get(c).copied().unwrap_or(0),
-            None => l.b.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0),
-        };
-    }
     let (requant, out_zero) = match l.out {
         I8Output::Requant {
             multiplier,
@@ -554,8 +547,12 @@ pub fn dense_i8_packed<const B: usize>(
                     out_zero,
                     lo: if l.relu { i32::from(out_zero) } else { -128 },
                 };
+                let start = match partial {
+                    Some(p) => shield_kernels::I8Start::Partial(p),
+                    None => shield_kernels::I8Start::Bias(l.b),
+                };
                 if shield_kernels::i8_layer_double(
-                    l.w, l.n_in, l.n_out, j0, n_tail, x, &init, &rq, y, lanes,
+                    l.w, l.n_in, l.n_out, j0, n_tail, x, start, &rq, y, lanes,
                 ) {
                     return;
                 }
@@ -568,7 +565,7 @@ pub fn dense_i8_packed<const B: usize>(
                     }
                 }
             };
-            sums_packed(l, j0, n_tail, x, &init, lanes, &mut put);
+            sums_packed(l, partial, j0, n_tail, x, lanes, &mut put);
         }
         PackedOut::Float(y) => {
             let mut put = |c: usize, acc: &[i32]| {
@@ -580,23 +577,34 @@ pub fn dense_i8_packed<const B: usize>(
                     stage_lanes(l.channel_stage(c), l.relu, mode, &a, out, lanes);
                 }
             };
-            sums_packed(l, j0, n_tail, x, &init, lanes, &mut put);
+            sums_packed(l, partial, j0, n_tail, x, lanes, &mut put);
         }
     }
 }
 
-/// `put(c, acc)` with `acc[b] = init[c] + Σ_{j < n} w[c][j0 + j]·x_b[j]` for every channel
+/// `put(c, acc)` with `acc[b] = start[c] + Σ_{j < n} w[c][j0 + j]·x_b[j]` for every channel, the
+/// start the bias or the partial sum,
 /// (`acc` has `B` lanes; those from `lanes` on are the kernel's or zero): the kernel crate's
 /// sums where there is a kernel, else a portable loop over the first `lanes` candidates.
+///
+/// Never inlined: its start-value array stays out of the frame of the fused kernel's caller.
+#[inline(never)]
 fn sums_packed<const B: usize>(
     l: &I8Layer<'_>,
+    partial: Option<&[i32]>,
     j0: usize,
     n: usize,
     x: &Packed<B>,
-    init: &[i32; MAX_WIDTH],
     lanes: usize,
     put: &mut impl FnMut(usize, &[i32]),
 ) {
+    let mut init = [0i32; MAX_WIDTH];
+    for (c, d) in init.iter_mut().enumerate().take(l.n_out) {
+        *d = match partial {
+            Some(p) => p.get(c).copied().unwrap_or(0),
+            None => l.b.get(4 * c..4 * c + 4).map(le_i32).unwrap_or(0),
+        };
+    }
     let i0 = |c: usize| init.get(c).copied().unwrap_or(0);
     let mut emit = |c: usize, s: [i32; B]| {
         let i = i0(c);

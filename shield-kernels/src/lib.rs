@@ -239,9 +239,30 @@ pub struct RequantDouble<'a> {
     pub lo: i32,
 }
 
+/// Where the sums of an int8 layer start, per channel.
+#[derive(Clone, Copy, Debug)]
+pub enum I8Start<'a> {
+    /// The layer's bias, i32 LE, one 4-byte word per channel (any alignment).
+    Bias(&'a [u8]),
+    /// Per-channel partial sums (bias included) over the inputs before `j0` (first-layer
+    /// reuse).
+    Partial(&'a [i32]),
+}
+
+impl I8Start<'_> {
+    /// The start values as LE i32 words, if they cover `n` channels.
+    #[allow(dead_code)] // unused on targets without a fused layer
+    fn words(&self, n: usize) -> Option<*const u8> {
+        match *self {
+            I8Start::Bias(b) => (b.len() / 4 >= n).then_some(b.as_ptr()),
+            I8Start::Partial(p) => (p.len() >= n).then_some(p.as_ptr().cast::<u8>()),
+        }
+    }
+}
+
 /// A whole requantizing int8 layer for the first `lanes` candidates of a block: for every
 /// channel `c < n_out` and candidate `b < lanes`,
-/// `y_b[c] = stage(init[c] + Σ_{j < n} w[c][j0 + j] · x_b[j])` with `stage` the double-rounding
+/// `y_b[c] = stage(start[c] + Σ_{j < n} w[c][j0 + j] · x_b[j])` with `stage` the double-rounding
 /// output stage of `rq`, written as the next layer's centred i16 input (the sums, the
 /// requantization and the packing all in registers: no i32 or f32 block in between). Candidates
 /// `lanes..B` of `y` keep their values.
@@ -260,21 +281,20 @@ pub fn i8_layer_double<const B: usize>(
     j0: usize,
     n: usize,
     x: &Packed<B>,
-    init: &[i32],
+    start: I8Start<'_>,
     rq: &RequantDouble<'_>,
     y: &mut Packed<B>,
     lanes: usize,
 ) -> bool {
-    let _ = (w, n_in, n_out, j0, n, x, init, rq, &y, lanes);
+    let _ = (w, n_in, n_out, j0, n, x, start, rq, &y, lanes);
     // The checks both kernels rely on: the shapes, `n_out ≤ CAP` and a multiple of `group` (a
-    // power of two),
-    // and `n_out` channels in `init`, `shift` and `multiplier`.
+    // power of two), and `n_out` channels in `start`, `shift` and `multiplier`.
     #[allow(dead_code)] // unused on targets without a fused layer
     let fits = |group: usize| {
         shapes_ok(w.len(), 1, n_in, n_out, j0, n)
             && n_out & (group - 1) == 0
             && n_out <= CAP
-            && init.len() >= n_out
+            && start.words(n_out).is_some()
             && rq.shift.len() >= n_out
             && rq.multiplier.len() >= 4 * n_out
     };
@@ -287,13 +307,25 @@ pub fn i8_layer_double<const B: usize>(
             .all(|q| q[3] & 0x80 == 0)
         && x86::has_avx2()
     {
+        let mut init = [0i32; CAP];
+        for (c, d) in init.iter_mut().enumerate().take(n_out) {
+            *d = match start {
+                I8Start::Bias(b) => b
+                    .get(4 * c..4 * c + 4)
+                    .map_or(0, |v| i32::from_le_bytes([v[0], v[1], v[2], v[3]])),
+                I8Start::Partial(p) => p.get(c).copied().unwrap_or(0),
+            };
+        }
         // SAFETY: AVX2 present, the shapes checked (`x86`'s argument), `n_out ≤ CAP` and a
         // multiple of 8, and `init`, `shift` and `multiplier` hold `n_out` channels.
-        unsafe { x86::i8_layer_avx2(w, n_in, n_out, j0, n, x, init, rq, y, lanes.min(B)) };
+        unsafe { x86::i8_layer_avx2(w, n_in, n_out, j0, n, x, &init, rq, y, lanes.min(B)) };
         return true;
     }
     #[cfg(m4_dsp)]
-    if fits(4) && (rq.lo == -128 || rq.lo == i32::from(rq.out_zero)) {
+    if let (true, Some(init)) = (
+        fits(4) && (rq.lo == -128 || rq.lo == i32::from(rq.out_zero)),
+        start.words(n_out),
+    ) {
         m4::i8_layer_double(w, n_in, n_out, j0, n, x, init, rq, y, lanes.min(B));
         return true;
     }

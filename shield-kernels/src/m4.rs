@@ -172,6 +172,22 @@ fn lsl_reg(a: u32, s: u32) -> u32 {
     r
 }
 
+/// The LE word at `p`, any alignment (one `LDR`: the Cortex-M4 loads unaligned words in
+/// hardware; `read_unaligned` of neighbouring words may become a call to `memcpy`).
+///
+/// # Safety
+/// `p` readable for 4 bytes.
+#[inline(always)]
+unsafe fn ldr_any(p: *const u8) -> i32 {
+    let r: i32;
+    // SAFETY: reads the 4 bytes the contract makes readable; touches only its operands.
+    unsafe {
+        asm!("ldr {r}, [{p}]", r = lateout(reg) r, p = in(reg) p,
+             options(pure, readonly, nostack, preserves_flags));
+    }
+    r
+}
+
 /// One channel's double-rounding output stage, decoded once per channel and applied to each
 /// candidate's sum in core registers. The steps and why they equal the scalar rule
 /// (`shield_core::requant`: `rdbpot(srdhm(acc << left, q), right)`, clamped, centred):
@@ -205,15 +221,15 @@ impl Stage {
     /// is `USAT #5` of `s` with 31 taken down to 30.
     ///
     /// # Safety
-    /// `c` is a channel of the caller's checked slices: `init[c]`, bytes `4c..4c+4` of the
-    /// multipliers and byte `c` of the shifts are readable.
+    /// `c` is a channel of the caller's checked slices: bytes `4c..4c+4` of the start values
+    /// (LE i32 words) and of the multipliers, and byte `c` of the shifts are readable.
     #[inline(always)]
-    unsafe fn new(init: *const i32, q: *const u8, shift: *const u8, c: usize) -> Stage {
-        // SAFETY: function contract; the multiplier read is unaligned (LE i32, the M4's order).
+    unsafe fn new(init: *const u8, q: *const u8, shift: *const u8, c: usize) -> Stage {
+        // SAFETY: function contract; the word reads are unaligned (LE i32, the M4's order).
         let (i0, q, sh) = unsafe {
             (
-                *init.add(c),
-                q.add(4 * c).cast::<i32>().read_unaligned(),
+                ldr_any(init.add(4 * c)),
+                ldr_any(q.add(4 * c)),
                 i32::from(*shift.add(c) as i8),
             )
         };
@@ -244,9 +260,87 @@ impl Stage {
     }
 }
 
+/// [`Stage::new`] and [`Stage::apply`] of channel `c + K` for one sum `s` that already includes
+/// the start value, and the store of its centred output at position `c + P` of `y` (`q`, `sh`,
+/// `y` point at channel / position `c`), in one block (the one-candidate layer decodes each
+/// channel for one output):
+///
+/// - `left = min(USAT #5 (sh), 30)` as `u − ((u + 1) >> 5)` (only 31 moves, to 30), `right =
+///   USAT #5 (−sh)`, `a = s << left` (`LSL` by register, wrapping);
+/// - `SMLAL` onto `2³⁰`, `h = QADD(hi, hi) | lo >> 31` (as in [`Stage::apply`]);
+/// - the rounding increment `u > 2³¹ − 1 + [h < 0]` with `u = h << (32 − right)` as the carry
+///   of `CMP u, 2³¹ + [h < 0]` (`2³¹ − (h >> 31)`), added by `ADC` to `h >> right`;
+/// - the clamp: without ReLU `SSAT #8 (QADD(r, oz)) − oz`; with it (`lo = oz`) the centred
+///   output is `clamp(r, 0, 127 − oz)` (`QADD`'s saturation lands on the same bounds), `USAT #8`
+///   then a compare with `m = 127 − oz`; one `STRH`.
+///
+/// # Safety
+/// Bytes `4K .. 4K + 4` of `q` (LE i32, any alignment) and byte `K` of `sh` readable; i16 `P` of
+/// `y` writable.
+#[inline(always)]
+unsafe fn stage1<const RELU: bool, const K: usize, const P: usize>(
+    s: i32,
+    q: *const u8,
+    sh: *const u8,
+    y: *mut i16,
+    oz: i32,
+    m: i32,
+) {
+    macro_rules! stage1_asm {
+        ($($clamp:literal),+; $k:ident = $kv:expr) => {
+            // SAFETY: (1); reads the two parameter words and writes the one output the contract
+            // names.
+            unsafe {
+                asm!(
+                    "ldr {q}, [{pq}, #{oq}]",
+                    "ldrsb {h}, [{ps}, #{os}]",
+                    "usat {l}, #5, {h}",
+                    "add {t}, {l}, #1",
+                    "sub {l}, {l}, {t}, lsr #5",
+                    "rsb {h}, {h}, #0",
+                    "usat {h}, #5, {h}",
+                    "lsl {s}, {s}, {l}",
+                    "mov {l}, #0x40000000",
+                    "mov {t}, #0",
+                    "smlal {l}, {t}, {s}, {q}",
+                    "qadd {t}, {t}, {t}",
+                    "orr {t}, {t}, {l}, lsr #31",
+                    "rsb {l}, {h}, #32",
+                    "lsl {l}, {t}, {l}",
+                    "sub {q}, {k80}, {t}, asr #31",
+                    "cmp {l}, {q}",
+                    "asr {s}, {t}, {h}",
+                    "adc {s}, {s}, #0",
+                    $($clamp),+,
+                    "strh {s}, [{py}, #{oy}]",
+                    s = inout(reg) s => _,
+                    pq = in(reg) q,
+                    ps = in(reg) sh,
+                    py = in(reg) y,
+                    $k = in(reg) $kv,
+                    k80 = in(reg) 0x8000_0000u32,
+                    oq = const 4 * K,
+                    os = const K,
+                    oy = const 2 * P,
+                    q = out(reg) _,
+                    h = out(reg) _,
+                    l = out(reg) _,
+                    t = out(reg) _,
+                    options(nostack),
+                );
+            }
+        };
+    }
+    if RELU {
+        stage1_asm!("usat {s}, #8, {s}", "cmp {s}, {k}", "it gt", "movgt {s}, {k}"; k = m);
+    } else {
+        stage1_asm!("qadd {s}, {s}, {k}", "ssat {s}, #8, {s}", "sub {s}, {s}, {k}"; k = oz);
+    }
+}
+
 /// See [`crate::i8_layer_double`]; the caller checked the shapes, `n_out ≤ CAP` and a multiple
-/// of 4, `init`, `shift` and `multiplier` hold `n_out` channels, `lo` is `out_zero` or −128,
-/// and `lanes ≤ B`.
+/// of 4, `init` (LE i32 words, any alignment), `shift` and `multiplier` hold `n_out` channels,
+/// `lo` is `out_zero` or −128, and `lanes ≤ B`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn i8_layer_double<const B: usize>(
     w: &[u8],
@@ -255,7 +349,7 @@ pub(crate) fn i8_layer_double<const B: usize>(
     j0: usize,
     n: usize,
     x: &Packed<B>,
-    init: &[i32],
+    init: *const u8,
     rq: &crate::RequantDouble<'_>,
     y: &mut Packed<B>,
     lanes: usize,
@@ -281,7 +375,7 @@ fn layer_double<const B: usize, const RELU: bool>(
     j0: usize,
     n: usize,
     x: &Packed<B>,
-    init: &[i32],
+    init: *const u8,
     rq: &crate::RequantDouble<'_>,
     y: &mut Packed<B>,
     lanes: usize,
@@ -291,7 +385,7 @@ fn layer_double<const B: usize, const RELU: bool>(
     // SAFETY (all row pointers): row c < n_out, input j0 is inside w (2).
     let row = |c: usize| unsafe { w.as_ptr().add(c * n_in + j0) };
     let oz = i32::from(rq.out_zero);
-    let (ini, q, sh) = (init.as_ptr(), rq.multiplier.as_ptr(), rq.shift.as_ptr());
+    let (ini, q, sh) = (init, rq.multiplier.as_ptr(), rq.shift.as_ptr());
     // SAFETY: c < n_out, inside init, multiplier and shift (the caller's checks).
     let stage = |c: usize| unsafe { Stage::new(ini, q, sh, c) };
     // SAFETY: c < n_out ≤ CAP: position p < CAP of candidate b's row of y.
@@ -329,22 +423,32 @@ fn layer_double<const B: usize, const RELU: bool>(
     }
     if b < lanes {
         let (x0, y0) = (xs[b], ys[b]);
+        let m = 127 - oz; // the ReLU's upper bound of the centred output
+        let stride = n_in; // bytes from one row to the next
         let mut c = 0;
         while c + 4 <= n_out {
-            let rows = [row(c), row(c + 1), row(c + 2), row(c + 3)];
-            // SAFETY: rows c .. c + 4 < n_out (2), equally spaced, hold n weights from j0;
-            // candidate b < B.
+            // SAFETY: channels c .. c + 4 < n_out of init, the multipliers and the shifts (the
+            // caller's checks); position c + 3 < n_out ≤ CAP of y's row.
+            let (pi, pq, ps, py) = unsafe { (ini.add(4 * c), q.add(4 * c), sh.add(c), y0.add(c)) };
+            // SAFETY: rows c .. c + 4 < n_out (2), `stride` apart, hold n weights from j0;
+            // candidate b < B; pi readable for 16 bytes.
             let [s0, s1, s2, s3] = unsafe {
                 if whole {
-                    loop_4x1(&rows, x0, groups)
+                    loop_4x1(row(c), stride, x0, groups, pi)
                 } else {
-                    tile_i8::<4, 1>(&rows, &[x0], n).map(|v| v[0])
+                    let rows = [row(c), row(c + 1), row(c + 2), row(c + 3)];
+                    let s = tile_i8::<4, 1>(&rows, &[x0], n);
+                    core::array::from_fn(|k| ldr_any(pi.add(4 * k)).wrapping_add(s[k][0]))
                 }
             };
-            put(y0, c, stage(c).apply::<RELU>(s0, oz));
-            put(y0, c + 2, stage(c + 1).apply::<RELU>(s1, oz));
-            put(y0, c + 1, stage(c + 2).apply::<RELU>(s2, oz));
-            put(y0, c + 3, stage(c + 3).apply::<RELU>(s3, oz));
+            // Channels c .. c + 4 go to positions c, c + 2, c + 1, c + 3 (`Packed`'s order).
+            // SAFETY: as above.
+            unsafe {
+                stage1::<RELU, 0, 0>(s0, pq, ps, py, oz, m);
+                stage1::<RELU, 1, 2>(s1, pq, ps, py, oz, m);
+                stage1::<RELU, 2, 1>(s2, pq, ps, py, oz, m);
+                stage1::<RELU, 3, 3>(s3, pq, ps, py, oz, m);
+            }
             c += 4;
         }
     }
@@ -374,7 +478,8 @@ unsafe fn tile_i8<const R: usize, const C: usize>(
     };
     let start = if groups > 0 && R == 4 && C == 1 {
         // SAFETY: function contract: four rows of n bytes, x's row 0 of n i16.
-        let s = unsafe { loop_4x1(&[row(0), row(1), row(2), row(3)], x0, groups) };
+        let stride = (row(1) as usize).wrapping_sub(row(0) as usize);
+        let s = unsafe { loop_4x1(row(0), stride, x0, groups, [0i32; 4].as_ptr().cast()) };
         for (r, v) in s.into_iter().enumerate() {
             put(r, 0, v);
         }
@@ -487,43 +592,76 @@ unsafe fn loop_2x2(rows: &[*const u8; 2], x: *const u32, groups: usize) -> [i32;
     [a00, a01, a10, a11]
 }
 
-/// [`tile_i8`]'s loop for four rows × one candidate: per group of four inputs 1 `LDRD`
-/// (inputs), 4 `LDR` (weights), 8 `SXTB16`, 8 `SMLAD`, `SUBS`/`BNE`: 23 instructions for 16 MACs.
+/// One group of four inputs for four rows × one candidate: 1 `LDRD` (inputs), 4 `LDR`
+/// (weights; rows 1 and 3 as rows 0 and 2 plus the stride), 8 `SXTB16`, 8 `SMLAD`.
+macro_rules! group_4x1 {
+    () => {
+        concat!(
+            "ldrd {xa}, {xb}, [{px}], #8\n",
+            "ldr {w}, [{p0}, {s}]\n",
+            unpack_mac!("a1"),
+            "\n",
+            "ldr {w}, [{p0}], #4\n",
+            unpack_mac!("a0"),
+            "\n",
+            "ldr {w}, [{p2}, {s}]\n",
+            unpack_mac!("a3"),
+            "\n",
+            "ldr {w}, [{p2}], #4\n",
+            unpack_mac!("a2")
+        )
+    };
+}
+
+/// [`tile_i8`]'s loop for four rows × one candidate, from the start values at `init` (four LE
+/// i32 words, any alignment; the sums are exact in i32 in any order): an odd group first, then
+/// two groups per iteration ([`group_4x1!`] twice, `SUBS`/`BNE`): 44 instructions for 32 MACs.
 ///
 /// # Safety
-/// `groups > 0`; four equally spaced rows (`rows[k] = rows[0] + k·stride`), each readable for
-/// `4·groups` bytes; `x` readable for `2·groups` words.
+/// `groups > 0`; four rows `p0 + k·stride` (`k < 4`), each readable for `4·groups` bytes; `x`
+/// readable for `2·groups` words; `init` for 16 bytes.
 #[inline(always)]
-unsafe fn loop_4x1(rows: &[*const u8; 4], x: *const u32, groups: usize) -> [i32; 4] {
-    let (mut a0, mut a1, mut a2, mut a3) = (0, 0, 0, 0);
+unsafe fn loop_4x1(
+    p0: *const u8,
+    stride: usize,
+    x: *const u32,
+    groups: usize,
+    init: *const u8,
+) -> [i32; 4] {
+    let (a0, a1, a2, a3): (i32, i32, i32, i32);
     // Rows 1 and 3 are addressed as rows 0 and 2 plus the row stride (13 registers, the most an
-    // `asm!` block gets here); the caller passes four consecutive rows.
-    let stride = (rows[1] as usize).wrapping_sub(rows[0] as usize);
-    // SAFETY: (1) for the registers; the loads stay inside the rows and x by the contract (2).
+    // `asm!` block gets here); `{w}` brings the start values' address, then is scratch.
+    // SAFETY: (1) for the registers; the loads stay inside the rows, x and init by the
+    // contract (2).
     unsafe {
         asm!(
+            "ldr {a0}, [{w}]",
+            "ldr {a1}, [{w}, #4]",
+            "ldr {a2}, [{w}, #8]",
+            "ldr {a3}, [{w}, #12]",
+            "add {p2}, {p0}, {s}, lsl #1",
+            "tst {n}, #1",
+            "beq 2f",
+            group_4x1!(),
             "2:",
-            "ldrd {xa}, {xb}, [{px}], #8",
-            "ldr {w}, [{p0}, {s}]",
-            unpack_mac!("a1"),
-            "ldr {w}, [{p0}], #4",
-            unpack_mac!("a0"),
-            "ldr {w}, [{p2}, {s}]",
-            unpack_mac!("a3"),
-            "ldr {w}, [{p2}], #4",
-            unpack_mac!("a2"),
+            "lsrs {n}, {n}, #1",
+            "beq 4f",
+            "3:",
+            group_4x1!(),
+            group_4x1!(),
             "subs {n}, {n}, #1",
-            "bne 2b",
-            a0 = inout(reg) a0,
-            a1 = inout(reg) a1,
-            a2 = inout(reg) a2,
-            a3 = inout(reg) a3,
-            p0 = inout(reg) rows[0] => _,
-            p2 = inout(reg) rows[2] => _,
+            "bne 3b",
+            "4:",
+            a0 = out(reg) a0,
+            a1 = out(reg) a1,
+            a2 = out(reg) a2,
+            a3 = out(reg) a3,
+            p0 = inout(reg) p0 => _,
+            p2 = out(reg) _,
             s = in(reg) stride,
             px = inout(reg) x => _,
             n = inout(reg) groups => _,
-            w = out(reg) _,
+            w = inout(reg) init => _,
             t = out(reg) _,
             xa = out(reg) _,
             xb = out(reg) _,
@@ -600,11 +738,9 @@ unsafe fn tile_f32<const R: usize, const C: usize>(
     acc
 }
 
-/// [`tile_f32`] for four rows and one or two candidates: the inputs a multiple of the unrolling
-/// in a hand-scheduled loop, the rest in Rust, continuing each sum where the loop left it (`j`
-/// ascending throughout). The accumulators stay in one flat `[row][candidate]` array that the
-/// loop loads and stores once, indexed by constants (the generic iterator glue this replaces
-/// cost about 600 instructions per four rows).
+/// [`tile_f32`] for four rows and one or two candidates: one [`fused_tile`] (the whole
+/// iterations in its hand-scheduled loop, then the remaining inputs, `j` ascending throughout)
+/// into a flat `[row][candidate]` array, without the ReLU.
 ///
 /// # Safety
 /// As [`tile_f32`]; `R == 4` and `C ≤ 2`.
@@ -616,42 +752,25 @@ unsafe fn tile_f32_4<const R: usize, const C: usize>(
     init: [f32; R],
 ) -> [[f32; C]; R] {
     let mut flat = [0.0f32; 8];
-    for (r, i) in init.iter().enumerate() {
-        for b in 0..C {
-            if let Some(v) = flat.get_mut(r * C + b) {
-                *v = *i;
-            }
-        }
-    }
     let row = |k: usize| rows.get(k).copied().unwrap_or(core::ptr::null());
     let rs = [row(0), row(1), row(2), row(3)];
     // Word-aligned weights (every row is, when the first is: rows are 4·n_in bytes apart) are
-    // loaded straight into FP registers, four at a time; otherwise by unaligned LDR + VMOV.
+    // loaded straight into FP registers; otherwise by unaligned LDR + VMOV.
     let aligned = rs.iter().all(|p| (*p as usize) % 4 == 0);
     let per = if aligned { 8 / C } else { 4 / C }; // inputs per iteration
-    let iters = x.len() / per;
-    if iters > 0 {
-        // SAFETY: function contract (rows readable for 4·x.len() ≥ 4·per·iters bytes, and
-        // word-aligned on the aligned paths); x holds per·iters·C floats, word-aligned.
-        unsafe {
-            match (aligned, C) {
-                (true, 1) => vmla_4x1_aligned(&rs, x.as_ptr().cast(), iters, &mut flat),
-                (true, _) => vmla_4x2_aligned(&rs, x.as_ptr().cast(), iters, &mut flat),
-                (false, 1) => vmla_4x1(&rs, x.as_ptr().cast(), iters, &mut flat),
-                (false, _) => vmla_4x2(&rs, x.as_ptr().cast(), iters, &mut flat),
-            }
-        }
-    }
-    for (j, xj) in x.iter().enumerate().skip(iters * per) {
-        for (r, p) in rs.iter().enumerate() {
-            // SAFETY: bytes 4j..4j+4 < 4·x.len() of the row (2).
-            let wv = f32::from_bits(unsafe { p.add(4 * j).cast::<u32>().read_unaligned() });
-            for (b, xb) in xj.iter().enumerate() {
-                if let Some(v) = flat.get_mut(r * C + b) {
-                    *v += wv * *xb;
-                }
-            }
-        }
+                                                   // SAFETY: function contract (rows readable for 4·x.len() bytes, word-aligned when
+                                                   // `aligned`); x holds C·x.len() floats, word-aligned; init holds R = 4 words, flat 8 floats.
+    unsafe {
+        fused_tile::<C>(
+            aligned,
+            &rs,
+            x.as_ptr().cast(),
+            x.len() / per,
+            x.len() % per,
+            init.as_ptr().cast(),
+            false,
+            flat.as_mut_ptr(),
+        );
     }
     core::array::from_fn(|r| core::array::from_fn(|b| flat.get(r * C + b).copied().unwrap_or(0.0)))
 }
@@ -719,113 +838,6 @@ macro_rules! quad_row {
             ", s15, s11"
         )
     };
-}
-
-/// The four-row `VMLA.F32` loop shared by the f32 kernels: save the FP registers `$saved`,
-/// load the accumulators `$accs` from `acc`, then per iteration load the inputs `$xs` from `x`
-/// (post-incremented) and run `$row` for rows 0–3 (`p0`–`p3`) with the accumulators given,
-/// until `iters` iterations are done; store the accumulators back, restore the registers.
-/// `$tmp` names core scratch registers the row macro uses.
-///
-/// Safety (of the expansion site): the asm reads and writes only its operands, the FP registers
-/// it saves and restores, the rows and `x` (the caller's contract) and `acc`.
-#[cfg(m4_fpu)]
-macro_rules! four_row_loop {
-    ($saved:literal, $accs:literal, $xs:literal, $row:ident,
-     [$($a0:literal),+], [$($a1:literal),+], [$($a2:literal),+], [$($a3:literal),+],
-     $rows:ident, $x:ident, $iters:ident, $acc:ident $(, $tmp:ident)*) => {
-        asm!(
-            concat!("vpush {{", $saved, "}}"),
-            concat!("vldmia {pa}, {{", $accs, "}}"),
-            "2:",
-            concat!("vldmia {px}!, {{", $xs, "}}"),
-            $row!("p0", $($a0),+),
-            $row!("p1", $($a1),+),
-            $row!("p2", $($a2),+),
-            $row!("p3", $($a3),+),
-            "subs {n}, {n}, #1",
-            "bne 2b",
-            concat!("vstmia {pa}, {{", $accs, "}}"),
-            concat!("vpop {{", $saved, "}}"),
-            pa = in(reg) $acc.as_mut_ptr(),
-            p0 = inout(reg) $rows[0] => _,
-            p1 = inout(reg) $rows[1] => _,
-            p2 = inout(reg) $rows[2] => _,
-            p3 = inout(reg) $rows[3] => _,
-            px = inout(reg) $x => _,
-            n = inout(reg) $iters => _,
-            $($tmp = out(reg) _,)*
-        )
-    };
-}
-
-/// [`tile_f32`]'s loop for four rows × two candidates, two inputs per iteration: `VLDMIA` of
-/// the four inputs, per row two unaligned `LDR`s and one `VMOV` of the pair into `s12, s13`,
-/// four `VMLA.F32`; `SUBS`/`BNE`: 31 instructions for 16 MACs. Each accumulator takes input
-/// `j`, then `j + 1`. `acc` = `[row 0 cand 0, row 0 cand 1, row 1 cand 0, …]`, in and out.
-///
-/// The accumulators live in `s0`–`s7`, the inputs in `s8`–`s13`: the block saves `s0`–`s15`
-/// with `VPUSH` and restores them with `VPOP` (an `asm!` operand in an S register needs the
-/// unstable `vfp2` feature, so they are not declared), leaving every FP register as it found it.
-///
-/// # Safety
-/// `iters > 0`; the four rows readable for `8·iters` bytes; `x` word-aligned and readable for
-/// `4·iters` floats.
-#[cfg(m4_fpu)]
-#[inline(always)]
-unsafe fn vmla_4x2(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
-    // SAFETY: (1) for the core registers, the FP registers restored; loads inside the rows and
-    // x (2); the store is `acc`.
-    unsafe {
-        four_row_loop!(
-            "s0-s15",
-            "s0-s7",
-            "s8-s11",
-            pair_row,
-            ["s0", "s1"],
-            ["s2", "s3"],
-            ["s4", "s5"],
-            ["s6", "s7"],
-            rows,
-            x,
-            iters,
-            acc,
-            w0,
-            w1
-        );
-    }
-}
-
-/// [`tile_f32`]'s loop for four rows × one candidate, four inputs per iteration: `VLDMIA` of
-/// the inputs into `s8`–`s11`, per row four `LDR`s, two pair `VMOV`s into `s12`–`s15` and four
-/// `VMLA.F32` in input order; `SUBS`/`BNE`: 43 instructions for 16 MACs. `acc[0..4]` in and
-/// out (rows 0..3); FP registers saved and restored as in [`vmla_4x2`].
-///
-/// # Safety
-/// `iters > 0`; the four rows readable for `16·iters` bytes; `x` word-aligned and readable for
-/// `4·iters` floats.
-#[cfg(m4_fpu)]
-#[inline(always)]
-unsafe fn vmla_4x1(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
-    // SAFETY: as in `vmla_4x2`.
-    unsafe {
-        four_row_loop!(
-            "s0-s15",
-            "s0-s3",
-            "s8-s11",
-            quad_row,
-            ["s0"],
-            ["s1"],
-            ["s2"],
-            ["s3"],
-            rows,
-            x,
-            iters,
-            acc,
-            w0,
-            w1
-        );
-    }
 }
 
 /// Four weights of the aligned row `$p` (one `VLDMIA` into `s16`–`s19`), then candidate 0's
@@ -901,66 +913,6 @@ macro_rules! aligned_octo_row {
             ", s23, s15"
         )
     };
-}
-
-/// [`vmla_4x2`] for word-aligned weights, four inputs per iteration: `VLDMIA` of the eight
-/// inputs (four per candidate, interleaved) into `s8`–`s15`, per row one `VLDMIA` of four
-/// weights and eight `VMLA.F32`; `SUBS`/`BNE`: 39 instructions for 32 MACs. Each accumulator
-/// takes `j, j + 1, j + 2, j + 3` in order. FP registers `s0`–`s23` saved and restored.
-///
-/// # Safety
-/// `iters > 0`; the four rows word-aligned and readable for `16·iters` bytes; `x` word-aligned
-/// and readable for `8·iters` floats.
-#[cfg(m4_fpu)]
-#[inline(always)]
-unsafe fn vmla_4x2_aligned(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
-    // SAFETY: (1) for the core registers, the FP registers restored; aligned loads inside the
-    // rows and x (2) by the contract; the store is `acc`.
-    unsafe {
-        four_row_loop!(
-            "s0-s23",
-            "s0-s7",
-            "s8-s15",
-            aligned_pair_row,
-            ["s0", "s1"],
-            ["s2", "s3"],
-            ["s4", "s5"],
-            ["s6", "s7"],
-            rows,
-            x,
-            iters,
-            acc
-        );
-    }
-}
-
-/// [`vmla_4x1`] for word-aligned weights, eight inputs per iteration: `VLDMIA` of the inputs
-/// into `s8`–`s15`, per row one `VLDMIA` of eight weights and eight `VMLA.F32` in input order;
-/// `SUBS`/`BNE`: 39 instructions for 32 MACs. FP registers `s0`–`s23` saved and restored.
-///
-/// # Safety
-/// `iters > 0`; the four rows word-aligned and readable for `32·iters` bytes; `x` word-aligned
-/// and readable for `8·iters` floats.
-#[cfg(m4_fpu)]
-#[inline(always)]
-unsafe fn vmla_4x1_aligned(rows: &[*const u8; 4], x: *const f32, iters: usize, acc: &mut [f32; 8]) {
-    // SAFETY: as in `vmla_4x2_aligned`.
-    unsafe {
-        four_row_loop!(
-            "s0-s23",
-            "s0-s3",
-            "s8-s15",
-            aligned_octo_row,
-            ["s0"],
-            ["s1"],
-            ["s2"],
-            ["s3"],
-            rows,
-            x,
-            iters,
-            acc
-        );
-    }
 }
 
 /// The start values of four channels into the accumulators (`{pi}`: four f32 LE words, any
@@ -1080,13 +1032,15 @@ macro_rules! relu_s {
 }
 
 /// A whole four-row tile of an f32 layer in one block: the start values ([`init_4x1!`] /
-/// [`init_4x2!`]), the hand-scheduled loop over the whole iterations (`$row`, as in
-/// [`four_row_loop!`]), the remaining inputs one at a time (`$rest`), the ReLU when `{rl}` is
-/// not 0, and one `VSTMIA` of the accumulators (`[row][candidate]`, the block layout) to `{py}`.
-/// The accumulators take `j` ascending throughout: the loop, then the rest.
+/// [`init_4x2!`]), the hand-scheduled loop over the whole iterations (the inputs `$xs` by one
+/// `VLDMIA`, then `$row` for each of the rows `p0`–`p3`; `SUBS`/`BNE`), the remaining inputs
+/// one at a time (`$rest`), the ReLU when `{rl}` is not 0, and one `VSTMIA` of the
+/// accumulators (`[row][candidate]`, the block layout) to `{py}`. The accumulators take `j`
+/// ascending throughout: the loop, then the rest. The loop is 39 instructions for 32 MACs with
+/// word-aligned rows (one and two candidates), 31 for 16 (two) and 43 for 16 (one) without.
 ///
-/// Registers: `{n}` whole iterations, `{r}` remaining inputs (both may be 0; both end at 0,
-/// and `{r}` then serves as the zero of [`relu_s!`]); FP registers `$saved` pushed and popped.
+/// Registers: `{n}` whole iterations, `{z}` remaining inputs (both may be 0; both end at 0,
+/// and `{z}` then serves as the zero of [`relu_s!`]); FP registers `$saved` pushed and popped.
 ///
 /// Safety (of the expansion site): the asm reads its operands' memory (the rows, `x`, the four
 /// start words) and writes only the tile's outputs at `{py}`; it restores the FP registers.
