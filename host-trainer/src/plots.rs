@@ -154,11 +154,17 @@ pub fn write_bands(path: &Path, title: &str, bands: &[MeanBand]) -> Result<()> {
         .flat_map(|b| b.steps.iter().copied())
         .fold(1.0f64, f64::max);
     for (k, (area, (name, _, _))) in areas.iter().zip(PANELS).enumerate() {
-        let y_range = padded_range(
-            bands
-                .iter()
-                .flat_map(|b| b.series[k].iter().flat_map(|&(_, lo, hi)| [lo, hi])),
-        );
+        // With many algorithms the widest band (three seeds: t = 4.3) would set the scale and
+        // squash every mean line; the means set it then, and the bands are clipped at the frame.
+        let y_range = if many {
+            padded_range(bands.iter().flat_map(|b| b.series[k].iter().map(|p| p.0)))
+        } else {
+            padded_range(
+                bands
+                    .iter()
+                    .flat_map(|b| b.series[k].iter().flat_map(|&(_, lo, hi)| [lo, hi])),
+            )
+        };
         let mut chart = ChartBuilder::on(area)
             .caption(name, (tasks::font::FAMILY, 18))
             .margin(12)
