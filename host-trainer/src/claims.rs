@@ -69,13 +69,16 @@ pub fn check(r: &GridResults) -> Option<Claims> {
     let lowest = baselines
         .iter()
         .min_by(|a, b| a.ctv.mean.total_cmp(&b.ctv.mean))?;
+    // A tie (CTV is a count, so equal means happen) is no lower, and says so.
+    let tied = drpo.ctv.mean == lowest.ctv.mean;
     let ctv_lowest = Answer {
         holds: drpo.ctv.mean < lowest.ctv.mean,
         detail: format!(
-            "DRPO {} against the lowest baseline, {} {}{}",
+            "DRPO {} against the lowest baseline, {} {}{}{}",
             drpo.ctv.display(1),
             lowest.algo,
             lowest.ctv.display(1),
+            if tied { ", a tie" } else { "" },
             if separated_below(&drpo.ctv, &lowest.ctv) {
                 " (the intervals separate)"
             } else {
@@ -246,6 +249,18 @@ mod tests {
             row("cpo", &[-100.0, -100.0], &[0.0, 0.0], &[2.0, 2.0]),
         ]);
         assert!(!check(&g).unwrap().er_close.holds);
+        // equal CTV means: not the lowest, and the answer names the tie
+        let g = grid(vec![
+            row("drpo", &[1.0, 1.0], &[0.0, 0.0], &[1.0, 4.0]),
+            row("cpo", &[1.0, 1.0], &[0.0, 0.0], &[2.0, 3.0]),
+        ]);
+        let c = check(&g).unwrap();
+        assert!(!c.ctv_lowest.holds);
+        assert!(
+            c.ctv_lowest.detail.contains("cpo 2.5 ± 6.4, a tie"),
+            "{}",
+            c.ctv_lowest.detail
+        );
         let only_baselines = grid(vec![row("cpo", &[1.0], &[0.0], &[2.0])]);
         assert_eq!(check(&only_baselines), None);
         let only_drpo = grid(vec![row("drpo", &[1.0], &[0.0], &[2.0])]);
