@@ -81,6 +81,8 @@ pub fn check(r: &GridResults) -> Option<Claims> {
             if tied { ", a tie" } else { "" },
             if separated_below(&drpo.ctv, &lowest.ctv) {
                 " (the intervals separate)"
+            } else if separated_below(&lowest.ctv, &drpo.ctv) {
+                " (the intervals separate, DRPO's above)"
             } else {
                 " (the intervals overlap)"
             }
@@ -261,6 +263,13 @@ mod tests {
             "{}",
             c.ctv_lowest.detail
         );
+        // a baseline's interval wholly below DRPO's
+        let g = grid(vec![
+            row("drpo", &[1.0, 1.0], &[0.0, 0.0], &[5.0, 5.2]),
+            row("cpo", &[1.0, 1.0], &[0.0, 0.0], &[2.0, 2.0]),
+        ]);
+        let d = check(&g).unwrap().ctv_lowest.detail;
+        assert!(d.ends_with("(the intervals separate, DRPO's above)"), "{d}");
         let only_baselines = grid(vec![row("cpo", &[1.0], &[0.0], &[2.0])]);
         assert_eq!(check(&only_baselines), None);
         let only_drpo = grid(vec![row("drpo", &[1.0], &[0.0], &[2.0])]);
