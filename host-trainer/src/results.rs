@@ -61,10 +61,17 @@ pub fn load_run(dir: &Path) -> Result<RunData> {
 /// The run folders directly below `root`: every subdirectory holding a `summary.json`, sorted
 /// by name.
 pub fn find_runs(root: &Path) -> Result<Vec<PathBuf>> {
+    let mut dirs = subfolders(root)?;
+    dirs.retain(|p| p.join("summary.json").is_file());
+    Ok(dirs)
+}
+
+/// The subdirectories of `root`, sorted by name.
+fn subfolders(root: &Path) -> Result<Vec<PathBuf>> {
     let mut dirs = Vec::new();
     for e in std::fs::read_dir(root).with_context(|| format!("reading {}", root.display()))? {
         let p = e?.path();
-        if p.is_dir() && p.join("summary.json").is_file() {
+        if p.is_dir() {
             dirs.push(p);
         }
     }
@@ -233,7 +240,8 @@ pub fn collect(root: &Path, order: &[String]) -> Result<GridResults> {
         .map(|d| load_run(d))
         .collect::<Result<Vec<_>>>()?;
     if runs.is_empty() {
-        for sub in sweep_members(root)? {
+        // a subfolder without run folders adds nothing
+        for sub in subfolders(root)? {
             let label = sub
                 .file_name()
                 .map_or_else(String::new, |f| f.to_string_lossy().into());
@@ -245,19 +253,6 @@ pub fn collect(root: &Path, order: &[String]) -> Result<GridResults> {
         }
     }
     aggregate(runs, order).with_context(|| format!("collecting {}", root.display()))
-}
-
-/// The subfolders of `root` that hold run folders, sorted by name.
-fn sweep_members(root: &Path) -> Result<Vec<PathBuf>> {
-    let mut subs = Vec::new();
-    for e in std::fs::read_dir(root).with_context(|| format!("reading {}", root.display()))? {
-        let p = e?.path();
-        if p.is_dir() && !find_runs(&p)?.is_empty() {
-            subs.push(p);
-        }
-    }
-    subs.sort();
-    Ok(subs)
 }
 
 fn steps_text((lo, hi): (usize, usize)) -> String {
